@@ -1,0 +1,109 @@
+"""`Motion`: the value every generator, loader and converter hands back."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from mogeflow.motion.features import features_from_joints, joints_from_features
+from mogeflow.motion.skeleton import get_skeleton
+
+
+@dataclass
+class Motion:
+    """One motion clip.
+
+    Attributes:
+        joints: (T, J, 3) global joint positions, Y up, in the dataset's unit.
+        features: (T, D) HumanML3D-style features (unnormalised), or None.
+        fps: frames per second.
+        skeleton: skeleton name ("humanml3d", "kit").
+        text: the caption or prompt, if any.
+        codes: (T/4, P) tokenizer codes, if the motion came from a tokenizer.
+        meta: free-form JSON-serialisable extras (source file, seed, ...).
+    """
+
+    joints: np.ndarray
+    features: np.ndarray | None = None
+    fps: float = 20.0
+    skeleton: str = "humanml3d"
+    text: str | None = None
+    codes: np.ndarray | None = None
+    meta: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        skel = get_skeleton(self.skeleton)
+        self.skeleton = skel.name
+        self.joints = np.asarray(self.joints)
+        if self.joints.ndim != 3 or self.joints.shape[1:] != (skel.num_joints, 3):
+            raise ValueError(f"Motion.joints must be (T, {skel.num_joints}, 3) for skeleton "
+                             f"{skel.name!r}, got {self.joints.shape}")
+        if self.features is not None:
+            self.features = np.asarray(self.features)
+            if self.features.ndim != 2 or self.features.shape[1] != skel.feature_dim:
+                raise ValueError(f"Motion.features must be (T, {skel.feature_dim}), "
+                                 f"got {self.features.shape}")
+        if self.fps <= 0:
+            raise ValueError(f"Motion.fps must be positive, got {self.fps}")
+
+    @classmethod
+    def from_features(cls, features: np.ndarray, **kwargs) -> Motion:
+        """Build from (T, D) features; joints are recovered from them."""
+        features = np.asarray(features, dtype=np.float32)
+        skeleton = kwargs.get("skeleton", "humanml3d")
+        joints = joints_from_features(features.astype(np.float64), skeleton).astype(np.float32)
+        return cls(joints=joints, features=features, **kwargs)
+
+    @classmethod
+    def from_joints(cls, joints: np.ndarray, **kwargs) -> Motion:
+        """Build from (T, J, 3) joints; features are computed by the HumanML3D procedure."""
+        skeleton = kwargs.get("skeleton", "humanml3d")
+        return cls(joints=np.asarray(joints, dtype=np.float32),
+                   features=features_from_joints(joints, skeleton), **kwargs)
+
+    @property
+    def num_frames(self) -> int:
+        return int(self.joints.shape[0])
+
+    @property
+    def duration(self) -> float:
+        """Seconds."""
+        return self.num_frames / self.fps
+
+    def save(self, path: str | Path) -> Path:
+        """Write an .npz holding every field; `Motion.load` reads it back."""
+        path = Path(path)
+        arrays = {"joints": self.joints}
+        if self.features is not None:
+            arrays["features"] = self.features
+        if self.codes is not None:
+            arrays["codes"] = self.codes
+        header = {"fps": self.fps, "skeleton": self.skeleton, "text": self.text,
+                  "meta": self.meta}
+        np.savez(path, header=np.array(json.dumps(header)), **arrays)
+        return path if path.suffix == ".npz" else path.with_suffix(path.suffix + ".npz")
+
+    @classmethod
+    def load(cls, path: str | Path) -> Motion:
+        path = Path(path)
+        if not path.exists():
+            raise FileNotFoundError(f"no motion file at {path}")
+        with np.load(path, allow_pickle=False) as data:
+            if "header" not in data or "joints" not in data:
+                raise ValueError(f"{path} is not a mogeflow Motion file (needs 'header' and "
+                                 f"'joints', has {sorted(data.files)})")
+            header = json.loads(str(data["header"]))
+            return cls(joints=data["joints"],
+                       features=data["features"] if "features" in data else None,
+                       codes=data["codes"] if "codes" in data else None,
+                       fps=header["fps"], skeleton=header["skeleton"], text=header["text"],
+                       meta=header.get("meta", {}))
+
+    def to_npy(self, path: str | Path) -> Path:
+        """Write the (T, J, 3) joints as .npy, the layout of MoMask's generation output."""
+        path = Path(path)
+        np.save(path, self.joints.astype(np.float32))
+        return path
