@@ -12,9 +12,14 @@ and checkpoints were made with them:
   (right shoulder - left shoulder), i.e. the hip pair is unpacked in the opposite order, so
   the hip term partly cancels the shoulder term.
 
-Both only change the rotation dims (67:193) of the features through the IK; positions,
-velocities and contacts come from the joint positions themselves. All functions take numpy
-arrays or torch tensors (batched over leading axes, any device, differentiable in torch).
+The arm-chain quirk only changes the rotation dims (67:193) of the features. The hip-pair
+quirk changes the per-frame heading (the root rotation), which the features use for the
+root velocity, the ric positions and the local velocities too: on the official clip 012314,
+switching both off moves root/ric/velocity dims by a median of 8e-4/2e-3/2e-4 (max 0.18/
+0.54/0.18) and rotation dims by up to 1.7. Turning them off therefore makes features that
+existing HumanML3D statistics and checkpoints do not expect.
+
+All functions take numpy arrays or torch tensors (batched over leading axes, any device, differentiable in torch).
 """
 
 from __future__ import annotations
