@@ -1,0 +1,2 @@
+"""Evaluation: the standard text-motion evaluator, metrics with confidence intervals, and
+attribute checks measured from joint positions."""
