@@ -19,7 +19,7 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet torch==2.13.0
 	$(PY) -m pip install --quiet -e ".[dev]"
-	$(PY) -m ipykernel install --sys-prefix --name mogeflow --display-name "Python (mogeflow)" > /dev/null
+	$(PY) -m ipykernel install --sys-prefix > /dev/null
 	touch $(STAMP)
 
 demo: $(STAMP)

@@ -23,3 +23,12 @@ def fixture_path(relative: str) -> Path:
     if not path.exists():
         pytest.fail(f"fixture {relative} is missing from {FIXTURES}")
     return path
+
+
+def pytest_configure(config):
+    config.addinivalue_line("markers", "notebooks: runs the notebook chain (ordered last)")
+
+
+def pytest_collection_modifyitems(session, config, items):
+    """Unit tests first, then the notebook chain: `make test` reads in that order."""
+    items.sort(key=lambda item: item.get_closest_marker("notebooks") is not None)

@@ -1,0 +1,293 @@
+"""The notebook chain: run the papermill-parameterised notebooks in order, under one run folder.
+
+    00_data -> 01_tokenizer_freezing -> 02_geometry_diagnostics -> 03_flow_training ->
+    04_sampling -> 05_skeleton_visualization -> 06_evaluation -> 07_ablations
+
+A preset fixes the parameters of every notebook at once. Each notebook writes into
+`RUN/NN_name/` and receives the folders of earlier notebooks as parameters. A notebook whose
+parameters, source and upstream results are unchanged since its last successful run is
+reused, not rerun. Executed notebooks are kept beside their outputs, and `RUN/report.md`
+(plus `report.html`) collects their tables and figures.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+from mogeflow.fingerprint import fingerprint_bytes, fingerprint_json
+
+NOTEBOOK_DIR = Path(__file__).resolve().parents[1] / "notebooks"
+NOTEBOOKS = (
+    "00_data",
+    "01_tokenizer_freezing",
+    "02_geometry_diagnostics",
+    "03_flow_training",
+    "04_sampling",
+    "05_skeleton_visualization",
+    "06_evaluation",
+    "07_ablations",
+)
+STAMP = ".chain_stamp.json"
+
+
+@dataclass(frozen=True)
+class Preset:
+    """Everything that sizes one run of the chain."""
+
+    name: str
+    dataset_size: str
+    tokenizer_preset: str
+    tokenizer_steps: int
+    flow_preset: str
+    flow_steps: int
+    evaluator_steps: int
+    repeats: int
+    n_perm: int
+    sample_steps: int
+    guidance: float
+    prompts: tuple[str, ...] = (
+        "a person walks forward and waves the right hand",
+        "a person jumps in place two times",
+        "a person turns left",
+    )
+    seed: int = 0
+    notebooks: tuple[str, ...] = NOTEBOOKS
+
+
+PRESETS: dict[str, Preset] = {
+    # CI: every notebook once, minimal sizes; checks plumbing, not quality.
+    "tiny": Preset("tiny", dataset_size="tiny", tokenizer_preset="tiny", tokenizer_steps=30,
+                   flow_preset="tiny", flow_steps=30, evaluator_steps=30, repeats=2, n_perm=20,
+                   sample_steps=4, guidance=2.5),
+    # `make demo`: the whole method on the small built-in corpus within ~20 minutes on 2 cores.
+    "demo": Preset("demo", dataset_size="small", tokenizer_preset="cpu", tokenizer_steps=1500,
+                   flow_preset="cpu", flow_steps=1500, evaluator_steps=1500, repeats=3,
+                   n_perm=200, sample_steps=25, guidance=4.0),
+    # Benchmark-quality numbers on CPU (hours).
+    "bench": Preset("bench", dataset_size="small", tokenizer_preset="cpu", tokenizer_steps=6000,
+                    flow_preset="cpu", flow_steps=8000, evaluator_steps=4000, repeats=20,
+                    n_perm=1000, sample_steps=50, guidance=4.0),
+    # The paper's sizes; for GPUs and a full HumanML3D-layout folder, never run in CI.
+    "paper": Preset("paper", dataset_size="full", tokenizer_preset="paper",
+                    tokenizer_steps=300_000, flow_preset="L", flow_steps=500_000,
+                    evaluator_steps=100_000, repeats=20, n_perm=1000, sample_steps=96,
+                    guidance=6.0),
+}
+
+
+def get_preset(name: str) -> Preset:
+    if name not in PRESETS:
+        raise ValueError(f"unknown preset {name!r}; choose one of {sorted(PRESETS)}")
+    return PRESETS[name]
+
+
+def notebook_parameters(preset: Preset, run_dir: Path, dataset: str = "builtin"
+                        ) -> dict[str, dict]:
+    """The papermill parameters of every notebook for `preset`, wired through `run_dir`."""
+    out = {name: str(run_dir / name) for name in NOTEBOOKS}
+    tokenizer_dir = str(Path(out["01_tokenizer_freezing"]) / "tokenizer")
+    prior_dir = str(Path(out["03_flow_training"]) / "prior")
+    common = {"dataset": dataset, "size": preset.dataset_size, "seed": preset.seed}
+    return {
+        "00_data": {**common, "out_dir": out["00_data"]},
+        "01_tokenizer_freezing": {**common, "preset": preset.tokenizer_preset,
+                                  "steps": preset.tokenizer_steps,
+                                  "out_dir": out["01_tokenizer_freezing"]},
+        "02_geometry_diagnostics": {**common, "tokenizer_dir": tokenizer_dir, "split": "test",
+                                    "n_min": 20 if preset.dataset_size != "tiny" else 3,
+                                    "n_perm": preset.n_perm,
+                                    "out_dir": out["02_geometry_diagnostics"]},
+        "03_flow_training": {**common, "tokenizer_dir": tokenizer_dir,
+                             "preset": preset.flow_preset, "steps": preset.flow_steps,
+                             "out_dir": out["03_flow_training"]},
+        "04_sampling": {"prior_dir": prior_dir, "prompts": list(preset.prompts),
+                        "steps": preset.sample_steps, "guidance": preset.guidance,
+                        "solver": "euler", "terminal": "nearest", "seed": preset.seed,
+                        "out_dir": out["04_sampling"]},
+        "05_skeleton_visualization": {**common, "prior_dir": prior_dir,
+                                      "prompts": list(preset.prompts),
+                                      "out_dir": out["05_skeleton_visualization"],
+                                      "interactive": False},
+        "06_evaluation": {**common, "prior_dir": prior_dir, "repeats": preset.repeats,
+                          "evaluator_steps": preset.evaluator_steps,
+                          "out_dir": out["06_evaluation"]},
+        "07_ablations": {**common, "preset": preset.name, "out_dir": out["07_ablations"]},
+    }
+
+
+@dataclass
+class NotebookRun:
+    name: str
+    status: str  # "ran", "reused", "failed", "skipped"
+    seconds: float
+    executed: str
+    error: str | None = None
+
+
+@dataclass
+class ChainResult:
+    preset: str
+    run_dir: str
+    notebooks: list[NotebookRun] = field(default_factory=list)
+    report: str | None = None
+
+    @property
+    def ok(self) -> bool:
+        return all(n.status in ("ran", "reused", "skipped") for n in self.notebooks)
+
+
+class NotebookFailed(RuntimeError):
+    """A cell of a chained notebook raised; the message names notebook, cell and error."""
+
+
+def _stamp(notebook: Path, params: dict, upstream: list[str]) -> str:
+    source = notebook.read_bytes()
+    return fingerprint_json({"source": fingerprint_bytes(source), "params": params,
+                             "upstream": upstream})
+
+
+def _failure_message(name: str, exc: Exception) -> str:
+    cell = getattr(exc, "exec_count", None)
+    index = getattr(exc, "cell_index", None)
+    ename, evalue = getattr(exc, "ename", type(exc).__name__), getattr(exc, "evalue", str(exc))
+    where = f"cell {index}" if index is not None else "a cell"
+    if cell is not None:
+        where += f" (execution count {cell})"
+    return f"notebook {name} failed in {where}: {ename}: {evalue}"
+
+
+def run_chain(
+    preset: str | Preset = "tiny",
+    run_dir: str | Path = "runs/tiny",
+    *,
+    start_from: str | None = None,
+    only: list[str] | None = None,
+    dataset: str = "builtin",
+    progress: bool = True,
+    log: Callable[[str], None] = print,
+    notebook_dir: str | Path = NOTEBOOK_DIR,
+) -> ChainResult:
+    """Run the chain in this process with the papermill API; stop at the first failure.
+
+    Args:
+        preset: a preset name or Preset.
+        run_dir: folder for every notebook's outputs, executed notebooks and the report.
+        start_from: rerun from this notebook on (earlier ones are reused when up to date).
+        only: run just these notebooks (their inputs must already exist in run_dir).
+        dataset: "builtin" or the path of a HumanML3D/KIT-layout folder.
+        notebook_dir: where the chain's notebooks live (the repo's notebooks/ by default).
+    Raises:
+        NotebookFailed: naming the notebook, the cell and the error; the executed notebook
+        with the traceback is kept in run_dir.
+    """
+    import papermill
+
+    preset = get_preset(preset) if isinstance(preset, str) else preset
+    run_dir = Path(run_dir).resolve()
+    run_dir.mkdir(parents=True, exist_ok=True)
+    notebook_dir = Path(notebook_dir)
+    missing = [n for n in preset.notebooks if not (notebook_dir / f"{n}.ipynb").exists()]
+    if missing:
+        raise FileNotFoundError(f"notebooks missing from {notebook_dir}: {missing}")
+    names = list(preset.notebooks)
+    for unknown in [n for n in (only or []) + ([start_from] if start_from else [])
+                    if n not in NOTEBOOKS]:
+        raise ValueError(f"unknown notebook {unknown!r}; the chain is {list(NOTEBOOKS)}")
+    params = notebook_parameters(preset, run_dir, dataset)
+    forced = set(names[names.index(start_from):]) if start_from in names else set()
+    result = ChainResult(preset=preset.name, run_dir=str(run_dir))
+    upstream: list[str] = []
+    os.environ.setdefault("MPLBACKEND", "Agg")
+    for i, name in enumerate(names, 1):
+        out_dir = Path(params[name]["out_dir"])
+        executed = out_dir / f"{name}.ipynb"
+        stamp = _stamp(notebook_dir / f"{name}.ipynb", params[name], upstream)
+        stamp_file = out_dir / STAMP
+        upstream.append(stamp)
+        if only is not None and name not in only:
+            result.notebooks.append(NotebookRun(name, "skipped", 0.0, str(executed)))
+            continue
+        if (name not in forced and stamp_file.exists() and executed.exists()
+                and json.loads(stamp_file.read_text()).get("stamp") == stamp):
+            log(f"[{i}/{len(names)}] {name}: up to date, reused ({executed})")
+            result.notebooks.append(NotebookRun(name, "reused", 0.0, str(executed)))
+            continue
+        log(f"[{i}/{len(names)}] {name}: running")
+        out_dir.mkdir(parents=True, exist_ok=True)
+        stamp_file.unlink(missing_ok=True)
+        start = time.perf_counter()
+        try:
+            papermill.execute_notebook(
+                str(notebook_dir / f"{name}.ipynb"), str(executed), parameters=params[name],
+                kernel_name="python3", progress_bar=progress, log_output=True,
+                cwd=str(NOTEBOOK_DIR.parent))
+        except Exception as exc:  # papermill wraps the cell's error; re-raise it named
+            seconds = time.perf_counter() - start
+            message = _failure_message(name, exc)
+            result.notebooks.append(NotebookRun(name, "failed", seconds, str(executed),
+                                                message))
+            write_report(result)
+            raise NotebookFailed(f"{message}\nexecuted notebook: {executed}") from exc
+        seconds = time.perf_counter() - start
+        stamp_file.write_text(json.dumps({"stamp": stamp, "seconds": seconds}))
+        log(f"[{i}/{len(names)}] {name}: done in {seconds:.1f} s")
+        result.notebooks.append(NotebookRun(name, "ran", seconds, str(executed)))
+    result.report = str(write_report(result))
+    (run_dir / "chain.json").write_text(json.dumps(asdict(result), indent=2))
+    return result
+
+
+def _json_rows(data, prefix: str = "") -> list[tuple[str, str]]:
+    rows = []
+    if isinstance(data, dict):
+        for key, value in data.items():
+            rows += _json_rows(value, f"{prefix}{key}.")
+    elif isinstance(data, (int, float, str, bool)) or data is None:
+        text = f"{data:.4g}" if isinstance(data, float) else str(data)
+        rows.append((prefix.rstrip("."), text))
+    return rows
+
+
+def write_report(result: ChainResult) -> Path:
+    """Write RUN/report.md (and report.html): per notebook its status, tables and figures."""
+    run_dir = Path(result.run_dir)
+    lines = [f"# mogeflow run: preset `{result.preset}`", "",
+             "| notebook | status | seconds | executed notebook |", "| --- | --- | --- | --- |"]
+    for nb in result.notebooks:
+        rel = os.path.relpath(nb.executed, run_dir)
+        lines.append(f"| {nb.name} | {nb.status} | {nb.seconds:.1f} | [{rel}]({rel}) |")
+    for nb in result.notebooks:
+        out_dir = Path(nb.executed).parent
+        if not out_dir.exists():
+            continue
+        lines += ["", f"## {nb.name}", ""]
+        if nb.error:
+            lines += [f"**Failed:** {nb.error}", ""]
+        for table in sorted(out_dir.glob("*.md")):
+            lines += [table.read_text().strip(), ""]
+        for path in sorted(out_dir.glob("*.json")):
+            rows = _json_rows(json.loads(path.read_text()))[:40]
+            if rows and not path.name.startswith("."):
+                lines += [f"`{path.name}`", "", "| key | value |", "| --- | --- |"]
+                lines += [f"| {k} | {v} |" for k, v in rows] + [""]
+        for figure in sorted([*out_dir.glob("*.png"), *out_dir.glob("*.gif")]):
+            rel = os.path.relpath(figure, run_dir)
+            lines += [f"![{figure.stem}]({rel})", ""]
+    report = run_dir / "report.md"
+    report.write_text("\n".join(lines) + "\n")
+    try:
+        from markdown_it import MarkdownIt
+
+        html = MarkdownIt("commonmark").enable("table").render(report.read_text())
+        (run_dir / "report.html").write_text(
+            "<!doctype html><meta charset='utf-8'><title>mogeflow run</title>"
+            "<style>body{font-family:sans-serif;max-width:60em;margin:auto}"
+            "img{max-width:100%}td,th{border:1px solid #ccc;padding:2px 6px}</style>" + html)
+    except ImportError:
+        pass
+    return report
