@@ -1,0 +1,1 @@
+"""The part-wise motion tokenizer: joint groups, PartVQ / ResidualVQ, training, freezing."""
