@@ -1,0 +1,244 @@
+"""The vector field v_theta(x_t, t, text): a transformer over structured motion-code frames.
+
+Axis legend: B batch, T latent frames (motion frames / 4), P joint groups, D group code dim,
+H hidden size, L text tokens, C text state size.
+
+One token per latent frame. Each group's D-dim embedding gets its own LayerNorm + linear
+projection to H/P, and the P projections are concatenated to the hidden size. A sinusoidal
+flow-time embedding through an MLP, plus a projection of the pooled text vector, is the
+conditioning vector that drives AdaLN-Zero modulation in every block. Rotary position
+embeddings on the frame index enter self-attention. Per-group output heads map back to D.
+
+Text tokens enter through CROSS-attention (frames query, text tokens are keys/values), not the
+reference's joint attention. Why: the text states come from a frozen encoder that already
+contextualised them, so giving them their own per-layer stream (joint attention's text MLP and
+modulation) adds parameters and compute without new information; cross-attention costs
+O(T*L) per layer instead of O((T+L)^2), projects the text once, and keeps the two padding masks
+apart (frame mask on self-attention keys, text mask on cross-attention keys). On 2 CPU cores
+with T <= 49 and L <= 64 that is most of the sampling budget.
+
+AdaLN-Zero: every block's gates, the final modulation and the output heads start at zero, so
+at initialisation every block is the identity on its input and the field's velocity is zero.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, replace
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+
+@dataclass
+class FlowFieldConfig:
+    """Architecture of the vector field (saved as JSON beside the weights).
+
+    Attributes:
+        num_groups: P, joint groups of the tokenizer.
+        group_dim: D, code dimension of each group.
+        hidden: H, transformer width; must divide by num_groups and give an even head size.
+        depth: number of transformer blocks.
+        heads: attention heads.
+        mlp_ratio: MLP width / H.
+        text_dim: C, size of the text token states.
+        pooled_dim: size of the pooled text vector.
+        time_freq_dim: size of the sinusoidal flow-time features.
+    """
+
+    num_groups: int = 6
+    group_dim: int = 128
+    hidden: int = 768
+    depth: int = 12
+    heads: int = 12
+    mlp_ratio: float = 4.0
+    text_dim: int = 384
+    pooled_dim: int = 384
+    time_freq_dim: int = 256
+
+    def __post_init__(self) -> None:
+        if self.hidden % self.num_groups:
+            raise ValueError(f"hidden={self.hidden} must be divisible by num_groups="
+                             f"{self.num_groups} (each group projects to hidden/num_groups)")
+        if self.hidden % self.heads or (self.hidden // self.heads) % 2:
+            raise ValueError(f"hidden={self.hidden} / heads={self.heads} must be an even "
+                             "integer (rotary embeddings rotate pairs of dims)")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+PRESETS: dict[str, dict] = {
+    "tiny": dict(hidden=48, depth=2, heads=2, mlp_ratio=2.0, time_freq_dim=32),
+    "cpu": dict(hidden=192, depth=4, heads=4, mlp_ratio=4.0, time_freq_dim=64),
+    "S": dict(hidden=756, depth=12, heads=14),
+    "B": dict(hidden=1008, depth=12, heads=12),
+    "M": dict(hidden=1152, depth=14, heads=16),
+    "L": dict(hidden=1296, depth=16, heads=18),
+}
+"""Named sizes. S/B/M/L match the paper's 173M/308M/480M/690M parameters (within 5%, counted
+with P=6, D=128 and the 384-d MiniLM text states); `cpu` trains on 2 cores; `tiny` is for tests."""
+
+
+def preset_config(name: str, **overrides) -> FlowFieldConfig:
+    """The `FlowFieldConfig` of preset `name` ("tiny", "cpu", "S", "B", "M", "L")."""
+    if name not in PRESETS:
+        raise ValueError(f"unknown preset {name!r}; choose one of {sorted(PRESETS)}")
+    return replace(FlowFieldConfig(**PRESETS[name]), **overrides)
+
+
+def timestep_features(t: torch.Tensor, dim: int, max_period: float = 10000.0) -> torch.Tensor:
+    """Sinusoidal features (B, dim) of flow times t (B,) in [0, 1] (scaled by 1000 first)."""
+    half = dim // 2
+    freqs = torch.exp(-math.log(max_period) * torch.arange(half, device=t.device) / half)
+    angles = 1000.0 * t.float()[:, None] * freqs[None]
+    return torch.cat([torch.cos(angles), torch.sin(angles)], dim=-1)
+
+
+def rotary_angles(num_frames: int, head_dim: int, device: torch.device,
+                  base: float = 10000.0) -> tuple[torch.Tensor, torch.Tensor]:
+    """cos, sin (T, head_dim/2) for frame indices 0..T-1."""
+    inv = 1.0 / base ** (torch.arange(0, head_dim, 2, device=device).float() / head_dim)
+    angles = torch.arange(num_frames, device=device).float()[:, None] * inv[None]
+    return angles.cos(), angles.sin()
+
+
+def apply_rotary(x: torch.Tensor, cos: torch.Tensor, sin: torch.Tensor) -> torch.Tensor:
+    """Rotate pairs (even, odd) of the last axis of x (B, heads, T, head_dim)."""
+    x1, x2 = x[..., 0::2], x[..., 1::2]
+    out = torch.stack([x1 * cos - x2 * sin, x1 * sin + x2 * cos], dim=-1)
+    return out.flatten(-2).type_as(x)
+
+
+def modulate(x: torch.Tensor, shift: torch.Tensor, scale: torch.Tensor) -> torch.Tensor:
+    """AdaLN: x (B, T, H) scaled and shifted per sample by (B, H) vectors."""
+    return x * (1 + scale[:, None]) + shift[:, None]
+
+
+class FlowBlock(nn.Module):
+    """Self-attention (rotary, frame mask) -> cross-attention to text -> MLP, each AdaLN-Zero."""
+
+    def __init__(self, config: FlowFieldConfig) -> None:
+        super().__init__()
+        h = config.hidden
+        self.heads = config.heads
+        self.norm_self = nn.LayerNorm(h, elementwise_affine=False, eps=1e-6)
+        self.qkv = nn.Linear(h, 3 * h)
+        self.out_self = nn.Linear(h, h)
+        self.norm_cross = nn.LayerNorm(h, elementwise_affine=False, eps=1e-6)
+        self.q_cross = nn.Linear(h, h)
+        self.kv_cross = nn.Linear(h, 2 * h)
+        self.out_cross = nn.Linear(h, h)
+        self.norm_mlp = nn.LayerNorm(h, elementwise_affine=False, eps=1e-6)
+        width = int(h * config.mlp_ratio)
+        self.mlp = nn.Sequential(nn.Linear(h, width), nn.GELU(approximate="tanh"),
+                                 nn.Linear(width, h))
+        self.modulation = nn.Sequential(nn.SiLU(), nn.Linear(h, 9 * h))
+
+    def _split(self, x: torch.Tensor) -> torch.Tensor:
+        b, n, _ = x.shape
+        return x.view(b, n, self.heads, -1).transpose(1, 2)
+
+    def _merge(self, x: torch.Tensor) -> torch.Tensor:
+        b, _, n, _ = x.shape
+        return x.transpose(1, 2).reshape(b, n, -1)
+
+    def forward(self, x: torch.Tensor, cond: torch.Tensor, rope: tuple[torch.Tensor, torch.Tensor],
+                frame_keys: torch.Tensor, text: torch.Tensor, text_keys: torch.Tensor
+                ) -> torch.Tensor:
+        """x (B, T, H), cond (B, H), text (B, L, H); *_keys (B, 1, 1, T|L) bool attend-masks."""
+        (sh_s, sc_s, g_s, sh_c, sc_c, g_c, sh_m, sc_m, g_m) = self.modulation(cond).chunk(9, -1)
+
+        q, k, v = self.qkv(modulate(self.norm_self(x), sh_s, sc_s)).chunk(3, dim=-1)
+        q, k, v = self._split(q), self._split(k), self._split(v)
+        q, k = apply_rotary(q, *rope), apply_rotary(k, *rope)
+        a = F.scaled_dot_product_attention(q, k, v, attn_mask=frame_keys)
+        x = x + g_s[:, None] * self.out_self(self._merge(a))
+
+        q = self._split(self.q_cross(modulate(self.norm_cross(x), sh_c, sc_c)))
+        k, v = self.kv_cross(text).chunk(2, dim=-1)
+        a = F.scaled_dot_product_attention(q, self._split(k), self._split(v), attn_mask=text_keys)
+        x = x + g_c[:, None] * self.out_cross(self._merge(a))
+
+        return x + g_m[:, None] * self.mlp(modulate(self.norm_mlp(x), sh_m, sc_m))
+
+
+class FlowField(nn.Module):
+    """v_theta: `model(x, t, **conditions) -> velocity`, with x and velocity (B, T, P, D)."""
+
+    def __init__(self, config: FlowFieldConfig) -> None:
+        super().__init__()
+        self.config = config
+        c, h = config, config.hidden
+        self.group_in = nn.ModuleList(
+            nn.Sequential(nn.LayerNorm(c.group_dim), nn.Linear(c.group_dim, h // c.num_groups))
+            for _ in range(c.num_groups))
+        self.time_mlp = nn.Sequential(nn.Linear(c.time_freq_dim, h), nn.SiLU(), nn.Linear(h, h))
+        self.pooled_in = nn.Linear(c.pooled_dim, h)
+        self.text_in = nn.Sequential(nn.LayerNorm(c.text_dim), nn.Linear(c.text_dim, h))
+        self.blocks = nn.ModuleList(FlowBlock(c) for _ in range(c.depth))
+        self.norm_out = nn.LayerNorm(h, elementwise_affine=False, eps=1e-6)
+        self.modulation_out = nn.Sequential(nn.SiLU(), nn.Linear(h, 2 * h))
+        self.group_out = nn.ModuleList(nn.Linear(h, c.group_dim) for _ in range(c.num_groups))
+        self.reset_parameters()
+
+    def reset_parameters(self) -> None:
+        """Xavier linears; AdaLN-Zero: modulations and output heads start at zero."""
+        for m in self.modules():
+            if isinstance(m, nn.Linear):
+                nn.init.xavier_uniform_(m.weight)
+                nn.init.zeros_(m.bias)
+        zeroed = [b.modulation[-1] for b in self.blocks]
+        zeroed += [self.modulation_out[-1], *self.group_out]
+        for m in zeroed:
+            nn.init.zeros_(m.weight)
+            nn.init.zeros_(m.bias)
+
+    def forward(self, x: torch.Tensor, t: torch.Tensor | float, *, text_tokens: torch.Tensor,
+                text_mask: torch.Tensor, text_pooled: torch.Tensor,
+                frame_mask: torch.Tensor | None = None) -> torch.Tensor:
+        """Velocity at state x and flow time t.
+
+        Args:
+            x: (B, T, P, D) state on the path (normalised code space).
+            t: (B,) or scalar flow time in [0, 1].
+            text_tokens: (B, L, C) text token states; text_mask: (B, L) bool, True = real.
+            text_pooled: (B, C_pooled) sentence vector.
+            frame_mask: (B, T) bool, True = valid latent frame (None = all valid).
+
+        Returns:
+            (B, T, P, D) velocity; zero at padded frames, which never influence valid ones.
+        """
+        b, n, p, d = x.shape
+        if (p, d) != (self.config.num_groups, self.config.group_dim):
+            raise ValueError(f"x must be (B, T, {self.config.num_groups}, "
+                             f"{self.config.group_dim}), got {tuple(x.shape)}")
+        t = torch.as_tensor(t, dtype=x.dtype, device=x.device).expand(b)
+        if frame_mask is None:
+            frame_mask = torch.ones(b, n, dtype=torch.bool, device=x.device)
+        text_mask = text_mask.bool()
+        if not bool(text_mask.any(1).all()):
+            raise ValueError("every text_mask row needs at least one real token (encode '' "
+                             "for the unconditional input)")
+
+        h = torch.cat([proj(x[:, :, g]) for g, proj in enumerate(self.group_in)], dim=-1)
+        h = h * frame_mask[..., None]
+        cond = self.time_mlp(timestep_features(t, self.config.time_freq_dim).to(x.dtype))
+        cond = cond + self.pooled_in(text_pooled)
+        text = self.text_in(text_tokens)
+        rope = rotary_angles(n, self.config.hidden // self.config.heads, x.device)
+        frame_keys = frame_mask[:, None, None, :]
+        text_keys = text_mask[:, None, None, :]
+        for block in self.blocks:
+            h = block(h, cond, rope, frame_keys, text, text_keys)
+
+        shift, scale = self.modulation_out(cond).chunk(2, dim=-1)
+        h = modulate(self.norm_out(h), shift, scale)
+        v = torch.stack([head(h) for head in self.group_out], dim=2)
+        return v * frame_mask[..., None, None]
+
+
+def count_parameters(module: nn.Module) -> int:
+    """Trainable parameters (works on the meta device: nothing is allocated)."""
+    return sum(p.numel() for p in module.parameters() if p.requires_grad)

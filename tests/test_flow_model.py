@@ -1,0 +1,121 @@
+"""The vector field: AdaLN-Zero init, masks, rotary positions, preset sizes."""
+
+import pytest
+import torch
+
+from mogeflow.flow.model import PRESETS, FlowField, count_parameters, preset_config
+
+P, D = 6, 32
+
+
+def _inputs(b=3, n=12, length=5, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    cfg = preset_config("tiny", group_dim=D, text_dim=16, pooled_dim=16)
+    x = torch.randn(b, n, P, D, generator=g)
+    t = torch.rand(b, generator=g)
+    cond = dict(text_tokens=torch.randn(b, length, 16, generator=g),
+                text_mask=torch.ones(b, length, dtype=torch.bool),
+                text_pooled=torch.randn(b, 16, generator=g))
+    return cfg, x, t, cond
+
+
+def _randomise(model, seed=1):
+    g = torch.Generator().manual_seed(seed)
+    with torch.no_grad():
+        for p in model.parameters():
+            p.copy_(0.2 * torch.randn(p.shape, generator=g))
+    return model
+
+
+def test_adaln_zero_init_blocks_are_identity_and_velocity_zero():
+    cfg, x, t, cond = _inputs()
+    torch.manual_seed(0)
+    model = FlowField(cfg)
+    v = model(x, t, **cond)
+    assert v.shape == x.shape and torch.count_nonzero(v) == 0
+    # with the gates at zero every block returns its input unchanged
+    h = torch.randn(3, 12, cfg.hidden)
+    c = torch.randn(3, cfg.hidden)
+    half = cfg.hidden // cfg.heads // 2
+    rope = (torch.ones(12, half), torch.zeros(12, half))
+    text = torch.randn(3, 5, cfg.hidden)
+    keys = torch.ones(3, 1, 1, 12, dtype=torch.bool)
+    tkeys = torch.ones(3, 1, 1, 5, dtype=torch.bool)
+    for block in model.blocks:
+        torch.testing.assert_close(block(h, c, rope, keys, text, tkeys), h, rtol=0, atol=0)
+    # but the field does learn: one gradient step moves the output away from zero
+    loss = (model(x, t, **cond) - 1).pow(2).mean()
+    loss.backward()
+    assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in model.group_out.parameters())
+
+
+def test_padding_never_affects_valid_outputs():
+    cfg, x, t, cond = _inputs()
+    model = _randomise(FlowField(cfg)).eval()
+    frame_mask = torch.ones(3, 12, dtype=torch.bool)
+    frame_mask[0, 7:] = False
+    frame_mask[2, 3:] = False
+    text_mask = cond["text_mask"].clone()
+    text_mask[1, 2:] = False
+    cond = dict(cond, text_mask=text_mask)
+    v = model(x, t, frame_mask=frame_mask, **cond)
+    x2 = x.clone()
+    x2[~frame_mask] = 100 * torch.randn_like(x2[~frame_mask])
+    tokens2 = cond["text_tokens"].clone()
+    tokens2[~text_mask] = 100.0
+    v2 = model(x2, t, frame_mask=frame_mask, **dict(cond, text_tokens=tokens2))
+    torch.testing.assert_close(v2[frame_mask], v[frame_mask], atol=1e-5, rtol=1e-5)
+    assert torch.count_nonzero(v[~frame_mask]) == 0
+    # a padded row gives the same valid output as the same clip alone, unpadded
+    alone = model(x[:1, :7], t[:1], **{k: val[:1] for k, val in cond.items()})
+    torch.testing.assert_close(alone[0], v[0, :7], atol=1e-5, rtol=1e-5)
+    # sanity: changing a VALID frame does change valid outputs
+    x3 = x.clone()
+    x3[0, 0] += 1.0
+    assert not torch.allclose(model(x3, t, frame_mask=frame_mask, **cond)[0, 1:7], v[0, 1:7])
+
+
+def test_rotary_positions_break_frame_permutation_symmetry():
+    cfg, x, t, cond = _inputs(b=1)
+    model = _randomise(FlowField(cfg)).eval()
+    v = model(x, t, **cond)
+    perm = torch.randperm(12, generator=torch.Generator().manual_seed(3))
+    v_perm = model(x[:, perm], t, **cond)
+    assert not torch.allclose(v_perm, v[:, perm], atol=1e-4)
+
+
+def test_text_changes_velocity():
+    cfg, x, t, cond = _inputs()
+    model = _randomise(FlowField(cfg)).eval()
+    other = dict(cond, text_tokens=cond["text_tokens"].flip(0), text_pooled=cond["text_pooled"])
+    assert not torch.allclose(model(x, t, **cond), model(x, t, **other), atol=1e-4)
+
+
+def test_bad_shapes_and_empty_text_mask():
+    cfg, x, t, cond = _inputs()
+    model = FlowField(cfg)
+    with pytest.raises(ValueError, match="x must be"):
+        model(x[..., :-1], t, **cond)
+    with pytest.raises(ValueError, match="at least one real token"):
+        model(x, t, **dict(cond, text_mask=torch.zeros(3, 5, dtype=torch.bool)))
+    with pytest.raises(ValueError, match="divisible"):
+        preset_config("tiny", hidden=50)
+    with pytest.raises(ValueError, match="unknown preset"):
+        preset_config("XL")
+
+
+@pytest.mark.parametrize("name,target", [("S", 173e6), ("B", 308e6), ("M", 480e6), ("L", 690e6)])
+def test_paper_preset_parameter_counts_on_meta(name, target):
+    with torch.device("meta"):
+        model = FlowField(preset_config(name))
+    assert next(model.parameters()).is_meta
+    assert abs(count_parameters(model) - target) / target < 0.05
+
+
+def test_small_presets_are_small():
+    sizes = {}
+    for name in ("tiny", "cpu"):
+        with torch.device("meta"):
+            sizes[name] = count_parameters(FlowField(preset_config(name)))
+    assert sizes["tiny"] < 1e6 < sizes["cpu"] < 2e7
+    assert set(PRESETS) == {"tiny", "cpu", "S", "B", "M", "L"}
