@@ -1,0 +1,24 @@
+"""Datasets: HumanML3D / KIT-ML folders, the built-in corpus, splits, windows, batches."""
+
+from mogeflow.data.captions import Caption, parse_caption_line, read_captions
+from mogeflow.data.card import DatasetCard, SplitSummary
+from mogeflow.data.clip_table import ClipTable
+from mogeflow.data.collate import collate_padded
+from mogeflow.data.dataset import MotionDataset
+from mogeflow.data.folder import DatasetFolder
+from mogeflow.data.lengths import MAX_MOTION_FRAMES, LengthPolicy, unit_crop
+from mogeflow.data.loading import builtin_folder, ensure_builtin, load_dataset
+from mogeflow.data.normalization import Normalizer, tokenizer_std
+from mogeflow.data.problems import DataWarning, Skipped
+from mogeflow.data.samples import MotionSample
+from mogeflow.data.statistics import feature_statistics, write_statistics
+from mogeflow.data.text_motion import TextMotionDataset
+from mogeflow.data.windows import TOKENIZER_WINDOW, WindowDataset
+
+__all__ = [
+    "MAX_MOTION_FRAMES", "TOKENIZER_WINDOW", "Caption", "ClipTable", "DataWarning",
+    "DatasetCard", "DatasetFolder", "LengthPolicy", "MotionDataset", "MotionSample",
+    "Normalizer", "Skipped", "SplitSummary", "TextMotionDataset", "WindowDataset",
+    "builtin_folder", "collate_padded", "ensure_builtin", "feature_statistics", "load_dataset",
+    "parse_caption_line", "read_captions", "tokenizer_std", "unit_crop", "write_statistics",
+]
