@@ -47,3 +47,38 @@ def write_folder(root: Path, fixture_dir: Path, *, with_stats: bool = True) -> P
         for file in ("Mean.npy", "Std.npy"):
             (root / file).write_bytes((fixture_dir / file).read_bytes())
     return root
+
+
+# KIT-ML joint -> nearest HumanML3D joint of the fixture clip (toes are extrapolated).
+_KIT_FROM_SMPL = [0, 3, 9, 12, 15, 17, 19, 21, 16, 18, 20, 2, 5, 8, 11, -11, 1, 4, 7, 10, -10]
+
+
+def kit_features(fixture_dir: Path) -> np.ndarray:
+    """(169, 251) KIT-ML features of the fixture clip's joints placed on the KIT skeleton (mm)."""
+    from mogeflow.motion import features_from_joints
+
+    smpl = np.load(fixture_dir / "new_joints" / "012314.npy").astype(np.float64)
+    kit = np.empty((len(smpl), 21, 3))
+    for k, j in enumerate(_KIT_FROM_SMPL):
+        if j >= 0:
+            kit[:, k] = smpl[:, j]
+        else:  # toe: half a foot length beyond the foot joint, away from the ankle
+            kit[:, k] = smpl[:, -j] + 0.5 * (smpl[:, -j] - smpl[:, -j - 3])
+    return features_from_joints(kit * 1000.0, "kit")
+
+
+def write_kit_folder(root: Path, fixture_dir: Path) -> Path:
+    """A 2-clip KIT-ML folder (251 dims): K1 the whole clip, K2 its first 30 frames."""
+    from mogeflow.data import feature_statistics
+
+    x = kit_features(fixture_dir)
+    (root / "new_joint_vecs").mkdir(parents=True)
+    (root / "texts").mkdir()
+    for name, clip in (("K1", x), ("K2", x[:30])):
+        np.save(root / "new_joint_vecs" / f"{name}.npy", clip)
+        (root / "texts" / f"{name}.txt").write_text(CAPTIONS["walk"][0] + "\n")
+    (root / "train.txt").write_text("K1\nK2\n")
+    mean, std = feature_statistics(x, "kit")
+    np.save(root / "Mean.npy", mean)
+    np.save(root / "Std.npy", std)
+    return root
