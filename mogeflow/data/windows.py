@@ -35,7 +35,7 @@ class WindowDataset(Dataset):
         report = SkipReport("clips", f"windows of split {split!r} of {dataset.path}")
         for i in np.nonzero(lengths < window)[0]:
             report.add(self.table.names[i], f"shorter than the {window}-frame window")
-        report.warn(total=len(lengths), stacklevel=2)
+        report.warn(total=len(lengths), stacklevel=3)
         if len(usable) == 0:
             raise ValueError(f"no clip of split {split!r} of {dataset.path} has {window} "
                              "frames; use a shorter window")
