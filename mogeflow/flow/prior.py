@@ -1,0 +1,110 @@
+"""The trained prior as one module (vector field + length predictor) and its folder on disk.
+
+A prior folder holds `config.json` (architecture, text encoder, partner fingerprints) and
+`model.safetensors` (the EMA weights used for sampling, plus the codebook statistics it was
+trained with). Loading it against a tokenizer or text encoder other than the ones it was
+trained with raises `FingerprintMismatch` naming both.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+from safetensors.torch import load_file, save_file
+from torch import nn
+
+from mogeflow.fingerprint import check_fingerprint, fingerprint_files
+from mogeflow.flow.codespace import CodeSpace
+from mogeflow.flow.length import LengthPredictor
+from mogeflow.flow.model import FlowField, FlowFieldConfig
+from mogeflow.text.encoders import TextEncoderConfig
+from mogeflow.training import config_from_dict, config_to_dict
+
+PRIOR_FORMAT = "mogeflow-prior-1"
+
+
+class FlowPrior(nn.Module):
+    """The trainable part: `field` (v_theta) and `length` (frames from the pooled text)."""
+
+    def __init__(self, field_config: FlowFieldConfig) -> None:
+        super().__init__()
+        self.field = FlowField(field_config)
+        self.length = LengthPredictor(field_config.pooled_dim)
+
+    def forward(self, x_t: torch.Tensor, t: torch.Tensor, *, text_tokens: torch.Tensor,
+                text_mask: torch.Tensor, text_pooled: torch.Tensor, frame_mask: torch.Tensor,
+                length_pooled: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Velocity (B, T, P, D) and length logits (B, 40) in one call (one DDP forward)."""
+        v = self.field(x_t, t, text_tokens=text_tokens, text_mask=text_mask,
+                       text_pooled=text_pooled, frame_mask=frame_mask)
+        return v, self.length(length_pooled)
+
+
+@dataclass
+class PriorInfo:
+    """What a prior folder says about itself besides its weights."""
+
+    field: FlowFieldConfig
+    text: TextEncoderConfig
+    tokenizer_fingerprint: str
+    text_fingerprint: str
+    fingerprint: str
+    train: dict
+
+
+def save_prior(directory: str | Path, prior: FlowPrior, space: CodeSpace, *,
+               text_config: TextEncoderConfig, tokenizer_fingerprint: str,
+               text_fingerprint: str, train: dict | None = None) -> Path:
+    """Write `prior`'s weights (pass the EMA copy) and config into `directory`."""
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    tensors = {k: v.detach().cpu().contiguous() for k, v in prior.state_dict().items()}
+    tensors.update({f"code_space.{k}": v.cpu() for k, v in space.state_dict().items()})
+    tmp = directory / ".model.safetensors.tmp"
+    save_file(tensors, str(tmp))
+    tmp.replace(directory / "model.safetensors")
+    config = {"format": PRIOR_FORMAT, "field": config_to_dict(prior.field.config),
+              "text": config_to_dict(text_config), "tokenizer_fingerprint": tokenizer_fingerprint,
+              "text_fingerprint": text_fingerprint, "train": train or {}}
+    (directory / "config.json").write_text(json.dumps(config, indent=2) + "\n")
+    return directory
+
+
+def load_prior(directory: str | Path, *, tokenizer_fingerprint: str | None = None,
+               text_fingerprint: str | None = None, device: torch.device | str = "cpu"
+               ) -> tuple[FlowPrior, CodeSpace, PriorInfo]:
+    """Read a prior folder; check it against the tokenizer and text encoder it will run with."""
+    directory = Path(directory)
+    config_path, weights = directory / "config.json", directory / "model.safetensors"
+    for path in (config_path, weights):
+        if not path.is_file():
+            raise FileNotFoundError(f"{path} is missing: {directory} is not a prior folder "
+                                    "written by save_prior / train_flow")
+    config = json.loads(config_path.read_text())
+    if config.get("format") != PRIOR_FORMAT:
+        raise ValueError(f"{config_path} is not a {PRIOR_FORMAT} config")
+    info = PriorInfo(field=config_from_dict(FlowFieldConfig, config["field"]),
+                     text=config_from_dict(TextEncoderConfig, config["text"]),
+                     tokenizer_fingerprint=config["tokenizer_fingerprint"],
+                     text_fingerprint=config["text_fingerprint"],
+                     fingerprint=fingerprint_files([weights, config_path]),
+                     train=config["train"])
+    if tokenizer_fingerprint is not None:
+        check_fingerprint(info.tokenizer_fingerprint, tokenizer_fingerprint, what="tokenizer",
+                          expected_from=f"the prior in {directory}",
+                          actual_from="the tokenizer it was loaded with")
+    if text_fingerprint is not None:
+        check_fingerprint(info.text_fingerprint, text_fingerprint, what="text encoder",
+                          expected_from=f"the prior in {directory}",
+                          actual_from="the text encoder it was loaded with")
+    tensors = load_file(str(weights))
+    space_state = {k.split(".", 1)[1]: tensors.pop(k) for k in list(tensors)
+                   if k.startswith("code_space.")}
+    space = CodeSpace([torch.zeros(2, info.field.group_dim)] * info.field.num_groups)
+    space.load_state_dict(space_state)
+    prior = FlowPrior(info.field)
+    prior.load_state_dict(tensors)
+    return prior.eval().requires_grad_(False).to(device), space.to(device), info

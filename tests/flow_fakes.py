@@ -1,0 +1,60 @@
+"""A stand-in frozen tokenizer with the FrozenTokenizer interface, for the flow tests.
+
+Random codebooks with non-zero mean and non-unit spread (so normalisation matters) and a fixed
+linear decoder; realistic shapes: P=6 groups, K=128 codes, D=32 dims, x4 downsampling.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from mogeflow.fingerprint import fingerprint_arrays
+from mogeflow.flow.train import CodeCaptionSet
+
+
+class FakeTokenizer:
+    num_groups, num_codes, code_dim, downsample, feature_dim = 6, 128, 32, 4, 263
+
+    def __init__(self, seed: int = 0):
+        g = torch.Generator().manual_seed(seed)
+        p, k, d = self.num_groups, self.num_codes, self.code_dim
+        self.codebooks = 3.0 * torch.randn(p, k, d, generator=g) + torch.randn(p, 1, d,
+                                                                               generator=g) * 5
+        self.decoder = torch.randn(p * d, self.downsample * self.feature_dim, generator=g) / 40
+        self.fingerprint = fingerprint_arrays({"codebooks": self.codebooks.numpy(),
+                                               "decoder": self.decoder.numpy()})
+
+    def codebook(self, p: int) -> torch.Tensor:
+        return self.codebooks[p]
+
+    def embed(self, codes: torch.Tensor) -> torch.Tensor:
+        cb = self.codebooks.to(codes.device)
+        return torch.stack([cb[p][codes[..., p]] for p in range(self.num_groups)], dim=-2)
+
+    def project(self, states: torch.Tensor) -> torch.Tensor:
+        cb = self.codebooks.to(states.device)
+        return torch.stack([torch.cdist(states[..., p, :].reshape(-1, self.code_dim), cb[p])
+                            .argmin(-1).view(states.shape[:-2]) for p in range(self.num_groups)],
+                           dim=-1)
+
+    def decode(self, x: torch.Tensor) -> torch.Tensor:
+        emb = self.embed(x) if not x.is_floating_point() else x
+        b, n = emb.shape[:2]
+        out = emb.reshape(b, n, -1) @ self.decoder.to(emb.device)
+        return out.view(b, n * self.downsample, self.feature_dim)
+
+
+def code_caption_set(tokenizer: FakeTokenizer, n: int = 24, seed: int = 0) -> CodeCaptionSet:
+    """Clips whose codes depend on their caption: 'walk' clips use low codes, 'jump' high."""
+    rng = np.random.default_rng(seed)
+    names, codes, captions = [], [], []
+    for i in range(n):
+        frames = int(rng.integers(10, 50))
+        jump = i % 2 == 1
+        base = rng.integers(64, 128, size=(frames, 6)) if jump else rng.integers(0, 64, (frames, 6))
+        names.append(f"clip{i:03d}")
+        codes.append(base.astype(np.int64))
+        captions.append(["a person jumps up", "someone hops"] if jump
+                        else ["a person walks forward", "someone strolls ahead"])
+    return CodeCaptionSet(names, codes, captions)

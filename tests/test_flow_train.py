@@ -1,0 +1,92 @@
+"""Prior training: resume is bit-identical, fingerprints are enforced, the prior learns text."""
+
+import pytest
+import torch
+from flow_fakes import FakeTokenizer, code_caption_set
+
+from mogeflow.fingerprint import FingerprintMismatch
+from mogeflow.flow.prior import load_prior
+from mogeflow.flow.train import CHECKPOINT, FlowTrainConfig, train_flow
+from mogeflow.text import MiniLMTextEncoder
+
+
+@pytest.fixture(scope="module", autouse=True)
+def one_thread():
+    # tiny ops on a shared 2-core machine: thread hand-offs cost more than the maths
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+@pytest.fixture(scope="module")
+def encoder():
+    return MiniLMTextEncoder()
+
+
+@pytest.fixture(scope="module")
+def data():
+    tok = FakeTokenizer()
+    return tok, code_caption_set(tok, 24, seed=0), code_caption_set(tok, 8, seed=1)
+
+
+def _config(**kw):
+    kw = {"steps": 6, "batch_size": 8, "checkpoint_every": 3, "val_every": 3,
+          "val_batches": 1, "log_every": 1, **kw}
+    return FlowTrainConfig.for_preset("tiny", **kw)
+
+
+def test_resume_is_bit_identical(tmp_path, encoder, data):
+    tok, train, val = data
+    cache = tmp_path / "cache"
+    straight = train_flow(tok, train, val, _config(), tmp_path / "a", text_encoder=encoder,
+                          cache_dir=cache, progress=False)
+    assert train_flow(tok, train, val, _config(), tmp_path / "b", text_encoder=encoder,
+                      cache_dir=cache, stop_at=3, progress=False) is None
+    assert torch.load(tmp_path / "b" / CHECKPOINT, weights_only=True)["step"] == 3
+    resumed = train_flow(tok, train, val, _config(), tmp_path / "b", text_encoder=encoder,
+                         cache_dir=cache, progress=False)
+    a = torch.load(tmp_path / "a" / CHECKPOINT, weights_only=True)
+    b = torch.load(tmp_path / "b" / CHECKPOINT, weights_only=True)
+    for key in ("model",):
+        for name in a[key]:
+            assert torch.equal(a[key][name], b[key][name]), name
+    for name in a["ema"]["shadow"]:
+        assert torch.equal(a["ema"]["shadow"][name], b["ema"]["shadow"][name]), name
+    assert a["step"] == b["step"] == 6
+    pa, _, _ = load_prior(straight)
+    pb, _, _ = load_prior(resumed)
+    for (na, ta), (_, tb) in zip(pa.state_dict().items(), pb.state_dict().items(), strict=True):
+        assert torch.equal(ta, tb), na
+    # weights moved away from the AdaLN-Zero start
+    assert pa.field.group_out[0].weight.abs().sum() > 0
+
+
+def test_checkpoint_and_prior_refuse_another_tokenizer(tmp_path, encoder, data):
+    tok, train, val = data
+    prior_dir = train_flow(tok, train, val, _config(steps=2), tmp_path, text_encoder=encoder,
+                           progress=False)
+    other = FakeTokenizer(seed=5)
+    with pytest.raises(FingerprintMismatch) as err:
+        train_flow(other, train, val, _config(steps=4), tmp_path, text_encoder=encoder,
+                   progress=False)
+    assert tok.fingerprint[:12] in str(err.value) and other.fingerprint[:12] in str(err.value)
+    with pytest.raises(FingerprintMismatch, match="tokenizer") as err:
+        load_prior(prior_dir, tokenizer_fingerprint=other.fingerprint)
+    assert tok.fingerprint[:12] in str(err.value) and other.fingerprint[:12] in str(err.value)
+    with pytest.raises(FingerprintMismatch, match="text encoder"):
+        load_prior(prior_dir, tokenizer_fingerprint=tok.fingerprint, text_fingerprint="0" * 64)
+    _, space, info = load_prior(prior_dir, tokenizer_fingerprint=tok.fingerprint,
+                                text_fingerprint=encoder.fingerprint)
+    assert info.field.num_groups == 6 and info.field.group_dim == 32
+    # the normalisation statistics are those of each group's codebook, per dim
+    torch.testing.assert_close(space.mean, tok.codebooks.mean(1))
+    torch.testing.assert_close(space.std, tok.codebooks.std(1))
+
+
+def test_bad_training_sets_are_rejected():
+    from mogeflow.flow.train import CodeCaptionSet
+    with pytest.raises(ValueError, match="without captions"):
+        CodeCaptionSet(["a"], [torch.zeros(3, 6).long().numpy()], [[]])
+    with pytest.raises(ValueError, match="equal"):
+        CodeCaptionSet(["a", "b"], [torch.zeros(3, 6).long().numpy()], [["x"]])
