@@ -35,6 +35,10 @@ class ClipTable:
     skipped_clips: list[Skipped] = field(default_factory=list)
     caption_problems: list[Skipped] = field(default_factory=list)
 
+    def __post_init__(self) -> None:
+        # Samples are views into `features`; read-only so no caller edits the shared copy.
+        self.features.flags.writeable = False
+
     def __len__(self) -> int:
         return len(self.names)
 

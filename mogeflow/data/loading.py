@@ -38,15 +38,15 @@ def ensure_builtin(size: str = "tiny", seed: int = 0, root: str | Path | None = 
                               f"{_COMPLETE_MARKER}); delete it to rebuild, pass another root=, "
                               "or read it as a plain folder with load_dataset(path)")
     try:
-        builtin = importlib.import_module("data_prep.builtin")
-    except ImportError as err:
+        build_corpus = importlib.import_module("data_prep.builtin").build_corpus
+    except (ImportError, AttributeError) as err:
         raise ImportError(f"the built-in corpus generator data_prep.builtin is not importable "
                           f"({err}); install mogeflow with its data_prep package") from err
     folder.parent.mkdir(parents=True, exist_ok=True)
     tmp = folder.with_name(f".{folder.name}.building-{os.getpid()}")
     shutil.rmtree(tmp, ignore_errors=True)
     try:
-        builtin.build_corpus(tmp, size=size, seed=seed)
+        build_corpus(tmp, size=size, seed=seed)
         (tmp / _COMPLETE_MARKER).write_text(f"size={size} seed={seed}\n")
         if folder.exists():
             folder.rmdir()
