@@ -52,7 +52,7 @@ def test_normalizer_round_trip_numpy_and_torch(ds):
     norm = ds.normalizer("tokenizer")
     x = ds.clips("val").clip(0)
     np.testing.assert_allclose(norm.denormalize(norm.normalize(x)), x, atol=1e-4)
-    t = torch.from_numpy(x).double()
+    t = torch.tensor(x, dtype=torch.float64)
     back = norm.denormalize(norm.normalize(t))
     assert back.dtype == torch.float64
     torch.testing.assert_close(back, t)
