@@ -45,7 +45,7 @@ _ADV = frozenset("forward forwards backward backwards back slowly quickly fast t
 _ADJ = frozenset("left right big small large little long short quick slow other several few many "
                  "happy angry sad careful entire full whole same both high low wide narrow "
                  "hard soft light heavy tall front rear upper lower circular half "
-                 "single double multiple small-step big-step".split())
+                 "single double multiple normal steady".split())
 _OTHER = frozenset("and or but while as if so because not nor than whether until though "
                    "although yet".split())
 _VERBS = frozenset("""
@@ -65,6 +65,7 @@ elbow wrist ankle toe waist chest back torso motion movement pose position air f
 dance round lap turn degree meter metre second minute stair chair window car handrail baseball
 basketball dumbbell thigh chin mouth face eye finger fist knee-high roll crawl walk run jog hop
 squat bow wave clap stretch march lunge crouch somersault routine pattern path line distance
+pace spot stomach platform ledge series curve speed rhythm
 """.split())
 _IRREGULAR_NOUNS = {"feet": "foot", "men": "man", "women": "woman", "people": "person",
                     "knees": "knee", "times": "time", "steps": "step"}
@@ -138,8 +139,9 @@ def _tag_word(word: str, prev: str | None, next_word: str | None) -> tuple[str, 
         return word, "ADV"
     verb = _verb_lemma(word)
     noun = _noun_lemma(word)
-    # After a determiner or adjective a word that could be either is a noun ("a kick").
-    if noun is not None and (verb is None or after_det):
+    # After a determiner, adjective or preposition a word that could be either is a noun
+    # ("a kick", "in place").
+    if noun is not None and (verb is None or after_det or prev == "ADP"):
         return noun, "NOUN"
     if verb is not None:
         return verb, "VERB"
@@ -191,3 +193,101 @@ def caption_line(text: str, start: float = 0.0, end: float = 0.0) -> str:
     if "#" in caption:
         raise ValueError(f"caption {text!r} contains '#', the field separator of texts/*.txt")
     return f"{caption}#{tag_caption(caption)}#{float(start)}#{float(end)}"
+
+
+_MIRROR_WORDS = {"left": "right", "right": "left", "clockwise": "counterclockwise",
+                 "counterclockwise": "clockwise", "anticlockwise": "clockwise",
+                 "counter-clockwise": "clockwise"}
+_MIRROR_PATTERN = re.compile(r"\b(" + "|".join(sorted(_MIRROR_WORDS, key=len, reverse=True))
+                             + r")\b", re.IGNORECASE)
+
+
+def mirror_caption(text: str) -> str:
+    """The caption of the left/right mirrored motion: swaps left/right and the turning sense,
+    keeping each word's capitalisation."""
+    def swap(match: re.Match) -> str:
+        word = match.group(0)
+        new = _MIRROR_WORDS[word.lower()]
+        return new.capitalize() if word[0].isupper() else new
+    return _MIRROR_PATTERN.sub(swap, text)
+
+
+_COUNT_WORDS = {1: "once", 2: "twice", 3: "three times", 4: "four times", 5: "five times"}
+
+# Three paraphrases per action label of the real mocap clips. "{n}" is the number of
+# repetitions written as a count phrase; labels without it describe ongoing motion, where
+# tiling a looping clip does not change what is said.
+ACTION_CAPTIONS: dict[str, tuple[str, str, str]] = {
+    "walk": ("a person walks forward.", "someone walks straight ahead at a normal pace.",
+             "a man takes steps forward."),
+    "walk forward": ("a person walks forward.", "someone walks straight ahead.",
+                     "a figure walks forward at a steady pace."),
+    "run": ("a person runs forward.", "someone jogs quickly straight ahead.",
+            "a man runs forward fast."),
+    "turn left": ("a person walks forward while turning left.",
+                  "someone walks and turns to the left.",
+                  "a man walks in a curve to his left."),
+    "turn right": ("a person walks forward while turning right.",
+                   "someone walks and turns to the right.",
+                   "a man walks in a curve to his right."),
+    "jump": ("a person jumps forward {n}.", "someone crouches and jumps forward {n}.",
+             "a man leaps forward with both feet {n}."),
+    "backflip": ("a person does a backflip {n}.", "someone jumps and flips backward {n}.",
+                 "a man performs a back flip {n}."),
+    "cartwheel": ("a person does a cartwheel {n}.", "someone performs a cartwheel {n}.",
+                  "a man turns a cartwheel to the side {n}."),
+    "crawl": ("a person crawls forward on hands and knees.",
+              "someone crawls forward on the floor.",
+              "a man moves forward on his hands and knees."),
+    "dance": ("a person dances.", "someone dances in place, swinging the arms.",
+              "a man performs a dance."),
+    "get up face down": ("a person lying face down gets up.",
+                         "someone pushes up from the floor and stands up.",
+                         "a man lying on his stomach rises to his feet."),
+    "get up face up": ("a person lying on the back gets up.",
+                       "someone lying on the floor sits up and stands up.",
+                       "a man gets up from lying on his back."),
+    "kick": ("a person kicks.", "someone kicks forward with one leg.",
+             "a man performs a kick."),
+    "punch": ("a person punches.", "someone throws punches forward.",
+              "a man punches with his fists."),
+    "roll": ("a person does a forward roll {n}.", "someone rolls forward on the floor {n}.",
+             "a man tumbles forward and stands back up {n}."),
+    "spin": ("a person spins around.", "someone turns around in place.",
+             "a man spins on the spot."),
+    "spin kick": ("a person does a spinning kick {n}.", "someone spins and kicks {n}.",
+                  "a man turns around and kicks {n}."),
+    "jump forward and turn around": (
+        "a person jumps forward several times and turns around.",
+        "someone does a series of forward jumps and then turns around.",
+        "a man hops forward with both feet repeatedly, then turns back."),
+    "jump forward": ("a person jumps forward several times.",
+                     "someone does a series of forward jumps.",
+                     "a man hops forward with both feet repeatedly."),
+    "climb up and down": ("a person climbs up onto a platform and climbs back down.",
+                          "someone climbs up onto something high and then gets down.",
+                          "a man steps up onto a high ledge, stands on it, and climbs down."),
+}
+
+
+def action_captions(action: str, repetitions: int = 1) -> list[str]:
+    """Three captions for an action label of a real mocap clip.
+
+    Args:
+        action: a key of `ACTION_CAPTIONS` (e.g. "walk", "backflip").
+        repetitions: how many times the action happens (a looping clip tiled n times);
+            counted actions say it ("twice"), ongoing ones do not need to.
+
+    Raises:
+        KeyError: unknown action label (the message lists the known ones).
+    """
+    if action not in ACTION_CAPTIONS:
+        raise KeyError(f"no captions for action {action!r}; known: {sorted(ACTION_CAPTIONS)}")
+    if repetitions < 1:
+        raise ValueError(f"repetitions must be >= 1, got {repetitions}")
+    count = _COUNT_WORDS.get(repetitions, f"{repetitions} times")
+    texts = []
+    for template in ACTION_CAPTIONS[action]:
+        text = template.replace(" {n}", "" if repetitions == 1 else f" {count}")
+        texts.append(text)
+    return texts
