@@ -1,0 +1,28 @@
+"""Seeing motions: 3D skeleton renderers (pyvista off-screen, matplotlib fallback), stills,
+animations, contact sheets and side-by-side grids, notebook display, exports, and the prompt
+sampler app.
+
+    from mogeflow.viz import get_renderer, show
+    renderer = get_renderer()                 # pyvista (EGL) or matplotlib
+    renderer.still(motion, frame=40, path="pose.png")
+    renderer.animation(motion, "walk.mp4")
+    renderer.strip([ground_truth, generated], labels=["real", "MoGeFlow"], path="strip.png")
+    show(motion)                              # inline GIF that survives papermill
+"""
+
+from mogeflow.viz.backend import get_renderer, pyvista_status
+from mogeflow.viz.export import to_bvh, to_gif, to_mp4, to_npy
+from mogeflow.viz.matplotlib_renderer import MatplotlibRenderer
+from mogeflow.viz.notebook import animation_display, show
+from mogeflow.viz.renderer import Renderer
+from mogeflow.viz.retrieval import RetrievalGenerator
+from mogeflow.viz.scene import CameraView, as_motion, camera_views, project
+from mogeflow.viz.style import JointGroups, RenderStyle, skeleton_colours
+from mogeflow.viz.widgets import SamplerApp, SampleRequest
+
+__all__ = [
+    "CameraView", "JointGroups", "MatplotlibRenderer", "RenderStyle", "Renderer",
+    "RetrievalGenerator", "SampleRequest", "SamplerApp", "animation_display", "as_motion",
+    "camera_views", "get_renderer", "project", "pyvista_status", "show", "skeleton_colours",
+    "to_bvh", "to_gif", "to_mp4", "to_npy",
+]

@@ -1,0 +1,48 @@
+"""Export a motion to the files researchers pass around: BVH for Blender, MP4/GIF to watch,
+NPY joints (T, 22, 3) as MoMask's generation scripts write them."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from mogeflow.motion.bvh import write_bvh
+from mogeflow.motion.skeleton import get_skeleton
+from mogeflow.viz.backend import get_renderer
+from mogeflow.viz.renderer import Renderer
+from mogeflow.viz.scene import as_motion
+
+
+def to_npy(motion, path: str | Path) -> Path:
+    """Write the (T, J, 3) float32 joints (metres for HumanML3D)."""
+    return as_motion(motion).to_npy(path)
+
+
+def to_bvh(motion, path: str | Path) -> Path:
+    """Write a BVH on the 22-joint SMPL hierarchy (HumanML3D skeleton only)."""
+    m = as_motion(motion)
+    if get_skeleton(m.skeleton).name != "humanml3d":
+        raise ValueError(f"BVH export needs the humanml3d (SMPL 22-joint) skeleton, this motion "
+                         f"uses {m.skeleton!r}")
+    return write_bvh(path, m.joints, fps=m.fps)
+
+
+def _renderer(renderer: Renderer | None) -> Renderer:
+    return renderer if renderer is not None else get_renderer()
+
+
+def to_mp4(motion, path: str | Path, *, renderer: Renderer | None = None, step: int = 1,
+           **kwargs) -> Path:
+    """Render and write an H.264 MP4 (frame size a multiple of 16)."""
+    path = Path(path)
+    if path.suffix.lower() != ".mp4":
+        raise ValueError(f"to_mp4 writes .mp4 files, got {path}")
+    return _renderer(renderer).animation(motion, path, step=step, **kwargs)
+
+
+def to_gif(motion, path: str | Path, *, renderer: Renderer | None = None, step: int = 1,
+           **kwargs) -> Path:
+    """Render and write a looping GIF."""
+    path = Path(path)
+    if path.suffix.lower() != ".gif":
+        raise ValueError(f"to_gif writes .gif files, got {path}")
+    return _renderer(renderer).animation(motion, path, step=step, **kwargs)
