@@ -12,7 +12,7 @@ from mogeflow.data.captions import Caption
 from mogeflow.data.problems import Skipped
 from mogeflow.fingerprint import fingerprint_bytes
 
-CACHE_FORMAT = 1
+CACHE_FORMAT = 2
 
 
 @dataclass
@@ -34,6 +34,7 @@ class ClipTable:
     captions: list[list[Caption]]
     skipped_clips: list[Skipped] = field(default_factory=list)
     caption_problems: list[Skipped] = field(default_factory=list)
+    _fingerprint: str | None = field(default=None, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         # Samples are views into `features`; read-only so no caller edits the shared copy.
@@ -66,7 +67,13 @@ class ClipTable:
         """Identity of the split's contents: names, captions and feature values.
 
         Independent of file times and of where the folder lives, so a copied dataset keeps it.
+        Hashed once (seconds for all of HumanML3D) and stored in the cache file.
         """
+        if self._fingerprint is None:
+            self._fingerprint = self._hash()
+        return self._fingerprint
+
+    def _hash(self) -> str:
         meta = json.dumps(self._meta(), sort_keys=True, separators=(",", ":")).encode()
         flat = np.ascontiguousarray(self.features, dtype=np.float32).reshape(-1).view(np.uint8)
         return fingerprint_bytes(meta, self.offsets.astype(np.int64).tobytes(),
@@ -77,6 +84,7 @@ class ClipTable:
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         meta = dict(self._meta(), format=CACHE_FORMAT,
+                    fingerprint=self.content_fingerprint,
                     skipped_clips=[[s.item, s.reason] for s in self.skipped_clips],
                     caption_problems=[[s.item, s.reason] for s in self.caption_problems])
         tmp = path.with_name(f".{path.name}.{np.random.default_rng().integers(1 << 62)}.tmp")
@@ -100,4 +108,5 @@ class ClipTable:
                       for caps in meta["captions"]],
             skipped_clips=[Skipped(*s) for s in meta["skipped_clips"]],
             caption_problems=[Skipped(*s) for s in meta["caption_problems"]],
+            _fingerprint=meta["fingerprint"],
         )

@@ -51,7 +51,6 @@ class MotionDataset:
         self._progress = progress
         self._tables: dict[str, ClipTable] = {}
         self._samples: dict[str, tuple[list[MotionSample], list[Skipped]]] = {}
-        self._content: dict[str, str] = {}
 
     @property
     def path(self) -> Path:
@@ -143,11 +142,6 @@ class MotionDataset:
         """Ground truth of a clip (attributes/CLIP.json), or None when the folder has none."""
         return self.folder.attributes(clip)
 
-    def content_fingerprint(self, split: str) -> str:
-        if split not in self._content:
-            self._content[split] = self.clips(split).content_fingerprint
-        return self._content[split]
-
     @cached_property
     def fingerprint(self) -> str:
         """Identity of the dataset's contents: statistics, every standard split, real.txt.
@@ -157,7 +151,7 @@ class MotionDataset:
         return fingerprint_json({
             "skeleton": self.skeleton.name,
             "statistics": fingerprint_arrays({"mean": self.mean, "std": self.std}),
-            "splits": {s: self.content_fingerprint(s) for s in self.folder.available_splits},
+            "splits": {s: self.clips(s).content_fingerprint for s in self.folder.available_splits},
             "real": self.folder.real_names,
         })
 
