@@ -19,8 +19,12 @@ class FakeTokenizer:
     def __init__(self, seed: int = 0):
         g = torch.Generator().manual_seed(seed)
         p, k, d = self.num_groups, self.num_codes, self.code_dim
-        self.codebooks = 3.0 * torch.randn(p, k, d, generator=g) + torch.randn(p, 1, d,
-                                                                               generator=g) * 5
+        # two halves of each codebook sit on either side of a random direction: the codes
+        # 0..63 and 64..127 are far apart, as motion codebooks' geometry makes kinds of motion
+        side = torch.where(torch.arange(k) < k // 2, -1.0, 1.0)[None, :, None]
+        direction = torch.nn.functional.normalize(torch.randn(p, 1, d, generator=g), dim=-1)
+        self.codebooks = (2.0 * torch.randn(p, k, d, generator=g) + 8.0 * side * direction
+                          + 5.0 * torch.randn(p, 1, d, generator=g))
         self.decoder = torch.randn(p * d, self.downsample * self.feature_dim, generator=g) / 40
         self.fingerprint = fingerprint_arrays({"codebooks": self.codebooks.numpy(),
                                                "decoder": self.decoder.numpy()})

@@ -1,0 +1,292 @@
+"""`MoGeFlowPipeline`: text in, `Motion`s out (frozen tokenizer + text encoder + flow prior).
+
+On disk (`save_pretrained` / `from_pretrained`):
+    pipeline.json   format, partner fingerprints, default sampling settings
+    prior/          config.json + model.safetensors (EMA weights, codebook statistics)
+    tokenizer/      the frozen tokenizer folder (as `FrozenTokenizer.load` reads it)
+The text encoder is rebuilt from the prior's config (MiniLM ships with the package; CLIP needs
+its local weights at the recorded path) and checked against the recorded fingerprint.
+
+Prompts: strings; the empty string "" asks for UNCONDITIONAL generation (the null caption the
+prior was trained with under condition dropout). Lengths: frames at the dataset's fps, 40..196,
+rounded DOWN to a multiple of 4 (one latent frame = 4 frames), or None to let the prior's
+length predictor choose from the text.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+from dataclasses import asdict, dataclass, replace
+from numbers import Integral, Real
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from mogeflow.fingerprint import check_fingerprint
+from mogeflow.flow.codespace import CodeSpace
+from mogeflow.flow.length import MAX_FRAMES, MIN_FRAMES, UNIT_FRAMES
+from mogeflow.flow.prior import FlowPrior, PriorInfo, load_prior, save_prior
+from mogeflow.flow.sample import check_terminal, sample_states, seeded_noise, terminal_codes
+from mogeflow.flow.solvers import check_solver
+from mogeflow.motion.motion import Motion
+from mogeflow.motion.skeleton import HUMANML3D, KIT
+from mogeflow.text.encoders import UNCONDITIONAL, TextEncoder, build_text_encoder
+from mogeflow.training import config_to_dict
+
+PIPELINE_FORMAT = "mogeflow-pipeline-1"
+
+
+@dataclass
+class SamplingSettings:
+    """Defaults of a pipeline call. The reference samples with 96 Euler steps and s = 6."""
+
+    steps: int = 50
+    guidance: float = 4.0
+    solver: str = "euler"
+    terminal: str = "nearest"
+    batch_size: int = 32
+
+
+def _check_prompts(prompts) -> list[str]:
+    if isinstance(prompts, str):
+        return [prompts]
+    if prompts is None or not isinstance(prompts, (list, tuple)):
+        raise ValueError(f"prompts must be a string or a list of strings, got "
+                         f"{type(prompts).__name__}")
+    if not prompts:
+        raise ValueError("prompts is empty; pass at least one prompt ('' = unconditional)")
+    bad = [(i, type(p).__name__) for i, p in enumerate(prompts) if not isinstance(p, str)]
+    if bad:
+        raise ValueError(f"every prompt must be a string ('' for unconditional); got "
+                         f"{', '.join(f'prompts[{i}]: {t}' for i, t in bad[:5])}")
+    return list(prompts)
+
+
+def _check_lengths(lengths, count: int) -> list[int] | None:
+    if lengths is None:
+        return None
+    if isinstance(lengths, Integral):
+        lengths = [int(lengths)] * count
+    lengths = list(np.asarray(lengths).reshape(-1).tolist()) if not isinstance(
+        lengths, (list, tuple)) else list(lengths)
+    if len(lengths) != count:
+        raise ValueError(f"lengths has {len(lengths)} entries for {count} prompts")
+    out = []
+    for i, n in enumerate(lengths):
+        if isinstance(n, bool) or not isinstance(n, Integral | float) or n != int(n):
+            raise ValueError(f"lengths[{i}] = {n!r} is not a whole number of frames")
+        if not MIN_FRAMES <= n <= MAX_FRAMES:
+            raise ValueError(f"lengths[{i}] = {n} frames is outside {MIN_FRAMES}..{MAX_FRAMES}")
+        out.append(int(n) // UNIT_FRAMES * UNIT_FRAMES)
+    return out
+
+
+def _check_settings(s: SamplingSettings) -> None:
+    check_solver(s.solver, s.steps)
+    check_terminal(s.terminal)
+    if isinstance(s.guidance, bool) or not isinstance(s.guidance, Real) or \
+            not math.isfinite(s.guidance) or s.guidance < 0:
+        raise ValueError(f"guidance must be a finite number >= 0, got {s.guidance!r}")
+    if isinstance(s.batch_size, bool) or not isinstance(s.batch_size, Integral) or \
+            s.batch_size < 1:
+        raise ValueError(f"batch_size must be an integer >= 1, got {s.batch_size!r}")
+
+
+class MoGeFlowPipeline:
+    """Text-to-motion with the MoGeFlow prior on a frozen tokenizer.
+
+    Args:
+        prior: the trained `FlowPrior` (EMA weights); space: its `CodeSpace`.
+        tokenizer: the frozen tokenizer (`FrozenTokenizer`) the prior was trained on.
+        text_encoder: the frozen text encoder the prior was trained with.
+        info: the prior folder's `PriorInfo` (configs, fingerprints, training settings).
+        tokenizer_dir: the tokenizer's folder, copied by `save_pretrained`.
+    """
+
+    def __init__(self, prior: FlowPrior, space: CodeSpace, tokenizer, text_encoder: TextEncoder,
+                 info: PriorInfo, *, tokenizer_dir: str | Path | None = None,
+                 defaults: SamplingSettings | None = None) -> None:
+        check_fingerprint(info.tokenizer_fingerprint, tokenizer.fingerprint, what="tokenizer",
+                          expected_from="the prior", actual_from="the pipeline's tokenizer")
+        check_fingerprint(info.text_fingerprint, text_encoder.fingerprint, what="text encoder",
+                          expected_from="the prior", actual_from="the pipeline's text encoder")
+        self.prior, self.space, self.tokenizer = prior.eval(), space, tokenizer
+        self.text_encoder, self.info = text_encoder, info
+        self.tokenizer_dir = Path(tokenizer_dir) if tokenizer_dir is not None else None
+        self.defaults = defaults or SamplingSettings()
+        _check_settings(self.defaults)
+
+    @property
+    def device(self) -> torch.device:
+        return next(self.prior.parameters()).device
+
+    def to(self, device: torch.device | str) -> MoGeFlowPipeline:
+        self.prior.to(device)
+        self.space.to(device)
+        self.text_encoder.to(device)
+        if hasattr(self.tokenizer, "to"):
+            self.tokenizer.to(device)
+        return self
+
+    # ------------------------------------------------------------------ saving and loading
+    @classmethod
+    def from_pretrained(cls, directory: str | Path, *, tokenizer=None,
+                        tokenizer_dir: str | Path | None = None,
+                        device: torch.device | str = "cpu") -> MoGeFlowPipeline:
+        """Load a pipeline folder, or a prior folder (`train_flow`'s output) plus its tokenizer.
+
+        Args:
+            directory: a `save_pretrained` folder, or a prior folder (then pass the tokenizer).
+            tokenizer: an already loaded frozen tokenizer (checked by fingerprint).
+            tokenizer_dir: a tokenizer folder to load with `FrozenTokenizer.load`.
+        """
+        directory = Path(directory)
+        manifest_path = directory / "pipeline.json"
+        defaults = SamplingSettings()
+        prior_dir = directory
+        if manifest_path.is_file():
+            manifest = json.loads(manifest_path.read_text())
+            if manifest.get("format") != PIPELINE_FORMAT:
+                raise ValueError(f"{manifest_path} is not a {PIPELINE_FORMAT} manifest")
+            prior_dir = directory / manifest["prior"]
+            defaults = SamplingSettings(**manifest["defaults"])
+            if tokenizer is None and tokenizer_dir is None:
+                tokenizer_dir = directory / manifest["tokenizer"]
+        elif not (directory / "config.json").is_file():
+            raise FileNotFoundError(f"{directory} holds neither pipeline.json nor a prior "
+                                    "config.json; pass a save_pretrained or train_flow folder")
+        if tokenizer is None:
+            if tokenizer_dir is None:
+                raise ValueError(f"{directory} is a prior folder without its tokenizer: pass "
+                                 "tokenizer= or tokenizer_dir=")
+            from mogeflow.tokenizer.frozen import FrozenTokenizer
+            tokenizer = FrozenTokenizer.load(tokenizer_dir)
+        _, _, info = load_prior(prior_dir, tokenizer_fingerprint=tokenizer.fingerprint)
+        text_encoder = build_text_encoder(info.text, device)
+        prior, space, info = load_prior(prior_dir, tokenizer_fingerprint=tokenizer.fingerprint,
+                                        text_fingerprint=text_encoder.fingerprint, device=device)
+        pipe = cls(prior, space, tokenizer, text_encoder, info, tokenizer_dir=tokenizer_dir,
+                   defaults=defaults)
+        return pipe.to(device)
+
+    def save_pretrained(self, directory: str | Path) -> Path:
+        """Write pipeline.json, prior/ and tokenizer/ (a copy of `tokenizer_dir`)."""
+        if self.tokenizer_dir is None:
+            raise ValueError("save_pretrained needs the tokenizer's folder to copy: build the "
+                             "pipeline with tokenizer_dir= (from_pretrained sets it)")
+        directory = Path(directory)
+        directory.mkdir(parents=True, exist_ok=True)
+        save_prior(directory / "prior", self.prior, self.space, text_config=self.info.text,
+                   tokenizer_fingerprint=self.info.tokenizer_fingerprint,
+                   text_fingerprint=self.info.text_fingerprint, train=self.info.train)
+        target = directory / "tokenizer"
+        if target.resolve() != self.tokenizer_dir.resolve():
+            shutil.copytree(self.tokenizer_dir, target, dirs_exist_ok=True)
+        manifest = {"format": PIPELINE_FORMAT, "prior": "prior", "tokenizer": "tokenizer",
+                    "tokenizer_fingerprint": self.info.tokenizer_fingerprint,
+                    "text": config_to_dict(self.info.text),
+                    "text_fingerprint": self.info.text_fingerprint,
+                    "defaults": asdict(self.defaults)}
+        (directory / "pipeline.json").write_text(json.dumps(manifest, indent=2) + "\n")
+        return directory
+
+    # ------------------------------------------------------------------ generation
+    @torch.no_grad()
+    def __call__(self, prompts: list[str] | str, lengths=None, *, steps: int | None = None,
+                 guidance: float | None = None, solver: str | None = None,
+                 terminal: str | None = None, seed: int = 0,
+                 batch_size: int | None = None) -> list[Motion]:
+        """Generate one `Motion` per prompt ("" = unconditional).
+
+        Args:
+            prompts: list of strings (a single string is one prompt).
+            lengths: frames per prompt (int for all, or a sequence), 40..196, rounded down to a
+                multiple of 4; None predicts them from the text.
+            steps, solver: ODE steps (>= 1) and solver ("euler", "heun", "midpoint").
+            guidance: classifier-free guidance scale s >= 0 in v_u + s (v_c - v_u).
+            terminal: "nearest" (project to codes, decode codes) or "continuous".
+            seed: the noise of prompt i depends only on (seed, i): same inputs, same motions.
+
+        Returns:
+            `Motion`s with features (T, D) unnormalised, joints (T, J, 3), codes (T/4, P),
+            text, and the sampling settings in `meta`.
+        """
+        # 1. check every input before any compute
+        settings = replace(self.defaults, **{k: v for k, v in dict(
+            steps=steps, guidance=guidance, solver=solver, terminal=terminal,
+            batch_size=batch_size).items() if v is not None})
+        _check_settings(settings)
+        prompts = _check_prompts(prompts)
+        frames = _check_lengths(lengths, len(prompts))
+        if isinstance(seed, bool) or not isinstance(seed, Integral):
+            raise ValueError(f"seed must be an integer, got {seed!r}")
+        dev = self.device
+        # 2. encode the text (prompts and the null caption)
+        cond_all = self.text_encoder.encode(prompts).to(dev)
+        uncond = self.text_encoder.encode([UNCONDITIONAL]).to(dev)
+        # 3. lengths from the user, or from the length predictor
+        source = "given" if frames is not None else "predicted"
+        if frames is None:
+            frames = self.prior.length.predict(cond_all.pooled).tolist()
+        latent = torch.tensor(frames, device=dev) // UNIT_FRAMES
+        # 4. seeded noise, per prompt
+        cfg = self.prior.field.config
+        x_0 = seeded_noise(len(prompts), MAX_FRAMES // UNIT_FRAMES, cfg.num_groups,
+                           cfg.group_dim, int(seed))
+        motions: list[Motion] = []
+        for lo in range(0, len(prompts), settings.batch_size):
+            rows = torch.arange(lo, min(lo + settings.batch_size, len(prompts)), device=dev)
+            n = int(latent[rows].max())
+            # 5. integrate the guided ODE from t=0 to t=1
+            states = sample_states(self.prior.field, x_0[rows.cpu(), :n].to(dev),
+                                   cond_all.select(rows), uncond, latent[rows],
+                                   steps=settings.steps, guidance=settings.guidance,
+                                   solver=settings.solver)
+            # 6. terminal projection and frozen decoding
+            end = terminal_codes(states, self.space, self.tokenizer, settings.terminal)
+            features = self._decode(end.decoder_input, latent[rows])
+            # 7. typed output
+            for j, i in enumerate(rows.tolist()):
+                meta = {"seed": int(seed), "index": i, "length_source": source,
+                        **{k: getattr(settings, k) for k in ("steps", "guidance", "solver",
+                                                             "terminal")}}
+                motions.append(Motion.from_features(
+                    features[j], skeleton=self._skeleton, fps=self._fps, text=prompts[i],
+                    codes=end.codes[j, :int(latent[i])].cpu().numpy(), meta=meta))
+        return motions
+
+    def _decode(self, decoder_input: torch.Tensor, latent: torch.Tensor) -> list[np.ndarray]:
+        """Decode each sample at its own length (no padding enters the decoder)."""
+        out: list[np.ndarray | None] = [None] * len(latent)
+        for n in sorted(set(latent.tolist())):
+            rows = (latent == n).nonzero().flatten()
+            feats = self.tokenizer.decode(decoder_input[rows, :n])
+            for j, r in enumerate(rows.tolist()):
+                out[r] = feats[j, :n * UNIT_FRAMES].float().cpu().numpy()
+        return out
+
+    @property
+    def _skeleton(self) -> str:
+        return KIT.name if self._feature_dim == KIT.feature_dim else HUMANML3D.name
+
+    @property
+    def _fps(self) -> float:
+        return KIT.fps if self._skeleton == KIT.name else HUMANML3D.fps
+
+    @property
+    def _feature_dim(self) -> int:
+        return int(getattr(self.tokenizer, "feature_dim", HUMANML3D.feature_dim))
+
+    def generate_fn(self, captions: list[str], lengths: np.ndarray, seed: int,
+                    **settings) -> list[np.ndarray]:
+        """The evaluator's `generate_fn(captions, lengths (B,), seed) -> [(T_i, D) float32]`.
+
+        Unnormalised features; T_i is lengths[i] rounded down to a multiple of 4. Extra
+        keyword settings (steps, guidance, solver, terminal) override the defaults.
+        """
+        motions = self(list(captions), [int(n) for n in np.asarray(lengths)], seed=int(seed),
+                       **settings)
+        return [m.features.astype(np.float32) for m in motions]
