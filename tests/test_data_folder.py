@@ -198,6 +198,7 @@ def test_real_subset_and_attributes(folder, tmp_path):
     assert ds.splits == ["train", "val", "test", "real"]
     with pytest.warns(DataWarning):
         assert [s.name for s in ds.split("real")] == ["E"]
+    assert ds.clips("real").names == ["E"]
     assert ds.attributes("E") == {"segments": [{"action": "walk"}]}
     assert ds.attributes("A") is None
     (folder / "real.txt").write_text("A\n")

@@ -139,6 +139,13 @@ def test_text_motion_pairs_and_sampled_captions(ds):
     with pytest.raises(ValueError, match="mode"):
         TextMotionDataset(ds, "train", mode="all")
 
+    def crops(seed):
+        d = TextMotionDataset(ds, "train", seed=seed)
+        return [(d[i]["caption"], d[i]["features"][0, 0].item()) for i in range(len(d))]
+
+    assert crops(torch.Generator().manual_seed(5)) == crops(torch.Generator().manual_seed(5))
+    assert crops(1) != crops(2)
+
 
 def test_collate_padded_masks(ds):
     items = TextMotionDataset(ds, "train", mode="pairs", random_crop=False)

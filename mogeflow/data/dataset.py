@@ -84,8 +84,10 @@ class MotionDataset:
         return Normalizer.from_statistics(self.mean, self.std, variant, self.skeleton)
 
     def clips(self, split: str) -> ClipTable:
-        """Every readable clip of a split (captioned or not, any length), loaded once."""
-        split = "test" if split == REAL_SUBSET else split
+        """Every readable clip of a split (captioned or not, any length), loaded once.
+
+        `clips("real")` reads the clips named in real.txt.
+        """
         if split not in self._tables:
             table = load_split_table(self.folder, split, cache_dir=self._cache_dir,
                                      use_cache=self._use_cache, progress=self._progress)

@@ -20,7 +20,8 @@ class TextMotionDataset(Dataset):
         mode: "pairs" gives one item per (sample, caption); "sample" one item per sample with
             its caption drawn at random on each access (the standard prior-training loader).
         seed: randomness of item i in epoch e comes from (seed, e, i) alone, so results do not
-            depend on worker count or access order; `set_epoch` moves to another draw.
+            depend on worker count or access order; `set_epoch` moves to another draw. A
+            torch.Generator is accepted too: one integer is drawn from it as the seed.
         random_crop: crop start drawn at random (else frame 0).
         drop_unit_prob: probability of cutting one more unit (MoMask's prior uses 1/3).
         variant: normalisation, "plain" or "tokenizer".
@@ -30,15 +31,17 @@ class TextMotionDataset(Dataset):
     """
 
     def __init__(self, dataset: MotionDataset, split: str = "train", *, mode: str = "sample",
-                 seed: int = 0, random_crop: bool = True, drop_unit_prob: float = 0.0,
-                 variant: str = "plain"):
+                 seed: int | torch.Generator = 0, random_crop: bool = True,
+                 drop_unit_prob: float = 0.0, variant: str = "plain"):
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
         self.samples = dataset.split(split)
         if not self.samples:
             raise ValueError(f"split {split!r} of {dataset.path} has no text-motion samples "
                              "(see the DataWarning for what was skipped)")
-        self.mode, self.seed, self.epoch = mode, seed, 0
+        if isinstance(seed, torch.Generator):
+            seed = int(torch.randint(0, 2**62, (1,), generator=seed))
+        self.mode, self.seed, self.epoch = mode, int(seed), 0
         self.random_crop, self.drop_unit_prob = random_crop, drop_unit_prob
         self.unit_length = dataset.policy.unit_length
         self.normalizer = dataset.normalizer(variant)
