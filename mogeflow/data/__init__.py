@@ -1,4 +1,12 @@
-"""Datasets: HumanML3D / KIT-ML folders, the built-in corpus, splits, windows, batches."""
+"""Datasets: HumanML3D / KIT-ML folders, the built-in corpus, splits, windows, batches.
+
+    ds = load_dataset("builtin", size="tiny")          # or load_dataset("/data/HumanML3D")
+    print(ds.card())
+    train = ds.split("train")                          # list[MotionSample], length-filtered
+    windows = WindowDataset(ds, "train")               # 64-frame tokenizer windows
+    pairs = TextMotionDataset(ds, "train", seed=0)     # caption + normalised motion
+    loader = DataLoader(pairs, batch_size=64, shuffle=True, collate_fn=collate_padded)
+"""
 
 from mogeflow.data.captions import Caption, parse_caption_line, read_captions
 from mogeflow.data.card import DatasetCard, SplitSummary
