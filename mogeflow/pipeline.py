@@ -32,7 +32,6 @@ from mogeflow.flow.prior import FlowPrior, PriorInfo, load_prior, save_prior
 from mogeflow.flow.sample import check_terminal, sample_states, seeded_noise, terminal_codes
 from mogeflow.flow.solvers import check_solver
 from mogeflow.motion.motion import Motion
-from mogeflow.motion.skeleton import HUMANML3D, KIT
 from mogeflow.text.encoders import UNCONDITIONAL, TextEncoder, build_text_encoder
 from mogeflow.training import config_to_dict
 
@@ -270,15 +269,11 @@ class MoGeFlowPipeline:
 
     @property
     def _skeleton(self) -> str:
-        return KIT.name if self._feature_dim == KIT.feature_dim else HUMANML3D.name
+        return self.tokenizer.skeleton.name
 
     @property
     def _fps(self) -> float:
-        return KIT.fps if self._skeleton == KIT.name else HUMANML3D.fps
-
-    @property
-    def _feature_dim(self) -> int:
-        return int(getattr(self.tokenizer, "feature_dim", HUMANML3D.feature_dim))
+        return float(self.tokenizer.skeleton.fps)
 
     def generate_fn(self, captions: list[str], lengths: np.ndarray, seed: int,
                     **settings) -> list[np.ndarray]:

@@ -11,10 +11,12 @@ import torch
 
 from mogeflow.fingerprint import fingerprint_arrays
 from mogeflow.flow.train import CodeCaptionSet
+from mogeflow.motion.skeleton import HUMANML3D
 
 
 class FakeTokenizer:
     num_groups, num_codes, code_dim, downsample, feature_dim = 6, 128, 32, 4, 263
+    skeleton = HUMANML3D
 
     def __init__(self, seed: int = 0):
         g = torch.Generator().manual_seed(seed)

@@ -118,6 +118,25 @@ class CodeCaptionSet:
     def __len__(self) -> int:
         return len(self.names)
 
+    @classmethod
+    def from_export(cls, codes_path: str | Path, dataset, tokenizer) -> CodeCaptionSet:
+        """Codes from `FrozenTokenizer.export_codes` joined with the dataset's captions.
+
+        Refuses an export written by another tokenizer or for another dataset.
+        """
+        from mogeflow.tokenizer.frozen import load_codes
+
+        export = load_codes(codes_path, tokenizer)
+        check_fingerprint(export.dataset_fingerprint, dataset.fingerprint, what="dataset",
+                          expected_from=f"code export {codes_path}",
+                          actual_from=f"dataset {dataset.name}")
+        texts = {s.name: s.texts for s in dataset.split(export.split)}
+        missing = [n for n in export.names if n not in texts]
+        if missing:
+            raise ValueError(f"code export {codes_path} names {len(missing)} samples that "
+                             f"split {export.split!r} of {dataset.name} lacks: {missing[:5]}")
+        return cls(list(export.names), list(export.codes), [texts[n] for n in export.names])
+
     @property
     def latent_lengths(self) -> np.ndarray:
         return np.array([len(c) for c in self.codes], dtype=np.int64)
