@@ -123,11 +123,16 @@ def mp4_bytes(frames: np.ndarray, fps: float, scratch: str | Path) -> bytes:
     return data
 
 
+def animation_format(path: str | Path) -> str:
+    """'gif' or 'mp4' from the path's suffix; raises before any frame is rendered."""
+    suffix = Path(path).suffix.lower()
+    if suffix not in (".gif", ".mp4"):
+        raise ValueError(f"animation path must end in .gif or .mp4, got {path}")
+    return suffix[1:]
+
+
 def write_animation(frames: np.ndarray, path: str | Path, fps: float) -> Path:
     """Write GIF or MP4 by the path's suffix."""
-    suffix = Path(path).suffix.lower()
-    if suffix == ".gif":
+    if animation_format(path) == "gif":
         return write_gif(frames, path, fps)
-    if suffix == ".mp4":
-        return write_mp4(frames, path, fps)
-    raise ValueError(f"animation path must end in .gif or .mp4, got {path}")
+    return write_mp4(frames, path, fps)

@@ -112,6 +112,7 @@ class Renderer(ABC):
 
     def animation(self, motion, path: str | Path, *, step: int = 1, **kwargs) -> Path:
         """Write a GIF or MP4 (by suffix) of every `step`-th frame at the motion's pace."""
+        media.animation_format(path)
         m = as_motion(motion)
         return media.write_animation(self.frames(m, step=step, **kwargs), path, m.fps / step)
 
@@ -161,10 +162,9 @@ class Renderer(ABC):
 
     def grid_animation(self, motions, path: str | Path, *, step: int = 1, **kwargs) -> Path:
         """Write an animated side-by-side grid as GIF or MP4."""
+        media.animation_format(path)
         motions = as_motion_list(motions)
         frames = self.grid_frames(motions, step=step, **kwargs)
-        if frames.ndim == 3:
-            frames = frames[None]
         return media.write_animation(frames, path, motions[0].fps / step)
 
     def project(self, motion, frame: int = 0) -> np.ndarray:

@@ -132,7 +132,7 @@ class SamplerApp:
         for name in self._ignored:
             control = getattr(self, name)
             control.disabled = True
-            control.description_tooltip = "this generator does not use it"
+            control.tooltip = "this generator does not use it"
         self.button = widgets.Button(description="Sample", button_style="primary",
                                      icon="play")
         self.progress = widgets.IntProgress(value=0, min=0, max=1, description="",
@@ -141,7 +141,6 @@ class SamplerApp:
         self.output = widgets.Output(layout=widgets.Layout(min_height="40px"))
         self.downloads = widgets.HTML(value="")
         self.button.on_click(lambda _: self.sample())
-        self.prompt.on_submit(lambda _: self.sample())
         self.widget = widgets.VBox([
             self.prompt,
             widgets.HBox([self.length, self.predict]),
