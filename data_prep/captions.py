@@ -139,9 +139,9 @@ def _tag_word(word: str, prev: str | None, next_word: str | None) -> tuple[str, 
         return word, "ADV"
     verb = _verb_lemma(word)
     noun = _noun_lemma(word)
-    # After a determiner, adjective or preposition a word that could be either is a noun
-    # ("a kick", "in place").
-    if noun is not None and (verb is None or after_det or prev == "ADP"):
+    # After a determiner, adjective, preposition or verb a word that could be either is a
+    # noun ("a kick", "in place", "takes steps").
+    if noun is not None and (verb is None or after_det or prev in ("ADP", "VERB")):
         return noun, "NOUN"
     if verb is not None:
         return verb, "VERB"

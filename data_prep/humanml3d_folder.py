@@ -1,0 +1,271 @@
+"""Shared steps of the mocap converters: resampling, windowing, captions CSV, and writing a
+HumanML3D-layout folder.
+
+The folder written by `write_humanml3d_folder` is what the official HumanML3D scripts produce:
+
+    OUT/new_joints/NAME.npy       (T-1, 22, 3) float32 joints recovered from the features, the
+                                  canonical motion (uniform skeleton, on the floor, frame 0 at
+                                  the origin facing +Z), as the official `new_joints` are
+    OUT/new_joint_vecs/NAME.npy   (T-1, 263) float32 `features_from_joints` of the clip
+    OUT/texts/NAME.txt            `caption#word/POS ...#start#end` lines
+    OUT/train.txt val.txt test.txt  clip names, one a line (every window and mirror of one
+                                  source clip lands in the same split, so none leaks)
+    OUT/Mean.npy Std.npy          (263,) statistics of the train split (of all clips when the
+                                  train split is empty), group-averaged std as HumanML3D
+    OUT/conversion.json           per clip: source file, time span, fps, and conversion notes
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import json
+import math
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from data_prep.captions import caption_line, mirror_caption
+from mogeflow.data.statistics import feature_statistics
+from mogeflow.motion.features import features_from_joints, joints_from_features, mirror_joints
+
+TARGET_FPS = 20.0
+MAX_SECONDS = 9.8  # HumanML3D clips are at most 196 frames at 20 fps
+SPLITS = ("train", "val", "test")
+
+
+@dataclass(frozen=True)
+class CaptionSpan:
+    """A caption for a source clip; start = end = 0 means the whole clip (seconds)."""
+
+    text: str
+    start: float = 0.0
+    end: float = 0.0
+
+    @property
+    def whole_clip(self) -> bool:
+        return self.start == 0.0 and self.end == 0.0
+
+
+@dataclass
+class ConvertedClip:
+    """One clip ready to be written: 20-fps HumanML3D joints plus captions.
+
+    Attributes:
+        name: clip name (file stem in the output folder).
+        joints: (T, 22, 3) metres, Y up, `TARGET_FPS`.
+        captions: captions relative to this clip's own start.
+        source: the file it came from; all clips of one source share a split.
+        meta: conversion notes written to conversion.json (span, fps, unit, ...).
+    """
+
+    name: str
+    joints: np.ndarray
+    captions: list[CaptionSpan]
+    source: str
+    meta: dict = field(default_factory=dict)
+
+
+def resample(joints: np.ndarray, source_fps: float, target_fps: float = TARGET_FPS) -> np.ndarray:
+    """(T, J, 3) at `source_fps` -> (T', J, 3) at `target_fps` by linear interpolation in time.
+
+    Frames are sampled at t = k / target_fps for every t within the clip's duration
+    (T - 1) / source_fps; when the rates divide evenly this is plain decimation.
+    """
+    joints = np.asarray(joints, dtype=np.float64)
+    if not (math.isfinite(source_fps) and source_fps > 0):
+        raise ValueError(f"source fps must be positive, got {source_fps}")
+    if joints.ndim != 3 or joints.shape[-1] != 3 or len(joints) < 1:
+        raise ValueError(f"joints must be (T >= 1, J, 3), got {joints.shape}")
+    duration = (len(joints) - 1) / source_fps
+    # The small tolerance keeps the last frame when the duration is a whole number of steps.
+    times = np.arange(0.0, duration + 1e-9, 1.0 / target_fps)
+    position = np.minimum(times * source_fps, len(joints) - 1)
+    lower = np.floor(position).astype(np.int64)
+    upper = np.minimum(lower + 1, len(joints) - 1)
+    weight = (position - lower)[:, None, None]
+    return joints[lower] * (1 - weight) + joints[upper] * weight
+
+
+def window_spans(num_frames: int, fps: float = TARGET_FPS,
+                 max_seconds: float = MAX_SECONDS) -> list[tuple[int, int]]:
+    """Split `num_frames` into the fewest equal windows of at most `max_seconds`.
+
+    Returns:
+        (start, stop) frame ranges covering every frame, lengths differing by at most one
+        (no short leftover window).
+    """
+    max_frames = int(math.floor(max_seconds * fps + 1e-9))
+    if max_frames < 2:
+        raise ValueError(f"windows of {max_seconds} s at {fps} fps hold fewer than 2 frames")
+    count = max(1, math.ceil(num_frames / max_frames))
+    edges = np.linspace(0, num_frames, count + 1).round().astype(int)
+    return [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:], strict=True)]
+
+
+def captions_for_window(captions: list[CaptionSpan], start_s: float, stop_s: float
+                        ) -> list[CaptionSpan]:
+    """The captions of a source clip that apply to its window [start_s, stop_s), re-timed.
+
+    A whole-clip caption applies to every window; a span caption is kept where it overlaps
+    the window, clipped to it, and becomes whole-window when it covers the window.
+    """
+    out = []
+    for c in captions:
+        if c.whole_clip:
+            out.append(c)
+            continue
+        a, b = max(c.start, start_s), min(c.end, stop_s)
+        if b <= a:
+            continue
+        if a <= start_s + 1e-6 and b >= stop_s - 1e-6:
+            out.append(CaptionSpan(c.text))
+        else:
+            out.append(CaptionSpan(c.text, round(a - start_s, 3), round(b - start_s, 3)))
+    return out
+
+
+def windowed_clips(name: str, joints: np.ndarray, captions: list[CaptionSpan], source: str,
+                   meta: dict, max_seconds: float = MAX_SECONDS) -> list[ConvertedClip]:
+    """Cut a 20-fps clip into windows of at most `max_seconds` (names NAME_00, NAME_01, ...
+    when there is more than one)."""
+    spans = window_spans(len(joints), TARGET_FPS, max_seconds)
+    clips = []
+    for i, (a, b) in enumerate(spans):
+        start_s, stop_s = a / TARGET_FPS, b / TARGET_FPS
+        clip_name = name if len(spans) == 1 else f"{name}_{i:02d}"
+        clips.append(ConvertedClip(
+            name=clip_name, joints=joints[a:b],
+            captions=captions_for_window(captions, start_s, stop_s), source=source,
+            meta={**meta, "window_seconds": [round(start_s, 3), round(stop_s, 3)]}))
+    return clips
+
+
+def read_captions_csv(path: str | Path) -> dict[str, list[CaptionSpan]]:
+    """Read a captions CSV: header ``name,caption`` plus optional ``start,end`` columns.
+
+    ``name`` is the source file's stem (e.g. ``01_01`` for ``01_01.bvh``); one row per caption,
+    several rows per name allowed; start/end in seconds of the source clip (empty or both 0 for
+    the whole clip).
+
+    Raises:
+        ValueError: a missing column, an empty caption, a caption with '#', or bad times,
+            naming the row.
+    """
+    path = Path(path)
+    out: dict[str, list[CaptionSpan]] = {}
+    with path.open(newline="", encoding="utf-8") as f:
+        reader = csv.DictReader(f)
+        columns = set(reader.fieldnames or [])
+        if not {"name", "caption"} <= columns:
+            raise ValueError(f"{path}: a captions CSV needs the columns 'name' and 'caption' "
+                             f"(optional 'start', 'end'); found {sorted(columns)}")
+        for row_number, row in enumerate(reader, start=2):
+            name, text = (row["name"] or "").strip(), " ".join((row["caption"] or "").split())
+            if not name or not text:
+                raise ValueError(f"{path}, row {row_number}: empty name or caption")
+            if "#" in text:
+                raise ValueError(f"{path}, row {row_number}: caption contains '#', the field "
+                                 "separator of HumanML3D texts")
+            try:
+                start = float(row.get("start") or 0.0)
+                end = float(row.get("end") or 0.0)
+            except ValueError:
+                raise ValueError(f"{path}, row {row_number}: start/end must be seconds, got "
+                                 f"{row.get('start')!r}, {row.get('end')!r}") from None
+            if not (start == end == 0.0) and not (0.0 <= start < end):
+                raise ValueError(f"{path}, row {row_number}: need 0 <= start < end (or both 0 "
+                                 f"for the whole clip), got {start}, {end}")
+            out.setdefault(name, []).append(CaptionSpan(text, start, end))
+    return out
+
+
+def split_of(source: str, seed: int = 0, fractions: tuple[float, float, float] = (0.8, 0.1, 0.1)
+             ) -> str:
+    """Deterministic train/val/test assignment of a source clip from a hash of its name."""
+    digest = hashlib.sha256(f"{seed}:{source}".encode()).digest()
+    u = int.from_bytes(digest[:8], "big") / 2.0**64
+    cumulative = np.cumsum(fractions) / sum(fractions)
+    return SPLITS[int(np.searchsorted(cumulative, u, side="right"))]
+
+
+def write_humanml3d_folder(clips: list[ConvertedClip], out_dir: str | Path, *,
+                           split: str = "auto", seed: int = 0, mirror: bool = False) -> Path:
+    """Write clips as a HumanML3D-layout folder (see the module docstring).
+
+    Args:
+        clips: converted clips at 20 fps.
+        out_dir: output folder (created; existing files of the same names are overwritten).
+        split: "auto" (80/10/10 by a hash of each source file, `seed`), or "train", "val",
+            "test" to put every clip in that split.
+        mirror: also write the left/right mirror of every clip as ``M<NAME>`` with left and
+            right swapped in its captions, as HumanML3D does.
+
+    Returns:
+        The output folder.
+
+    Warns:
+        UserWarning: clips without captions (no texts file is written for them; loaders
+            skip such clips) and clips too short for features (skipped), each listed.
+    """
+    if split not in ("auto",) + SPLITS:
+        raise ValueError(f"split must be 'auto', 'train', 'val' or 'test', got {split!r}")
+    if not clips:
+        raise ValueError("no clips to write")
+    names = [c.name for c in clips]
+    duplicates = sorted({n for n in names if names.count(n) > 1})
+    if duplicates:
+        raise ValueError(f"clip names must be unique, repeated: {duplicates}")
+    out = Path(out_dir)
+    for sub in ("new_joints", "new_joint_vecs", "texts"):
+        (out / sub).mkdir(parents=True, exist_ok=True)
+    members: dict[str, list[str]] = {s: [] for s in SPLITS}
+    train_features, all_features, records = [], [], {}
+    uncaptioned, too_short = [], []
+    for clip in tqdm(clips, desc="writing clips", unit="clip", leave=False):
+        if len(clip.joints) < 2:
+            too_short.append(clip.name)
+            continue
+        which = split if split != "auto" else split_of(clip.source, seed)
+        variants = [(clip.name, clip.joints, [c.text for c in clip.captions])]
+        if mirror:
+            variants.append((f"M{clip.name}", mirror_joints(clip.joints),
+                             [mirror_caption(c.text) for c in clip.captions]))
+        for name, joints, texts in variants:
+            features = features_from_joints(joints)
+            np.save(out / "new_joint_vecs" / f"{name}.npy", features)
+            np.save(out / "new_joints" / f"{name}.npy",
+                    joints_from_features(features).astype(np.float32))
+            if texts:
+                lines = [caption_line(t, c.start, c.end) for t, c in
+                         zip(texts, clip.captions, strict=True)]
+                (out / "texts" / f"{name}.txt").write_text("\n".join(lines) + "\n")
+            else:
+                uncaptioned.append(name)
+            members[which].append(name)
+            all_features.append(features)
+            if which == "train":
+                train_features.append(features)
+            records[name] = {"source": clip.source, "split": which, "frames": len(features),
+                             "mirrored": name != clip.name, **clip.meta}
+    if too_short:
+        warnings.warn(f"skipped {len(too_short)} clips with fewer than 2 frames: {too_short}",
+                      stacklevel=2)
+    if not all_features:
+        raise ValueError("every clip was too short to write")
+    if uncaptioned:
+        warnings.warn(f"{len(uncaptioned)} clips have no caption, so no texts/NAME.txt was "
+                      f"written for them and loaders will skip them: {uncaptioned}",
+                      stacklevel=2)
+    for s in SPLITS:
+        (out / f"{s}.txt").write_text("".join(f"{n}\n" for n in members[s]))
+    mean, std = feature_statistics(np.concatenate(train_features or all_features))
+    np.save(out / "Mean.npy", mean)
+    np.save(out / "Std.npy", std)
+    stats_from = "train" if train_features else "all clips (the train split is empty)"
+    (out / "conversion.json").write_text(json.dumps(
+        {"fps": TARGET_FPS, "statistics_from": stats_from, "clips": records}, indent=1))
+    return out
