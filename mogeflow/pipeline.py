@@ -159,8 +159,11 @@ class MoGeFlowPipeline:
                                     "config.json; pass a save_pretrained or train_flow folder")
         if tokenizer is None:
             if tokenizer_dir is None:
-                raise ValueError(f"{directory} is a prior folder without its tokenizer: pass "
-                                 "tokenizer= or tokenizer_dir=")
+                tokenizer_dir = json.loads((prior_dir / "config.json").read_text()).get(
+                    "tokenizer_dir")
+            if tokenizer_dir is None:
+                raise ValueError(f"{directory} is a prior folder that records no tokenizer "
+                                 "folder: pass tokenizer= or tokenizer_dir=")
             from mogeflow.tokenizer.frozen import FrozenTokenizer
             tokenizer = FrozenTokenizer.load(tokenizer_dir)
         _, _, info = load_prior(prior_dir, tokenizer_fingerprint=tokenizer.fingerprint)
@@ -180,7 +183,8 @@ class MoGeFlowPipeline:
         directory.mkdir(parents=True, exist_ok=True)
         save_prior(directory / "prior", self.prior, self.space, text_config=self.info.text,
                    tokenizer_fingerprint=self.info.tokenizer_fingerprint,
-                   text_fingerprint=self.info.text_fingerprint, train=self.info.train)
+                   text_fingerprint=self.info.text_fingerprint, train=self.info.train,
+                   tokenizer_dir=directory / "tokenizer")
         target = directory / "tokenizer"
         if target.resolve() != self.tokenizer_dir.resolve():
             shutil.copytree(self.tokenizer_dir, target, dirs_exist_ok=True)

@@ -38,9 +38,9 @@ def test_real_tokenizer_end_to_end(tmp_path):
     config = FlowTrainConfig.for_preset("tiny", steps=4, batch_size=4, val_every=4,
                                         val_batches=1)
     prior_dir = train_flow(tok, train, val, config, tmp_path / "flow",
-                           text_encoder=MiniLMTextEncoder(), progress=False)
-    pipe = MoGeFlowPipeline.from_pretrained(prior_dir,
-                                            tokenizer_dir=tmp_path / "tok" / "tokenizer")
+                           text_encoder=MiniLMTextEncoder(), progress=False,
+                           tokenizer_dir=tmp_path / "tok" / "tokenizer")
+    pipe = MoGeFlowPipeline.from_pretrained(prior_dir)  # finds the recorded tokenizer folder
     pipe.save_pretrained(tmp_path / "pipe")
     again = MoGeFlowPipeline.from_pretrained(tmp_path / "pipe")
     a = pipe(["a person walks forward", ""], [64, 41], steps=3, guidance=3.0, seed=0)

@@ -53,12 +53,18 @@ class PriorInfo:
     text_fingerprint: str
     fingerprint: str
     train: dict
+    tokenizer_dir: str | None = None
 
 
 def save_prior(directory: str | Path, prior: FlowPrior, space: CodeSpace, *,
                text_config: TextEncoderConfig, tokenizer_fingerprint: str,
-               text_fingerprint: str, train: dict | None = None) -> Path:
-    """Write `prior`'s weights (pass the EMA copy) and config into `directory`."""
+               text_fingerprint: str, train: dict | None = None,
+               tokenizer_dir: str | Path | None = None) -> Path:
+    """Write `prior`'s weights (pass the EMA copy) and config into `directory`.
+
+    `tokenizer_dir` records where the tokenizer lives, so the folder alone can be opened by
+    `MoGeFlowPipeline.from_pretrained` (the tokenizer is still checked by fingerprint).
+    """
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     tensors = {k: v.detach().cpu().contiguous() for k, v in prior.state_dict().items()}
@@ -68,7 +74,8 @@ def save_prior(directory: str | Path, prior: FlowPrior, space: CodeSpace, *,
     tmp.replace(directory / "model.safetensors")
     config = {"format": PRIOR_FORMAT, "field": config_to_dict(prior.field.config),
               "text": config_to_dict(text_config), "tokenizer_fingerprint": tokenizer_fingerprint,
-              "text_fingerprint": text_fingerprint, "train": train or {}}
+              "text_fingerprint": text_fingerprint, "train": train or {},
+              "tokenizer_dir": str(Path(tokenizer_dir).resolve()) if tokenizer_dir else None}
     (directory / "config.json").write_text(json.dumps(config, indent=2) + "\n")
     return directory
 
@@ -91,7 +98,7 @@ def load_prior(directory: str | Path, *, tokenizer_fingerprint: str | None = Non
                      tokenizer_fingerprint=config["tokenizer_fingerprint"],
                      text_fingerprint=config["text_fingerprint"],
                      fingerprint=fingerprint_files([weights, config_path]),
-                     train=config["train"])
+                     train=config["train"], tokenizer_dir=config.get("tokenizer_dir"))
     if tokenizer_fingerprint is not None:
         check_fingerprint(info.tokenizer_fingerprint, tokenizer_fingerprint, what="tokenizer",
                           expected_from=f"the prior in {directory}",

@@ -240,7 +240,8 @@ def train_flow(tokenizer, train: CodeCaptionSet, val: CodeCaptionSet, config: Fl
                cache_dir: str | Path | None = None, resume: bool = True,
                device: str | torch.device | None = None,
                evaluate: Callable[[FlowPrior, CodeSpace, int], dict] | None = None,
-               stop_at: int | None = None, progress: bool = True) -> Path | None:
+               stop_at: int | None = None, tokenizer_dir: str | Path | None = None,
+               progress: bool = True) -> Path | None:
     """Train (or resume) a prior; returns the exported prior folder `<out_dir>/prior`.
 
     With `stop_at`, the run checkpoints after that many steps and returns None (a time-boxed
@@ -255,6 +256,8 @@ def train_flow(tokenizer, train: CodeCaptionSet, val: CodeCaptionSet, config: Fl
         resume: continue from `<out_dir>/checkpoint.pt` when it exists.
         evaluate: optional `f(ema_prior, code_space, step) -> metrics` run at validation
             time on the main process (e.g. a quick R@3 / FID with the frozen evaluator).
+        tokenizer_dir: the tokenizer's folder, recorded in the prior so that
+            `MoGeFlowPipeline.from_pretrained(prior_dir)` finds it.
     """
     out_dir = Path(out_dir)
     ctx = init_distributed(device)
@@ -345,7 +348,7 @@ def train_flow(tokenizer, train: CodeCaptionSet, val: CodeCaptionSet, config: Fl
     ema.copy_to(ema_model)
     if is_main():
         save_prior(out_dir / PRIOR_DIR, ema_model, space, text_config=config.text,
-                   train=config_to_dict(config), **fingerprints)
+                   train=config_to_dict(config), tokenizer_dir=tokenizer_dir, **fingerprints)
     if ctx.distributed:
         dist.barrier()
     return out_dir / PRIOR_DIR
