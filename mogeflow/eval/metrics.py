@@ -89,7 +89,7 @@ def retrieval_scores(text_emb, motion_emb, *, batch_size: int = R_PRECISION_BATC
 
 def r_precision(text_emb, motion_emb, *, batch_size: int = R_PRECISION_BATCH,
                 top_k: int = 3) -> tuple[float, ...]:
-    """(top-1, ..., top-k) retrieval accuracy in batches of `batch_size` (see `retrieval_scores`)."""
+    """(top-1, ..., top-k) retrieval accuracy in batches (see `retrieval_scores`)."""
     return retrieval_scores(text_emb, motion_emb, batch_size=batch_size, top_k=top_k).top_k
 
 
