@@ -10,15 +10,22 @@ import re
 import imageio.v3 as iio
 import numpy as np
 import pytest
+import torch
+from flow_fakes import FakeTokenizer, code_caption_set
 
+from mogeflow.flow.train import FlowTrainConfig, train_flow
 from mogeflow.motion import Motion, mirror
 from mogeflow.motion.bvh import bvh_to_humanml3d_order, read_bvh
+from mogeflow.pipeline import MoGeFlowPipeline
+from mogeflow.text import MiniLMTextEncoder
 from mogeflow.viz import (
     MatplotlibRenderer,
+    MotionSource,
     RetrievalGenerator,
     SamplerApp,
     SampleRequest,
     animation_display,
+    open_source,
     to_bvh,
     to_gif,
     to_mp4,
@@ -140,7 +147,8 @@ def test_app_passes_every_control_to_a_sample_fn(clips, renderer, tmp_path):
         seen.append(request)
         return [clips[0][1][: request.length or 40]] * request.num_samples
 
-    app = SamplerApp(sample_fn=sample_fn, renderer=renderer, out_dir=tmp_path, step=10)
+    app = SamplerApp(MotionSource("test prior", sample_fn), renderer=renderer, out_dir=tmp_path,
+                     step=10)
     assert not app.guidance.disabled
     app.prompt.value = "walk"
     app.guidance.value, app.steps.value, app.solver.value = 3.5, 16, "heun"
@@ -179,3 +187,44 @@ def test_exports_write_files_our_reader_and_bvhio_open(clips, renderer, tmp_path
     assert to_mp4(short, tmp_path / "a.mp4", renderer=renderer, step=5).stat().st_size > 0
     with pytest.raises(ValueError, match="writes .mp4"):
         to_mp4(short, tmp_path / "a.gif", renderer=renderer)
+
+
+def test_open_source_falls_back_to_retrieval_or_reports_the_missing_prior(clips, renderer,
+                                                                          tmp_path):
+    missing = tmp_path / "no-prior-here"
+    fallback = open_source(missing, dataset=clips)
+    assert fallback.name.startswith("retrieval baseline")
+    assert str(missing) in fallback.note and "retrieval baseline" in fallback.note
+    app = SamplerApp(open_source(missing), renderer=renderer, out_dir=tmp_path)
+    assert str(missing) in app.status.value
+    app.button.click()
+    assert "error" in app.status.value and "could not load the prior" in app.status.value
+    assert app.output.outputs == ()
+
+
+@pytest.fixture
+def single_thread():
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+def test_app_drives_a_mogeflow_pipeline_with_every_control(renderer, tmp_path, single_thread):
+    tok = FakeTokenizer()
+    config = FlowTrainConfig.for_preset("tiny", steps=2, batch_size=4, val_every=2,
+                                        checkpoint_every=2)
+    prior_dir = train_flow(tok, code_caption_set(tok, 8), code_caption_set(tok, 4, seed=1),
+                           config, tmp_path / "prior", text_encoder=MiniLMTextEncoder(),
+                           progress=False)
+    app = SamplerApp(MoGeFlowPipeline.from_pretrained(prior_dir, tokenizer=tok),
+                     renderer=renderer, out_dir=tmp_path, step=8)
+    assert not any(getattr(app, c).disabled for c in ("guidance", "steps", "solver",
+                                                      "terminal"))
+    app.prompt.value, app.length.value, app.steps.value = "a person jumps", 40, 2
+    app.solver.value, app.terminal.value, app.num_samples.value = "heun", "nearest", 2
+    app.button.click()
+    assert "success" in app.status.value, app.status.value
+    assert [m.meta["solver"] for m in app.motions] == ["heun", "heun"]
+    assert [m.num_frames for m in app.motions] == [40, 40]
+    assert not np.array_equal(app.motions[0].features, app.motions[1].features)

@@ -12,17 +12,18 @@ sampler app.
 
 from mogeflow.viz.backend import get_renderer, pyvista_status
 from mogeflow.viz.export import to_bvh, to_gif, to_mp4, to_npy
+from mogeflow.viz.generators import MotionSource, SampleRequest, as_source, open_source
 from mogeflow.viz.matplotlib_renderer import MatplotlibRenderer
 from mogeflow.viz.notebook import animation_display, show
 from mogeflow.viz.renderer import Renderer
 from mogeflow.viz.retrieval import RetrievalGenerator
 from mogeflow.viz.scene import CameraView, as_motion, camera_views, project
 from mogeflow.viz.style import JointGroups, RenderStyle, skeleton_colours
-from mogeflow.viz.widgets import SamplerApp, SampleRequest
+from mogeflow.viz.widgets import SamplerApp
 
 __all__ = [
-    "CameraView", "JointGroups", "MatplotlibRenderer", "RenderStyle", "Renderer",
+    "CameraView", "JointGroups", "MatplotlibRenderer", "MotionSource", "RenderStyle", "Renderer",
     "RetrievalGenerator", "SampleRequest", "SamplerApp", "animation_display", "as_motion",
-    "camera_views", "get_renderer", "project", "pyvista_status", "show", "skeleton_colours",
-    "to_bvh", "to_gif", "to_mp4", "to_npy",
+    "as_source", "camera_views", "get_renderer", "open_source", "project", "pyvista_status",
+    "show", "skeleton_colours", "to_bvh", "to_gif", "to_mp4", "to_npy",
 ]

@@ -1,10 +1,10 @@
 """The prompt sampler: an ipywidgets app that generates, animates and exports motions.
 
-It drives any generator:
-- a `generate_fn(captions, lengths, seed) -> list[(T, D) features]` (the evaluation contract),
+It drives any generator (see `generators.as_source`):
+- a `MoGeFlowPipeline` (all controls: guidance, steps, solver, terminal mode),
 - a `RetrievalGenerator` (nearest-caption baseline; works before any prior is trained),
-- a `sample_fn(request: SampleRequest) -> list[Motion | (T, D) features]`, the richer form
-  that also receives guidance, steps, solver and terminal mode (a trained prior's pipeline).
+- a `generate_fn(captions, lengths, seed) -> list[(T, D) features]` (the evaluation contract),
+- a `MotionSource` whose `sample(request: SampleRequest)` returns Motions or features.
 
 Every failure (an empty prompt, a missing checkpoint, a generator error) ends as a readable
 message in the status line, never as a traceback inside the widget.
@@ -16,8 +16,6 @@ import base64
 import html
 import tempfile
 import time
-from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 
 import ipywidgets as widgets
@@ -28,45 +26,18 @@ from mogeflow.motion.motion import Motion
 from mogeflow.motion.skeleton import get_skeleton
 from mogeflow.viz import export, media
 from mogeflow.viz.backend import get_renderer
+from mogeflow.viz.generators import SampleRequest, as_source
 from mogeflow.viz.renderer import Renderer
-from mogeflow.viz.retrieval import RetrievalGenerator
 
 SOLVERS = ("euler", "heun", "midpoint")
 TERMINAL_MODES = ("continuous", "nearest")
-PRIOR_CONTROLS = ("guidance", "steps", "solver", "terminal")
-
-
-@dataclass(frozen=True)
-class SampleRequest:
-    """What the app asks a generator for.
-
-    Attributes:
-        prompt: the text.
-        length: frames, or None to let the generator choose ("predict").
-        guidance: classifier-free guidance scale s in v_u + s (v_c - v_u).
-        steps: ODE steps.
-        solver: one of SOLVERS.
-        terminal: "continuous" decodes the terminal state, "nearest" projects to codes first.
-        seed: base seed; sample i uses the generator's own per-sample seeding.
-        num_samples: motions to draw for the prompt.
-    """
-
-    prompt: str
-    length: int | None
-    guidance: float
-    steps: int
-    solver: str
-    terminal: str
-    seed: int
-    num_samples: int
 
 
 class SamplerApp:
     """Prompt -> animations and BVH/MP4/NPY downloads.
 
     Args:
-        generator: a generate_fn or a RetrievalGenerator (or None with `sample_fn`).
-        sample_fn: the richer callable taking a SampleRequest.
+        generator: a MoGeFlowPipeline, RetrievalGenerator, generate_fn or MotionSource.
         renderer: draws the animations (default: the best available, 320 px).
         out_dir: where exported files go (default: a temporary folder).
         skeleton, fps: of the features a generator returns.
@@ -74,14 +45,12 @@ class SamplerApp:
         step: animate every step-th frame (2 halves GIF size and render time).
     """
 
-    def __init__(self, generator: Callable | None = None, *, sample_fn: Callable | None = None,
-                 renderer: Renderer | None = None, out_dir: str | Path | None = None,
-                 skeleton: str = "humanml3d", fps: float | None = None,
+    def __init__(self, generator, *, renderer: Renderer | None = None,
+                 out_dir: str | Path | None = None, skeleton: str = "humanml3d",
+                 fps: float | None = None,
                  prompt: str = "a person walks forward and waves with the right hand",
                  step: int = 2):
-        if (generator is None) == (sample_fn is None):
-            raise ValueError("SamplerApp needs exactly one of a generator (generate_fn or "
-                             "RetrievalGenerator) and sample_fn")
+        self.source = as_source(generator)
         self.skeleton = get_skeleton(skeleton).name
         self.fps = float(fps or get_skeleton(skeleton).fps)
         self._renderer = renderer
@@ -90,24 +59,7 @@ class SamplerApp:
         self.motions: list[Motion] = []
         self.files: list[dict[str, Path]] = []
         self.last_error: Exception | None = None
-        self._sample_fn, self._ignored = self._adapt(generator, sample_fn)
         self._build(prompt)
-
-    def _adapt(self, generator, sample_fn) -> tuple[Callable, tuple[str, ...]]:
-        if sample_fn is not None:
-            return sample_fn, ()
-        if isinstance(generator, RetrievalGenerator):
-            return (lambda r: generator.sample(r.prompt, num_samples=r.num_samples,
-                                               length=r.length, seed=r.seed)), PRIOR_CONTROLS
-
-        def run_generate_fn(r: SampleRequest):
-            if r.length is None:
-                raise ValueError("this generator needs a length: untick 'predict' and choose "
-                                 "the number of frames")
-            return generator([r.prompt] * r.num_samples, np.full(r.num_samples, r.length),
-                             r.seed)
-
-        return run_generate_fn, PRIOR_CONTROLS
 
     def _build(self, prompt: str) -> None:
         wide = widgets.Layout(width="98%")
@@ -129,7 +81,7 @@ class SamplerApp:
         self.seed = widgets.IntText(value=0, description="Seed", style=style)
         self.num_samples = widgets.IntSlider(value=2, min=1, max=6, description="Samples",
                                              style=style)
-        for name in self._ignored:
+        for name in self.source.ignored:
             control = getattr(self, name)
             control.disabled = True
             control.tooltip = "this generator does not use it"
@@ -137,7 +89,8 @@ class SamplerApp:
                                      icon="play")
         self.progress = widgets.IntProgress(value=0, min=0, max=1, description="",
                                             layout=widgets.Layout(width="240px"))
-        self.status = widgets.HTML(value=_status("ready", "info"))
+        note = f" ({self.source.note})" if self.source.note else ""
+        self.status = widgets.HTML(value=_status(f"ready: {self.source.name}{note}", "info"))
         self.output = widgets.Output(layout=widgets.Layout(min_height="40px"))
         self.downloads = widgets.HTML(value="")
         self.button.on_click(lambda _: self.sample())
@@ -177,7 +130,7 @@ class SamplerApp:
             request = self.request()
             self.progress.max, self.progress.value = 2 + 2 * request.num_samples, 0
             self.status.value = _status(f"sampling {request.num_samples} motion(s)...", "info")
-            motions = [self._as_motion(x, request) for x in self._sample_fn(request)]
+            motions = [self._as_motion(x, request) for x in self.source.sample(request)]
             if not motions:
                 raise ValueError("the generator returned no motions")
             self.progress.value += 1
