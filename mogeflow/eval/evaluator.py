@@ -223,9 +223,9 @@ class TextMotionEvaluator(nn.Module):
         batch = torch.zeros(len(motions), max(lengths), self.config.feature_dim,
                             device=self.device)
         for i, (m, n) in enumerate(zip(motions, lengths, strict=True)):
-            m = torch.as_tensor(np.asarray(m[:n], np.float32) if isinstance(m, np.ndarray)
-                                else m[:n].float(), device=self.device)
-            batch[i, :n] = (m - self.mean) / self.std
+            clip = m[:n] if isinstance(m, torch.Tensor) else torch.from_numpy(
+                np.array(m[:n], np.float32))
+            batch[i, :n] = (clip.to(self.device, torch.float32) - self.mean) / self.std
         return batch, torch.tensor(lengths)
 
     # -- embeddings -------------------------------------------------------------------------
