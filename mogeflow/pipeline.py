@@ -18,6 +18,7 @@ from __future__ import annotations
 import json
 import math
 import shutil
+import time
 from dataclasses import asdict, dataclass, replace
 from numbers import Integral, Real
 from pathlib import Path
@@ -289,3 +290,38 @@ class MoGeFlowPipeline:
         motions = self(list(captions), [int(n) for n in np.asarray(lengths)], seed=int(seed),
                        **settings)
         return [m.features.astype(np.float32) for m in motions]
+
+
+def motion_statistics(motions: list[Motion]) -> dict[str, float]:
+    """Evaluator-free summaries of generated motions: mean root speed (m/s), mean of each
+    motion's largest per-frame joint step (m), mean distinct codes per group."""
+    from mogeflow.motion.physics import joint_jumps, mean_root_speed
+
+    return {
+        "root_speed": float(np.mean([mean_root_speed(m.joints, skeleton=m.skeleton)
+                                     for m in motions])),
+        "max_joint_step": float(np.mean([joint_jumps(m.joints, m.skeleton).max_step
+                                         for m in motions])),
+        "distinct_codes": float(np.mean([np.mean([len(np.unique(m.codes[:, g]))
+                                                  for g in range(m.codes.shape[1])])
+                                         for m in motions])),
+    }
+
+
+def sampling_sweep(pipe: MoGeFlowPipeline, prompts: list[str], lengths=None, *,
+                   steps=(10, 25, 50), guidance=(1.0, 2.0, 4.0, 8.0), terminals=("nearest",
+                   "continuous"), solver: str = "euler", seed: int = 0,
+                   score=motion_statistics) -> list[dict]:
+    """One row per (steps, guidance, terminal): the settings, ms per motion and `score`'s
+    metrics of the generated motions (`score(motions) -> dict`, e.g. an evaluator's)."""
+    rows = []
+    for n in steps:
+        for s in guidance:
+            for mode in terminals:
+                start = time.perf_counter()
+                motions = pipe(prompts, lengths, steps=n, guidance=s, solver=solver,
+                               terminal=mode, seed=seed)
+                ms = 1000 * (time.perf_counter() - start) / len(motions)
+                rows.append({"steps": n, "guidance": s, "terminal": mode, "solver": solver,
+                             "ms_per_motion": ms, **score(motions)})
+    return rows

@@ -240,5 +240,6 @@ class FlowField(nn.Module):
 
 
 def count_parameters(module: nn.Module) -> int:
-    """Trainable parameters (works on the meta device: nothing is allocated)."""
-    return sum(p.numel() for p in module.parameters() if p.requires_grad)
+    """Parameters of a module (all of the field's are trained; works on the meta device, where
+    nothing is allocated)."""
+    return sum(p.numel() for p in module.parameters())
