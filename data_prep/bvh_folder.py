@@ -313,6 +313,19 @@ def convert_folder(in_dir: str | Path, mapping: JointMapping | None = None,
     return clips
 
 
+def _unit_argument(text: str) -> str | float:
+    if text in UNITS:
+        return text
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"unit must be one of {sorted(UNITS)} or metres per "
+                                         f"unit, got {text!r}") from None
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"metres per unit must be positive, got {value}")
+    return value
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(
         prog="python -m data_prep.bvh_folder",
@@ -322,8 +335,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--captions", type=Path,
                         help="CSV name,caption[,start,end] keyed by BVH file stem")
     parser.add_argument("--mapping", type=Path, help="JSON joint mapping for other rigs")
-    parser.add_argument("--unit", help=f"file unit: {', '.join(UNITS)} or metres per unit "
-                        "(default: detect)")
+    parser.add_argument("--unit", type=_unit_argument,
+                        help=f"file unit: {', '.join(UNITS)} or metres per unit (default: "
+                        "detect)")
     parser.add_argument("--up", choices=["y", "z"], help="up axis (default: detect)")
     parser.add_argument("--max-seconds", type=float, default=MAX_SECONDS,
                         help="longest window (default 9.8 s)")
@@ -332,10 +346,7 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     mapping = load_mapping(args.mapping) if args.mapping else None
     captions = read_captions_csv(args.captions) if args.captions else None
-    unit = None
-    if args.unit is not None:
-        unit = args.unit if args.unit in UNITS else float(args.unit)
-    clips = convert_folder(args.in_dir, mapping, captions, unit, args.up, args.max_seconds)
+    clips = convert_folder(args.in_dir, mapping, captions, args.unit, args.up, args.max_seconds)
     out = write_humanml3d_folder(clips, args.out_dir, split=args.split, mirror=args.mirror)
     print(f"wrote {len(clips)} clips to {out}")
 

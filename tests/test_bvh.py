@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 
 from mogeflow.motion.bvh import (
     BVH,
+    SMPL_BVH_JOINTS,
     BVHError,
     bvh_to_humanml3d_order,
     read_bvh,
@@ -92,6 +93,21 @@ def test_written_012314_reads_back_within_a_millimetre(tmp_path):
     assert np.abs(recovered - joints).max() < 1e-3
 
 
+def test_written_bvh_reads_the_same_in_bvhio(tmp_path):
+    bvhio = pytest.importorskip("bvhio")
+    joints = np.load(fixture_path("humanml3d_sample/new_joints/012314.npy"))
+    path = write_bvh(tmp_path / "012314.bvh", joints)
+    root = bvhio.readAsHierarchy(str(path))
+    by_name = {j.Name: j for j, _, _ in root.layout()}
+    hml_order = [by_name[name] for name, _, _, _ in sorted(SMPL_BVH_JOINTS, key=lambda r: r[1])]
+    worst = 0.0
+    for frame in range(len(joints)):
+        root.loadPose(frame)
+        ref = np.array([np.array(j.PositionWorld) for j in hml_order])
+        worst = max(worst, float(np.abs(ref - joints[frame]).max()))
+    assert worst < 1e-3
+
+
 def test_written_bvh_keeps_the_smpl_template_hierarchy(tmp_path):
     template = read_bvh(fixture_path("momask_example/smpl_template.bvh"))
     joints = np.load(fixture_path("humanml3d_sample/new_joints/012314.npy"))
@@ -100,9 +116,10 @@ def test_written_bvh_keeps_the_smpl_template_hierarchy(tmp_path):
     np.testing.assert_array_equal(ours.parents, template.parents)
     assert ours.channels == template.channels
     # Rest pose: the template's T-pose directions (bones rescaled to the motion's lengths);
-    # only the three-child sets of the pelvis and spine3 turn a little to fit the motion.
+    # only the three-child sets of the pelvis and spine3 turn a little (< 3 degrees here) to
+    # fit the motion's own layout.
     cos = np.sum(_unit(ours.offsets[1:]) * _unit(template.offsets[1:]), axis=-1)
-    assert np.degrees(np.arccos(np.clip(cos, -1, 1))).max() < 20
+    assert np.degrees(np.arccos(np.clip(cos, -1, 1))).max() < 5
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
