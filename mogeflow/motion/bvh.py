@@ -279,13 +279,14 @@ def _parse_joint(lines: _Lines, name: str, parent: int, out: dict) -> None:
                 raise lines.error("JOINT without a name", line)
             _parse_joint(lines, " ".join(tokens[1:]), index, out)
         elif keyword == "END":
-            _parse_end_site(lines, index, out, line)
+            _parse_end_site(lines, index, out)
         else:
             raise lines.error(f"unexpected {' '.join(tokens)!r} inside joint {name!r} (expected "
                               "JOINT, End Site or '}')", line)
 
 
-def _parse_end_site(lines: _Lines, parent: int, out: dict, line: int) -> None:
+def _parse_end_site(lines: _Lines, parent: int, out: dict) -> None:
+    """Parse an End Site block after its 'End Site' line, appending to `out`."""
     line, tokens = lines.next("'{' opening End Site")
     if tokens != ["{"]:
         raise lines.error(f"expected '{{' to open End Site, got {' '.join(tokens)!r}", line)
