@@ -318,3 +318,9 @@ def test_tagger_and_mirrored_captions():
         tag_caption(" ... ")
     with pytest.raises(KeyError, match="known"):
         action_captions("moonwalk")
+
+
+def test_bvh_command_rejects_an_unknown_unit(tmp_path, capsys):
+    with pytest.raises(SystemExit):
+        bvh_folder.main([str(tmp_path), str(tmp_path / "out"), "--unit", "parsec"])
+    assert "unit must be one of" in capsys.readouterr().err
