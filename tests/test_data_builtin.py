@@ -27,11 +27,13 @@ def fake_generator(monkeypatch):
 
     module = types.ModuleType("data_prep.builtin")
     module.build_corpus = build_corpus
+    module.GENERATOR_VERSION = "7"
     monkeypatch.setitem(sys.modules, "data_prep.builtin", module)
-    return calls
+    return module, calls
 
 
 def test_builtin_is_built_once_then_found(fake_generator, tmp_path, monkeypatch):
+    module, fake_generator = fake_generator
     monkeypatch.setenv("MOGEFLOW_CACHE", str(tmp_path / "cache"))
     ds = load_dataset("builtin", size="tiny", seed=3, progress=False)
     assert ds.path == (tmp_path / "cache" / "datasets" / "builtin-tiny-3").resolve()
@@ -44,9 +46,14 @@ def test_builtin_is_built_once_then_found(fake_generator, tmp_path, monkeypatch)
     with pytest.warns(DataWarning):
         assert [s.clip for s in again.split("real")] == ["E"]
     assert not list((tmp_path / "cache" / "datasets").glob(".*building*"))
+    module.GENERATOR_VERSION = "8"
+    with pytest.warns(UserWarning, match="generator version 7, this install has version 8"):
+        load_dataset("builtin", size="tiny", seed=3, progress=False)
+    assert fake_generator == [("tiny", 3)]
 
 
 def test_builtin_root_and_bad_arguments(fake_generator, tmp_path):
+    _, fake_generator = fake_generator
     ds = load_dataset("builtin", size="small", root=tmp_path / "mine", progress=False)
     assert ds.path == (tmp_path / "mine").resolve() and fake_generator == [("small", 0)]
     with pytest.raises(ValueError, match="unknown built-in size 'huge'"):
@@ -83,6 +90,9 @@ def test_real_builtin_tiny(tmp_path_factory):
     assert card.skeleton == "humanml3d" and card.fps == 20.0
     assert card.splits["train"].samples > card.splits["test"].samples > 0
     assert 200 <= card.clips <= 400
+    # The ground truth describes the very clip the loader read.
+    for name, frames in zip(ds.clips("val").names, ds.clips("val").lengths, strict=True):
+        assert ds.attributes(name)["num_frames"] == frames
     assert card.vocabulary > 30
     assert ds.real_names and {s.clip for s in ds.split("real")} <= set(ds.real_names)
     train_clips = set(ds.clips("train").names)

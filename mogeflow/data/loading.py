@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import importlib
+import json
 import os
 import shutil
+import warnings
 from pathlib import Path
 
 from mogeflow.data.dataset import MotionDataset
@@ -31,23 +33,38 @@ def ensure_builtin(size: str = "tiny", seed: int = 0, root: str | Path | None = 
     if size not in BUILTIN_SIZES:
         raise ValueError(f"unknown built-in size {size!r}; choose one of {BUILTIN_SIZES}")
     folder = Path(root).expanduser() if root is not None else builtin_folder(size, seed)
-    if (folder / _COMPLETE_MARKER).exists():
+    try:
+        generator = importlib.import_module("data_prep.builtin")
+        build_corpus = generator.build_corpus
+    except (ImportError, AttributeError) as err:
+        generator = build_corpus = None
+        missing = err
+    version = getattr(generator, "GENERATOR_VERSION", None)
+    marker = folder / _COMPLETE_MARKER
+    if marker.exists():
+        try:
+            built = json.loads(marker.read_text()).get("generator_version")
+        except (json.JSONDecodeError, AttributeError):
+            built = None
+        if version is not None and built != version:
+            warnings.warn(f"{folder} was built by corpus generator version {built}, this "
+                          f"install has version {version}; delete the folder to rebuild it",
+                          stacklevel=3)
         return folder
     if folder.exists() and any(folder.iterdir()):
         raise FileExistsError(f"{folder} exists but is not a complete built-in corpus (no "
                               f"{_COMPLETE_MARKER}); delete it to rebuild, pass another root=, "
                               "or read it as a plain folder with load_dataset(path)")
-    try:
-        build_corpus = importlib.import_module("data_prep.builtin").build_corpus
-    except (ImportError, AttributeError) as err:
+    if build_corpus is None:
         raise ImportError(f"the built-in corpus generator data_prep.builtin is not importable "
-                          f"({err}); install mogeflow with its data_prep package") from err
+                          f"({missing}); install mogeflow with its data_prep package")
     folder.parent.mkdir(parents=True, exist_ok=True)
     tmp = folder.with_name(f".{folder.name}.building-{os.getpid()}")
     shutil.rmtree(tmp, ignore_errors=True)
     try:
         build_corpus(tmp, size=size, seed=seed)
-        (tmp / _COMPLETE_MARKER).write_text(f"size={size} seed={seed}\n")
+        (tmp / _COMPLETE_MARKER).write_text(json.dumps(
+            {"size": size, "seed": seed, "generator_version": version}))
         if folder.exists():
             folder.rmdir()
         tmp.rename(folder)
