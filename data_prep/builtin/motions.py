@@ -28,6 +28,7 @@ from data_prep.builtin.gait import Plant, SwingShape, foot_track, minimum_jerk
 
 FPS = 20.0
 LEFT, RIGHT = 0, 1
+ACCELERATION = 4.0  # m/s^2 when starting or stopping a walk or run
 SIDES = ("left", "right")
 
 
@@ -143,6 +144,7 @@ class ClipBuilder:
         self.feet = [np.array([w, ANKLE_HEIGHT, 0.0]), np.array([-w, ANKLE_HEIGHT, 0.0])]
         self.feet = [_rot2(f, heading) for f in self.feet]
         self.foot_yaw = [heading + 0.08, heading - 0.08]
+        self.cruise: tuple[int, int] | None = None  # frames at full speed of the last locomotion
 
     def state(self) -> tuple:
         """The state the next action starts from (to undo an action that does not fit)."""
@@ -219,11 +221,14 @@ class ClipBuilder:
         n = int(np.ceil(duration * FPS)) + 1
         times = np.arange(n) / FPS
 
-        # Speed and turn envelopes: ramp up over the first step, down into the closing step.
-        up = smoothstep((times - start) / max(tau, 1e-3))
-        down = 1 - smoothstep((times - (lands[-2] - 0.5 * tau)) / (lands[-1] - lands[-2]
-                                                                     + 0.5 * tau))
+        # Speed and turn envelopes: people speed up and slow down at about ACCELERATION.
+        ramp = max(tau, speed / ACCELERATION)
+        up = smoothstep((times - start) / ramp)
+        down = 1 - smoothstep((times - (lands[-1] - ramp)) / ramp)
         speed_env = up * down
+        cruise = np.nonzero(speed_env > 0.98)[0]
+        self.cruise = (self.frames + int(cruise[0]), self.frames + int(cruise[-1]) + 1) if len(
+            cruise) else None
         dt = 1 / FPS
         progress = np.cumsum(speed_env) * dt
         progress = progress / max(progress[-1], 1e-9)

@@ -8,6 +8,8 @@ from a guess; an unknown word is a bug and raises.
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 
 VERBS = {  # lemma -> (third person, gerund)
@@ -62,9 +64,17 @@ SWAPS = {"left": "right", "right": "left", "clockwise": "counterclockwise",
          "counterclockwise": "clockwise"}
 
 
+_SIDE_WORDS = re.compile(r"\b(" + "|".join(SWAPS) + r")\b", re.IGNORECASE)
+
+
 def swap_sides(text: str) -> str:
-    """Swap left/right and clockwise/counterclockwise words (the mirror of a caption)."""
-    return " ".join(SWAPS.get(w, w) for w in text.split(" "))
+    """Swap left/right and clockwise/counterclockwise words (the mirror of a caption line,
+    in its text and its word/POS field alike)."""
+    def swap(match: re.Match) -> str:
+        word = match.group(0)
+        new = SWAPS[word.lower()]
+        return new.capitalize() if word[0].isupper() else new
+    return _SIDE_WORDS.sub(swap, text)
 
 
 def _words(template: str, form: int) -> list[tuple[str, str, str]]:

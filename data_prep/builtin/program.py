@@ -41,7 +41,7 @@ def sample_params(action: str, rng: np.random.Generator) -> dict:
     """Ground-truth parameters of one segment."""
     if action in ("walk", "jog", "run"):
         speed = _speed(rng)
-        lo, hi = {"walk": (2, 8), "jog": (4, 10), "run": (4, 10)}[action]
+        lo, hi = {"walk": (3, 8), "jog": (6, 12), "run": (8, 14)}[action]
         return {"speed": speed, "steps": int(rng.integers(lo, hi + 1))}
     if action == "walk_backward":
         return {"speed": _speed(rng), "steps": int(rng.integers(2, 7))}
@@ -122,6 +122,8 @@ def _perform(builder: ClipBuilder, seg: dict, rng: np.random.Generator) -> dict:
         builder.locomote(a, speed=speed, step_time=step_time, steps=p["steps"],
                          direction=direction, upper=upper)
         extra["speed_mps"] = round(speed, 3)
+        if builder.cruise:
+            extra["cruise"] = list(builder.cruise)
     elif a == "turn":
         angle = np.radians(p["angle"]) * (1 if p["side"] == "left" else -1)
         steps = max(2, int(np.ceil(abs(angle) / 0.75)))
