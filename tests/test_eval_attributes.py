@@ -1,0 +1,130 @@
+"""Attribute checks on constructed motions with known answers (a real pose moved by hand)."""
+
+import numpy as np
+import pytest
+from conftest import fixture_path
+
+from mogeflow.eval.attributes import attribute_report, check_clip, heading_yaw, travel
+from mogeflow.motion import features_from_joints
+
+
+@pytest.fixture(scope="module")
+def pose():
+    """(22, 3) a real standing-ish pose facing +Z, pelvis at x = z = 0."""
+    joints = np.load(fixture_path("humanml3d_sample/new_joints/012314.npy"))
+    p = joints[0].astype(np.float64)
+    p[:, [0, 2]] -= p[0, [0, 2]]
+    return p
+
+
+def rotate_y(points, angle):
+    c, s = np.cos(angle), np.sin(angle)
+    out = points.copy()
+    out[..., 0] = c * points[..., 0] + s * points[..., 2]
+    out[..., 2] = -s * points[..., 0] + c * points[..., 2]
+    return out
+
+
+def segment(action, params, start, end, **measured):
+    seg = {"action": action, "params": params, "start": start, "end": end}
+    if measured:
+        seg["measured"] = measured
+    return seg
+
+
+def clip(name, frames, *segments):
+    return {"name": name, "fps": 20.0, "num_frames": frames, "segments": list(segments)}
+
+
+def walking(pose, frames, velocity):
+    """The pose slid at a constant (vx, vz) m/frame."""
+    steps = np.arange(frames)[:, None] * np.array([velocity[0], 0.0, velocity[1]])
+    return pose[None] + steps[:, None, :]
+
+
+def by_attribute(checks):
+    return {c.attribute: c for c in checks}
+
+
+def test_heading_of_the_pose_and_its_rotations(pose):
+    turned = np.stack([rotate_y(pose, a) for a in np.linspace(0, np.pi / 2, 30)])
+    yaw = heading_yaw(turned)
+    assert abs(yaw[0]) < 0.35  # the recorded pose faces roughly +Z
+    assert np.degrees(yaw[-1] - yaw[0]) == pytest.approx(90.0, abs=1.0)
+
+
+def test_travel_direction_distance_and_speed_class(pose):
+    yaw0 = heading_yaw(pose[None])[0]
+    fwd = np.array([np.sin(yaw0), np.cos(yaw0)])
+    motion = walking(pose, 61, fwd * 1.25 / 20)  # 1.25 m/s for 3 s = 3.75 m
+    gt = clip("w", 61, segment("walk", {"speed": "normally", "steps": 6}, 0, 61,
+                               distance_m=3.75, speed_mps=1.25))
+    checks = by_attribute(check_clip(motion, gt))
+    assert checks["travel direction"].measured == "forward" and checks["travel direction"].ok
+    assert checks["travel distance"].measured == pytest.approx(3.75, abs=0.01)
+    assert checks["travel distance"].ok
+    assert checks["speed class"].measured == "normally" and checks["speed class"].ok
+    # The same ground truth against walking backwards, too slowly:
+    back = walking(pose, 61, -fwd * 0.8 / 20)
+    checks = by_attribute(check_clip(back, gt))
+    assert checks["travel direction"].measured == "backward" and not checks["travel direction"].ok
+    assert checks["speed class"].measured == "slowly" and not checks["speed class"].ok
+    assert not checks["travel distance"].ok
+    left = walking(pose, 61, np.array([fwd[1], -fwd[0]]) * 1.25 / 20)
+    assert travel(left, heading_yaw(left), 0, 61)[0] == "left"
+
+
+def test_turn_direction_and_angle(pose):
+    frames = 40
+    left = np.stack([rotate_y(pose, a) for a in np.linspace(0, np.radians(90), frames)])
+    gt = clip("t", frames, segment("turn", {"side": "left", "angle": 90}, 0, frames))
+    assert all(c.ok for c in check_clip(left, gt))
+    right = np.stack([rotate_y(pose, -a) for a in np.linspace(0, np.radians(90), frames)])
+    checks = by_attribute(check_clip(right, gt))
+    assert checks["turn direction"].measured == "right" and not checks["turn direction"].ok
+    assert checks["turn angle"].ok  # the angle alone is right
+    small = np.stack([rotate_y(pose, a) for a in np.linspace(0, np.radians(30), frames)])
+    assert not by_attribute(check_clip(small, gt))["turn angle"].ok
+
+
+def test_jump_count_and_kicking_foot(pose):
+    t = np.arange(80)
+    lift = 0.25 * np.clip(np.sin(2 * np.pi * t / 40), 0, None)  # two bumps of 0.25 m
+    jumping = pose[None].repeat(80, 0)
+    jumping[..., 1] += lift[:, None]
+    for reps, ok in ((2, True), (3, False)):
+        checks = check_clip(jumping, clip("j", 80, segment("jump", {"reps": reps}, 0, 80)))
+        assert by_attribute(checks)["jumps"].measured == 2
+        assert by_attribute(checks)["jumps"].ok is ok
+    kicking = pose[None].repeat(60, 0)
+    kick = 0.6 * np.clip(np.sin(np.pi * (t[:60] - 10) / 30), 0, None) * (t[:60] >= 10)
+    kicking[:, [8, 11], 1] += kick[:, None]  # right ankle and toe
+    kicking[:, [8, 11], 2] += kick[:, None]
+    checks = by_attribute(check_clip(kicking, clip("k", 60, segment(
+        "kick", {"side": "right", "reps": 1}, 0, 60))))
+    assert checks["kick foot"].measured == "right" and checks["kick foot"].ok
+    assert checks["kick repetitions"].measured == 1 and checks["kick repetitions"].ok
+    wrong = by_attribute(check_clip(kicking, clip("k", 60, segment(
+        "kick", {"side": "left", "reps": 1}, 0, 60))))
+    assert not wrong["kick foot"].ok
+
+
+def test_report_scores_features_and_skips_real_clips(pose):
+    yaw0 = heading_yaw(pose[None])[0]
+    fwd = np.array([np.sin(yaw0), np.cos(yaw0)])
+    motion = walking(pose, 62, fwd * 1.25 / 20)
+    features = features_from_joints(motion)  # (61, 263): the report recovers joints itself
+    gt = clip("w", 61, segment("walk", {"speed": "normally", "steps": 6}, 0, 61,
+                               distance_m=3.75, speed_mps=1.25))
+    real = {"name": "real_x", "real": True, "fps": 20.0, "num_frames": 61,
+            "segments": [{"action": "dance", "params": {}, "start": 0, "end": 61}]}
+    report = attribute_report([features, motion[:61]], [gt, real])
+    assert report.overall == 1.0 and report.unchecked == ["real_x"]
+    assert set(report.per_attribute()) == {"travel direction", "travel distance", "speed class"}
+    assert report.physics["ground_penetration_min_m"] == pytest.approx(
+        min(motion[..., 1].min(), 0.0), abs=0.02)
+    assert "| **overall** | 1.000 | 3 |" in report.table()
+    with pytest.raises(ValueError, match="2 motions but 1"):
+        attribute_report([motion, motion], [gt])
+    with pytest.raises(ValueError, match=r"\(T, 22, 3\)"):
+        check_clip(motion[:, :5], gt)
