@@ -9,7 +9,7 @@ from eval_corpus import fixture_corpus as fixture_corpus_fixture
 from eval_corpus import one_thread as one_thread_fixture
 
 from mogeflow.eval.evaluator import EvaluatorConfig, TextMotionEvaluator
-from mogeflow.eval.protocol import REAL_ROW, evaluate, interval, repeat_seed
+from mogeflow.eval.protocol import REAL_ROW, Reconstruction, evaluate, interval, repeat_seed
 from mogeflow.eval.words import WordVectors
 from mogeflow.fingerprint import FingerprintMismatch
 
@@ -70,6 +70,16 @@ def test_protocol_is_reproducible_from_the_seed(fixture_corpus, evaluator, one_t
     # Real crops sit near the reference pass; noise does not.
     assert s[REAL_ROW]["FID"].mean < s["lookup"]["FID"].mean < s["noise"]["FID"].mean
     assert s["noise"]["MultiModality"].mean > 0
+
+
+def test_identity_reconstruction_scores_like_the_real_row(fixture_corpus, evaluator):
+    identity = Reconstruction(lambda motions: motions)
+    result = evaluate({"identity": identity}, fixture_corpus, repeats=2, evaluator=evaluator,
+                      mm_prompts=2, mm_samples=10, progress=False)
+    assert result.rows["identity"] == result.rows[REAL_ROW]
+    assert "MultiModality" not in result.rows["identity"]
+    with pytest.raises(ValueError, match="needs the real motions"):
+        identity(["a"], np.array([40]), 0)
 
 
 def test_protocol_json_records_everything(fixture_corpus, evaluator, tmp_path):

@@ -5,7 +5,9 @@ Any model is scored through one interface, a `GenerateFn`:
     generate_fn(captions: list[str], lengths: np.ndarray (B,) frames, seed: int)
         -> list[np.ndarray (T_i, D) float32]    UNNORMALISED features, one per caption
 
-(the tokenizer's reconstruction, MoGeFlow and the baselines all implement it).
+(MoGeFlow and the baselines implement it). A model that rebuilds given motions (the tokenizer)
+is wrapped in `Reconstruction`, which receives the same captions and lengths plus the real
+motions of the draw, so it is scored by the same code path.
 
 One repeat r (seed_r derived from `seed` and r, all recorded):
 1. shuffle the split's samples with seed_r and keep whole batches of 32;
@@ -54,6 +56,27 @@ def derived_seed(seed: int, *keys: int) -> int:
 def repeat_seed(seed: int, repeat: int) -> int:
     """The seed of repeat `repeat` (shuffle, captions, crops, Diversity and MM pairs)."""
     return derived_seed(seed, _REPEAT, repeat)
+
+
+class Reconstruction:
+    """A `GenerateFn` that rebuilds the real motions it is given (e.g. tokenizer round trips).
+
+    Args:
+        reconstruct: list of (T_i, D) unnormalised features -> list of (T_i, D) features.
+
+    The protocol passes the draw's real crops as `motions=`; MultiModality is not computed
+    for it (a deterministic reconstruction of one motion has none).
+    """
+
+    def __init__(self, reconstruct: Callable[[list[np.ndarray]], list[np.ndarray]]):
+        self.reconstruct = reconstruct
+
+    def __call__(self, captions: list[str], lengths: np.ndarray, seed: int, *,
+                 motions: list[np.ndarray] | None = None) -> list[np.ndarray]:
+        if motions is None:
+            raise ValueError("Reconstruction needs the real motions (motions=); it is called "
+                             "by `evaluate`, which passes them")
+        return self.reconstruct(list(motions))
 
 
 @dataclass(frozen=True)
@@ -168,9 +191,10 @@ def score_embeddings(text_emb: np.ndarray, motion_emb: np.ndarray,
 
 
 def _generate(fn: GenerateFn, captions: list[str], lengths: np.ndarray, seed: int,
-              feature_dim: int, who: str) -> list[np.ndarray]:
-    return check_generated(fn(list(captions), np.asarray(lengths, np.int64), seed), lengths,
-                           feature_dim, who)
+              feature_dim: int, who: str, motions: list[np.ndarray]) -> list[np.ndarray]:
+    extra = {"motions": motions} if isinstance(fn, Reconstruction) else {}
+    return check_generated(fn(list(captions), np.asarray(lengths, np.int64), seed, **extra),
+                           lengths, feature_dim, who)
 
 
 def evaluate(generate_fn: GenerateFn | Mapping[str, GenerateFn] | None, dataset,
@@ -230,8 +254,9 @@ def evaluate(generate_fn: GenerateFn | Mapping[str, GenerateFn] | None, dataset,
     rows: dict[str, dict[str, list[float]]] = {}
     if include_real:
         rows[REAL_ROW] = {m: [] for m in METRICS[:-1]}
-    for row in generators:
-        rows[row] = {m: [] for m in (METRICS if mm_prompts else METRICS[:-1])}
+    for row, fn in generators.items():
+        with_mm = mm_prompts and not isinstance(fn, Reconstruction)
+        rows[row] = {m: [] for m in (METRICS if with_mm else METRICS[:-1])}
     seeds = [repeat_seed(seed, r) for r in range(repeats)]
     for r in tqdm(range(repeats), desc="repeats", disable=not progress):
         rng = np.random.default_rng(seeds[r])
@@ -249,17 +274,18 @@ def evaluate(generate_fn: GenerateFn | Mapping[str, GenerateFn] | None, dataset,
             for b in range(0, n_used, batch_size):
                 sl = slice(b, b + batch_size)
                 generated += _generate(fn, draw.captions[sl], draw.lengths[sl],
-                                       derived_seed(seed, _BATCH, r, g, b), dim, row)
+                                       derived_seed(seed, _BATCH, r, g, b), dim, row,
+                                       draw.motions[sl])
             scores = score_embeddings(text_emb, evaluator.encode_motions(generated),
                                       reference_stats, seed=seeds[r], batch_size=batch_size,
                                       diversity_pairs=pairs)
-            if mm_idx is not None:
+            if mm_idx is not None and "MultiModality" in rows[row]:
                 per_prompt = []
                 for p, i in enumerate(mm_idx):
                     clips = _generate(fn, [draw.captions[i]] * mm_samples,
                                       np.full(mm_samples, draw.lengths[i]),
                                       derived_seed(seed, _MULTIMODALITY, r, g, p), dim,
-                                      row)
+                                      row, [draw.motions[i]] * mm_samples)
                     per_prompt.append(evaluator.encode_motions(clips))
                 scores["MultiModality"] = metrics.multimodality(np.stack(per_prompt),
                                                                 seed=seeds[r], pairs=mm_pairs)
