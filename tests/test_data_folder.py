@@ -78,6 +78,9 @@ def test_samples_subspans_and_length_filter(folder, tmp_path):
     assert (span.clip, span.start, span.length) == ("B", 20, 70)
     np.testing.assert_array_equal(span.features, full[20:90])
     assert span.texts == ["the person raises both arms."]
+    motion = ds.motion(span)
+    assert motion.text == "the person raises both arms." and motion.fps == 20.0
+    assert motion.joints.shape == (70, 22, 3) and motion.meta["start"] == 20
     # The whole clip B keeps only its whole-clip caption.
     assert train[1].texts == ["a man walks in a straight line."]
     assert train[0].texts[1] == "someone takes a few steps forward."

@@ -16,6 +16,7 @@ from mogeflow.data.problems import Skipped, SkipReport
 from mogeflow.data.samples import MotionSample, build_samples, sample_lengths
 from mogeflow.data.split_cache import load_split_table
 from mogeflow.fingerprint import fingerprint_arrays, fingerprint_json, short
+from mogeflow.motion.motion import Motion
 from mogeflow.motion.skeleton import Skeleton
 
 REAL_SUBSET = "real"
@@ -123,6 +124,14 @@ class MotionDataset:
         table = self.clips(split)
         self.split(split)
         return table.skipped_clips + table.caption_problems + self._samples[split][1]
+
+    def motion(self, sample: MotionSample, caption: int = 0) -> Motion:
+        """A sample as a `Motion` (joints recovered from its features), for viewing/export."""
+        return Motion.from_features(
+            sample.features, fps=self.fps, skeleton=self.skeleton.name,
+            text=sample.captions[caption].text,
+            meta={"dataset": self.name, "sample": sample.name, "clip": sample.clip,
+                  "start": sample.start})
 
     def lengths(self, split: str) -> np.ndarray:
         """(N,) frames of each sample of a split."""
