@@ -79,13 +79,9 @@ def test_failed_build_leaves_nothing_behind(monkeypatch, tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
-def test_real_builtin_tiny(tmp_path_factory):
+def test_real_builtin_tiny(request):
     pytest.importorskip("data_prep.builtin", reason="the CORPUS part is not written yet")
-    if not hasattr(sys.modules["data_prep.builtin"], "build_corpus"):
-        pytest.skip("data_prep.builtin has no build_corpus yet (the CORPUS part)")
-    root = tmp_path_factory.mktemp("builtin") / "tiny"
-    ds = load_dataset("builtin", size="tiny", root=root,
-                      cache_dir=tmp_path_factory.mktemp("splits"), progress=False)
+    ds = request.getfixturevalue("builtin_tiny")  # the session's corpus (tests/conftest.py)
     card = ds.summary()
     assert card.skeleton == "humanml3d" and card.fps == 20.0
     assert card.splits["train"].samples > card.splits["test"].samples > 0
