@@ -1,0 +1,100 @@
+"""Tokenizer training: losses fall, resume is bit-identical, 2 DDP processes match 1, CLI."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import socket
+
+import pytest
+import torch
+import torch.multiprocessing as mp
+from tokenizer_data import make_folder
+
+from mogeflow.data import load_dataset
+from mogeflow.tokenizer import train as tok_train
+from mogeflow.tokenizer.config import train_preset
+from mogeflow.tokenizer.frozen import FrozenTokenizer
+from mogeflow.tokenizer.train import train_tokenizer
+from mogeflow.training import read_jsonl
+
+
+@pytest.fixture(scope="module")
+def folder(tmp_path_factory):
+    return make_folder(tmp_path_factory.mktemp("tok_train") / "data")
+
+
+def _dataset(folder, cache):
+    return load_dataset(folder, cache_dir=cache, progress=False)
+
+
+def test_resume_is_bit_identical(folder, tmp_path):
+    ds = _dataset(folder, tmp_path / "cache")
+    cfg = train_preset("tiny")
+    straight = train_tokenizer(ds, cfg, tmp_path / "a", progress=False)
+    train_tokenizer(ds, cfg, tmp_path / "b", stop_after=10, progress=False)
+    resumed = train_tokenizer(ds, cfg, tmp_path / "b", resume=True, progress=False)
+    a, b = straight.tokenizer.model.state_dict(), resumed.tokenizer.model.state_dict()
+    assert a.keys() == b.keys()
+    for k in a:
+        assert torch.equal(a[k], b[k]), k
+    assert straight.tokenizer.fingerprint == resumed.tokenizer.fingerprint
+    losses = [r["loss"] for r in straight.history if "loss" in r]
+    assert losses == [r["loss"] for r in resumed.history if "loss" in r]
+    assert len(losses) == cfg.steps
+    val = [r for r in read_jsonl(tmp_path / "a" / "metrics.jsonl") if r.get("split") == "val"]
+    assert [r["step"] for r in val] == [10, 20]
+    assert val[-1]["mpjpe_mm"] > val[-1]["mpjpe_root_aligned_mm"] > 0
+    assert len(val[-1]["usage"]) == 6 and len(val[-1]["dead_codes"]) == 6
+    assert (tmp_path / "a" / "partition.json").exists()
+    FrozenTokenizer.load(tmp_path / "a" / "tokenizer")
+    with pytest.raises(FileExistsError, match="pass --resume"):
+        train_tokenizer(ds, cfg, tmp_path / "a", progress=False)
+    with pytest.raises(ValueError, match="different TrainConfig"):
+        train_tokenizer(ds, dataclasses.replace(cfg, lr=0.5), tmp_path / "b", resume=True,
+                        progress=False)
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _ddp_worker(rank: int, world: int, port: int, folder: str, cache: str, out: str,
+                cfg) -> None:
+    os.environ.update(RANK=str(rank), WORLD_SIZE=str(world), LOCAL_RANK=str(rank),
+                      MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port))
+    torch.set_num_threads(1)
+    train_tokenizer(load_dataset(folder, cache_dir=cache, progress=False), cfg, out,
+                    device="cpu", progress=False)
+    tok_train.T.shutdown_distributed()
+
+
+def test_ddp_two_processes_match_one(folder, tmp_path):
+    cfg = dataclasses.replace(train_preset("tiny"), steps=6, val_every=6, ckpt_every=6)
+    one = train_tokenizer(_dataset(folder, tmp_path / "cache"), cfg, tmp_path / "one",
+                          device="cpu", progress=False)
+    mp.spawn(_ddp_worker, nprocs=2, join=True,
+             args=(2, _free_port(), str(folder), str(tmp_path / "cache"),
+                   str(tmp_path / "two"), cfg))
+    two = FrozenTokenizer.load(tmp_path / "two" / "tokenizer")
+    a, b = one.tokenizer.model.state_dict(), two.model.state_dict()
+    for k in a:
+        assert torch.allclose(a[k].float(), b[k].float(), atol=1e-4, rtol=1e-4), k
+    la = [r["loss"] for r in read_jsonl(tmp_path / "one" / "metrics.jsonl") if "loss" in r]
+    lb = [r["loss"] for r in read_jsonl(tmp_path / "two" / "metrics.jsonl") if "loss" in r]
+    assert la == pytest.approx(lb, rel=1e-4)
+
+
+def test_cli_trains_and_freezes(folder, tmp_path, monkeypatch):
+    monkeypatch.setenv("MOGEFLOW_CACHE", str(tmp_path / "cache"))
+    tok_train.main(["--dataset", str(folder), "--preset", "tiny", "--steps", "4",
+                    "--partition", "paper", "--out", str(tmp_path / "run")])
+    tok = FrozenTokenizer.load(tmp_path / "run" / "tokenizer")
+    assert tok.group_names[0] == "root+spine1"
+    cfg = json.loads((tmp_path / "run" / "tokenizer" / "config.json").read_text())
+    assert cfg["config"]["kind"] == "partvq"
+    with pytest.raises(SystemExit):
+        tok_train.main(["--preset", "huge", "--out", str(tmp_path / "x")])
