@@ -12,6 +12,7 @@ from data_folders import write_folder
 from torch.utils.data import DataLoader
 
 from mogeflow.data import (
+    MAX_MOTION_FRAMES,
     DataWarning,
     MotionDataset,
     Normalizer,
@@ -161,7 +162,8 @@ def test_collate_padded_masks(ds):
     assert batch["names"] == ["A", "B@20-90", "B"]
     assert len(batch["tokens"][1]) == 5
 
-    loader = DataLoader(items, batch_size=6, collate_fn=partial(collate_padded, pad_to=196))
+    loader = DataLoader(items, batch_size=6, collate_fn=partial(collate_padded,
+                                                              pad_to=MAX_MOTION_FRAMES))
     full = next(iter(loader))
     assert full["features"].shape == (6, 196, 263) and full["mask"].shape == (6, 196)
     with pytest.raises(ValueError, match="more than pad_to=100"):
