@@ -105,7 +105,7 @@ def test_pyvista_draws_each_joint_in_its_colour_where_the_camera_projects_it(wal
 def test_matplotlib_draws_joints_where_its_own_projection_puts_them(walk):
     renderer = MatplotlibRenderer(width=SIZE, height=SIZE)
     image = renderer.still(walk, frame=60, caption=False)
-    pixels = renderer.project(walk, 60)
+    pixels = renderer.project(walk, 60, caption=False)
     colours = skeleton_colours("humanml3d").joint
     hits = [_matches_colour(image, p, c) for p, c in zip(pixels, colours, strict=True)]
     assert sum(hits) >= 19

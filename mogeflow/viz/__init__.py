@@ -13,6 +13,7 @@ sampler app.
 from mogeflow.viz.backend import get_renderer, pyvista_status
 from mogeflow.viz.export import to_bvh, to_gif, to_mp4, to_npy
 from mogeflow.viz.generators import MotionSource, SampleRequest, as_source, open_source
+from mogeflow.viz.loading import dataset_motions, load_motion
 from mogeflow.viz.matplotlib_renderer import MatplotlibRenderer
 from mogeflow.viz.notebook import animation_display, show
 from mogeflow.viz.renderer import Renderer
@@ -24,6 +25,7 @@ from mogeflow.viz.widgets import SamplerApp
 __all__ = [
     "CameraView", "JointGroups", "MatplotlibRenderer", "MotionSource", "RenderStyle", "Renderer",
     "RetrievalGenerator", "SampleRequest", "SamplerApp", "animation_display", "as_motion",
-    "as_source", "camera_views", "get_renderer", "open_source", "project", "pyvista_status",
-    "show", "skeleton_colours", "to_bvh", "to_gif", "to_mp4", "to_npy",
+    "as_source", "camera_views", "dataset_motions", "get_renderer", "load_motion", "open_source",
+    "project", "pyvista_status", "show", "skeleton_colours", "to_bvh", "to_gif", "to_mp4",
+    "to_npy",
 ]

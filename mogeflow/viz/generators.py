@@ -32,13 +32,13 @@ class SampleRequest:
     """
 
     prompt: str
-    length: int | None
-    guidance: float
-    steps: int
-    solver: str
-    terminal: str
-    seed: int
-    num_samples: int
+    length: int | None = None
+    guidance: float = 4.0
+    steps: int = 50
+    solver: str = "euler"
+    terminal: str = "nearest"
+    seed: int = 0
+    num_samples: int = 1
 
 
 @dataclass(frozen=True)

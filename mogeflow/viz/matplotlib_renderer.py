@@ -122,9 +122,10 @@ class MatplotlibRenderer(Renderer):
             out[i] = scene.image()
         return out
 
-    def project(self, motion, frame: int = 0) -> np.ndarray:
+    def project(self, motion, frame: int = 0, *, caption: str | bool | None = None,
+                label: str | None = None) -> np.ndarray:
         """(J, 2) pixel (column, row) of each joint in `frame`, through matplotlib's projection."""
-        job, _ = self._job(as_motion(motion), [frame], False, None, None)
+        job, _ = self._job(as_motion(motion), [frame], caption, None, label)
         scene = _Scene(job, self.style)
         scene.pose(frame)
         return scene.project(job.joints[frame])

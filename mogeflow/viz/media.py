@@ -11,6 +11,8 @@ from pathlib import Path
 import imageio.v2 as imageio_v2
 import imageio.v3 as iio
 import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
 
 from mogeflow.viz.style import hex_to_rgb
 
@@ -73,6 +75,28 @@ def tile(images: list[np.ndarray], cols: int | None = None, gap: int = 8,
         canvas[:, y:y + stack.shape[1], x:x + stack.shape[2]] = held
     canvas = pad_to_block(canvas, background)
     return canvas[0] if single else canvas
+
+
+def text_band(width: int, label: str | None, text: str | None, *, height: int = 32,
+              background: str = "#FFFFFF") -> np.ndarray:
+    """(height, width, 3) image of one line: a bold label, then the text (cut with an ellipsis
+    when it does not fit)."""
+    fig = Figure(figsize=(width / 100, height / 100), dpi=100, facecolor=background)
+    canvas = FigureCanvasAgg(fig)
+    size = 0.5 * height * 72 / 100
+    x = 6 / width
+    if label:
+        drawn = fig.text(x, 0.45, label, va="center", ha="left", fontsize=size,
+                         fontweight="bold", color="#1A1A1A")
+        canvas.draw()
+        x += (drawn.get_window_extent().width + 0.6 * size) / width
+    if text:
+        room = max(4, int((1 - x) * width / (0.55 * size * 100 / 72)))
+        line = " ".join(text.split())
+        line = line if len(line) <= room else line[: room - 1].rstrip() + "…"
+        fig.text(x, 0.45, line, va="center", ha="left", fontsize=size, color="#333333")
+    canvas.draw()
+    return np.asarray(canvas.buffer_rgba())[..., :3].copy()
 
 
 def write_png(image: np.ndarray, path: str | Path) -> Path:

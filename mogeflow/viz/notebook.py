@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import base64
 import tempfile
+from pathlib import Path
 
 from IPython.display import HTML, Image, display
 
@@ -20,10 +21,17 @@ FORMATS = ("gif", "mp4")
 
 
 def animation_display(motions, *, renderer: Renderer | None = None, fmt: str = "gif",
-                      step: int = 1, labels=None, cols: int | None = None, **kwargs):
-    """The display object (IPython Image or HTML video) of one motion or a side-by-side grid."""
+                      step: int = 1, labels=None, cols: int | None = None,
+                      path: str | Path | None = None, **kwargs):
+    """The display object (IPython Image or HTML video) of one motion or a side-by-side grid.
+
+    Args:
+        path: also write the same frames there (.gif or .mp4), without rendering twice.
+    """
     if fmt not in FORMATS:
         raise ValueError(f"fmt must be one of {FORMATS}, got {fmt!r}")
+    if path is not None:
+        media.animation_format(path)
     renderer = renderer if renderer is not None else get_renderer(width=384, height=384)
     motions = as_motion_list(motions)
     if len(motions) == 1 and labels is None:
@@ -31,6 +39,8 @@ def animation_display(motions, *, renderer: Renderer | None = None, fmt: str = "
     else:
         frames = renderer.grid_frames(motions, labels=labels, cols=cols, step=step, **kwargs)
     fps = motions[0].fps / step
+    if path is not None:
+        media.write_animation(frames, path, fps)
     if fmt == "gif":
         return Image(data=media.gif_bytes(frames, fps), format="gif")
     with tempfile.TemporaryDirectory() as scratch:

@@ -13,6 +13,7 @@ os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
 
 import numpy as np  # noqa: E402
 import pyvista as pv  # noqa: E402
+from scipy.ndimage import zoom  # noqa: E402
 
 from mogeflow.viz.renderer import DrawJob, Renderer  # noqa: E402
 from mogeflow.viz.scene import ground_extent, wrap_caption  # noqa: E402
@@ -59,10 +60,14 @@ def _floor_texture(joints: np.ndarray, lo: np.ndarray, hi: np.ndarray, style) ->
     parity = (np.floor(gx / style.checker_size) + np.floor(gz / style.checker_size)) % 2
     light, dark = np.array(hex_to_rgb(style.floor_light)), np.array(hex_to_rgb(style.floor_dark))
     colour = np.where(parity[..., None] > 0, dark, light)
+    # The fade varies over metres: compute it on a coarse grid and interpolate up.
+    coarse = _FLOOR_PIXELS_PER_METRE // 8
+    cx = lo[0] + (np.arange(int(np.ceil(w / coarse)) + 1) + 0.5) * coarse / _FLOOR_PIXELS_PER_METRE
+    cz = lo[1] + (np.arange(int(np.ceil(h / coarse)) + 1) + 0.5) * coarse / _FLOOR_PIXELS_PER_METRE
     path = joints[:, 0, [0, 2]][:: max(1, joints.shape[0] // 64)]
-    dist = np.full(gx.shape, np.inf)
-    for px, pz in path:
-        dist = np.minimum(dist, np.hypot(gx - px, gz - pz))
+    dist = np.sqrt(((cz[:, None, None] - path[None, None, :, 1]) ** 2
+                    + (cx[None, :, None] - path[None, None, :, 0]) ** 2).min(axis=-1))
+    dist = zoom(dist, coarse, order=1)[:h, :w]
     fade = np.clip((dist - 1.5) / 3.0, 0.0, 1.0)
     fade = fade * fade * (3 - 2 * fade)
     background = np.array(hex_to_rgb(style.background))
@@ -82,7 +87,7 @@ class PyVistaRenderer(Renderer):
         pl = pv.Plotter(off_screen=True, window_size=(s.width, s.height), lighting="light kit")
         try:
             pl.set_background(s.background)
-            pl.enable_anti_aliasing("msaa")
+            pl.enable_anti_aliasing("msaa", multi_samples=4)
             self._add_floor(pl, joints, floor_y)
             spheres, bones, shadows = self._add_body(pl, job)
             trail = pv.PolyData(np.zeros((2, 3)), lines=np.array([2, 0, 1]))

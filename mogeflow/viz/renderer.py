@@ -84,7 +84,8 @@ class Renderer(ABC):
         skel = get_skeleton(m.skeleton)
         job = DrawJob(joints=joints, parents=skel.parents,
                       colours=skeleton_colours(skel, part), frames=frames,
-                      views=camera_views(joints, self.style), overlay=overlay, fps=m.fps)
+                      views=camera_views(joints, self.style, headroom=overlay is not None),
+                      overlay=overlay, fps=m.fps)
         return job, m
 
     def frames(self, motion, *, frames=None, step: int = 1, caption: str | bool | None = None,
@@ -119,46 +120,75 @@ class Renderer(ABC):
     def strip(self, motions, *, num: int = 6, labels: list[str] | None = None,
               path: str | Path | None = None, caption: str | bool | None = None,
               partition=None) -> np.ndarray:
-        """Contact sheet: `num` evenly spaced poses per motion side by side, one row per motion,
-        each tile stamped with its time. Returns (H, W, 3); PNG when `path` is given."""
+        """Contact sheet: `num` evenly spaced poses per motion side by side, one row per motion
+        under a heading "label: caption", each tile stamped with its time.
+        Returns (H, W, 3); PNG when `path` is given."""
         motions = as_motion_list(motions)
-        labels = _labels(labels, len(motions))
+        tiles = type(self)(replace(self.style, frame_label=True), partition=self.partition)
         rows = []
-        for m, label in zip(motions, labels, strict=True):
+        for m, label in zip(motions, _labels(labels, len(motions)), strict=True):
             picks = np.unique(np.linspace(0, m.num_frames - 1, num).round().astype(int))
-            tiles = replace(self.style, frame_label=True)
-            renderer = type(self)(tiles, partition=self.partition)
-            # Only the first tile of a row carries the caption; later tiles show just the time.
-            first = renderer.frames(m, frames=picks[:1], caption=caption, partition=partition,
-                                    label=label)
-            rest = (renderer.frames(m, frames=picks[1:], caption=False, partition=partition)
-                    if len(picks) > 1 else first[:0])
-            rows.append(media.tile([first[0], *rest], gap=2, background=self.style.background))
+            row = media.tile(list(tiles.frames(m, frames=picks, caption=False,
+                                               partition=partition)),
+                             gap=2, background=self.style.background)
+            text = m.text if caption is None else (caption or None)
+            rows.append(self._heading(row, label, text))
         image = media.tile(rows, cols=1, gap=8, background=self.style.background)
         if path is not None:
             media.write_png(image, path)
         return image
 
     def grid(self, motions, *, labels: list[str] | None = None, frame: int | None = None,
-             cols: int | None = None, path: str | Path | None = None, **kwargs) -> np.ndarray:
+             cols: int | None = None, path: str | Path | None = None,
+             caption: str | bool | None = None, partition=None) -> np.ndarray:
         """Stills of several motions side by side (e.g. ground truth vs generated, several
-        seeds); `frame` None takes each motion's middle frame. PNG when `path` is given."""
+        seeds); `frame` None takes each motion's middle frame. PNG when `path` is given.
+        A caption all motions share goes above the grid, others into their tiles."""
         motions = as_motion_list(motions)
-        images = [self.still(m, frame=m.num_frames // 2 if frame is None
-                             else min(frame, m.num_frames - 1), label=label, **kwargs)
-                  for m, label in zip(motions, _labels(labels, len(motions)), strict=True)]
-        image = media.tile(images, cols=cols, background=self.style.background)
+        stacks = [self.frames(m, frames=[m.num_frames // 2 if frame is None
+                                         else min(frame, m.num_frames - 1)], **kw)
+                  for m, kw in self._tile_overlays(motions, labels, caption, partition)]
+        image = self._grid_heading(media.tile([s[0] for s in stacks], cols=cols,
+                                              background=self.style.background),
+                                   motions, caption)
         if path is not None:
             media.write_png(image, path)
         return image
 
     def grid_frames(self, motions, *, labels: list[str] | None = None, cols: int | None = None,
-                    step: int = 1, **kwargs) -> np.ndarray:
+                    step: int = 1, caption: str | bool | None = None,
+                    partition=None) -> np.ndarray:
         """Animated grid (N, H, W, 3); shorter motions hold their last pose."""
         motions = as_motion_list(motions)
-        stacks = [self.frames(m, step=step, label=label, **kwargs)
-                  for m, label in zip(motions, _labels(labels, len(motions)), strict=True)]
-        return media.tile(stacks, cols=cols, background=self.style.background)
+        stacks = [self.frames(m, step=step, **kw)
+                  for m, kw in self._tile_overlays(motions, labels, caption, partition)]
+        return self._grid_heading(media.tile(stacks, cols=cols,
+                                             background=self.style.background),
+                                  motions, caption)
+
+    def _tile_overlays(self, motions, labels, caption, partition):
+        """(motion, frames() keywords) per tile: the label, plus the caption unless shared."""
+        shared = _shared_caption(motions, caption)
+        for m, label in zip(motions, _labels(labels, len(motions)), strict=True):
+            yield m, {"label": label, "caption": False if shared else caption,
+                      "partition": partition}
+
+    def _grid_heading(self, image: np.ndarray, motions, caption) -> np.ndarray:
+        shared = _shared_caption(motions, caption)
+        return self._heading(image, None, shared) if shared else image
+
+    def _heading(self, image: np.ndarray, label: str | None, text: str | None) -> np.ndarray:
+        """Put a one-line "label: text" band above (H, W, 3) or (N, H, W, 3) frames."""
+        if not label and not text:
+            return image
+        band = media.text_band(image.shape[-2], label, text,
+                               height=max(20, self.style.height // 12),
+                               background=self.style.background)
+        if image.ndim == 4:
+            band = np.broadcast_to(band, (image.shape[0], *band.shape))
+        padded = media.pad_to_block(np.concatenate([band, image], axis=-3),
+                                    self.style.background)
+        return padded[0] if image.ndim == 3 else padded
 
     def grid_animation(self, motions, path: str | Path, *, step: int = 1, **kwargs) -> Path:
         """Write an animated side-by-side grid as GIF or MP4."""
@@ -167,12 +197,21 @@ class Renderer(ABC):
         frames = self.grid_frames(motions, step=step, **kwargs)
         return media.write_animation(frames, path, motions[0].fps / step)
 
-    def project(self, motion, frame: int = 0) -> np.ndarray:
-        """(J, 2) pixel (column, row) of each joint in `frame`, as this renderer draws it."""
-        m = as_motion(motion)
-        joints = joints_in_metres(m)
-        view = camera_views(joints, self.style)[frame]
-        return project(joints[frame], view, self.style.width, self.style.height)
+    def project(self, motion, frame: int = 0, *, caption: str | bool | None = None,
+                label: str | None = None) -> np.ndarray:
+        """(J, 2) pixel (column, row) of each joint in `frame`, as this renderer draws it with
+        the same caption and label (an overlay moves the camera, see `camera_views`)."""
+        job, _ = self._job(motion, [frame], caption, None, label)
+        view = job.views[frame]
+        return project(job.joints[frame], view, self.style.width, self.style.height)
+
+
+def _shared_caption(motions, caption) -> str | None:
+    """The caption every tile would show, when they would all show the same one."""
+    if caption is False:
+        return None
+    texts = {caption if caption is not None else m.text for m in motions}
+    return texts.pop() if len(texts) == 1 and len(motions) > 1 else None
 
 
 def _labels(labels, n: int) -> list:

@@ -73,17 +73,19 @@ class CameraView:
     view_angle: float
 
 
-def camera_views(joints: np.ndarray, style: RenderStyle) -> list[CameraView]:
+def camera_views(joints: np.ndarray, style: RenderStyle, *,
+                 headroom: bool = False) -> list[CameraView]:
     """One camera per frame of (T, J, 3) metre joints.
 
     Following: the focal point tracks the root's ground position smoothed over about half a
     second, so the body stays centred without the camera shaking at every step. Static: the
-    camera frames the bounding box of the whole clip.
+    camera frames the bounding box of the whole clip. `headroom` aims higher so the body
+    sits low in the frame, leaving the top free for a caption overlay.
     """
     t = joints.shape[0]
     floor = float(joints[..., 1].min())
     height = float(np.median(joints[..., 1].max(axis=1) - floor))
-    centre_y = floor + 0.5 * max(height, 0.5)
+    centre_y = floor + 0.5 * max(height, 0.5) + (0.12 * style.view_extent if headroom else 0.0)
     root = joints[:, 0, :]
     extent = style.view_extent
     if style.follow:
