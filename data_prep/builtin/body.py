@@ -93,8 +93,8 @@ class PoseTracks:
             foot_pitch=np.full((2, t), FLAT_PITCH), foot_yaw=np.zeros((2, t)),
             wrist=np.zeros((2, t, 3)), elbow_pole=np.zeros((2, t, 3)))
         for side in (0, 1):
-            tracks.wrist[side], tracks.elbow_pole[side] = arm_pose(
-                side, np.full(t, 0.05), np.full(t, 0.08), np.full(t, 0.25))
+            wrist, pole = arm_pose(side, np.array([0.05]), np.array([0.08]), np.array([0.25]))
+            tracks.wrist[side], tracks.elbow_pole[side] = wrist, pole
         return tracks
 
     @property

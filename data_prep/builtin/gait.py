@@ -56,7 +56,8 @@ def _forward(yaw: np.ndarray | float) -> np.ndarray:
     return np.stack([np.sin(yaw), np.zeros_like(yaw), np.cos(yaw)], -1)
 
 
-def _foot_vector(yaw, pitch) -> np.ndarray:
+def foot_vector(yaw, pitch) -> np.ndarray:
+    """Ankle -> toe vectors (..., 3) for foot headings and downward pitches (radians)."""
     pitch = np.asarray(pitch, dtype=np.float64)
     fwd = _forward(yaw)
     return FOOT_LENGTH * (np.cos(pitch)[..., None] * fwd
@@ -78,8 +79,8 @@ def _stance(plant: Plant, t: np.ndarray, shape: SwingShape) -> tuple[np.ndarray,
     forefoot = shape.stance_pitch if np.isfinite(duration) else 0.0
     pitch = np.full(n, FLAT_PITCH + forefoot)
     if forefoot:
-        toe = plant.position + _foot_vector(plant.yaw, FLAT_PITCH)
-        ankle[:] = toe - _foot_vector(plant.yaw, pitch[0])
+        toe = plant.position + foot_vector(plant.yaw, FLAT_PITCH)
+        ankle[:] = toe - foot_vector(plant.yaw, pitch[0])
     if not shape.roll or not np.isfinite(duration):
         return ankle, pitch
     u = (t - plant.land) / duration
@@ -88,10 +89,10 @@ def _stance(plant: Plant, t: np.ndarray, shape: SwingShape) -> tuple[np.ndarray,
         u[strike] / HEEL_STRIKE_SHARE))
     push = u > 1 - HEEL_OFF_SHARE
     if push.any():
-        toe = plant.position + _foot_vector(plant.yaw, FLAT_PITCH)
+        toe = plant.position + foot_vector(plant.yaw, FLAT_PITCH)
         roll = minimum_jerk((u[push] - (1 - HEEL_OFF_SHARE)) / HEEL_OFF_SHARE)
         pitch[push] = FLAT_PITCH + TOE_OFF_PITCH * roll
-        ankle[push] = toe - _foot_vector(plant.yaw, pitch[push])
+        ankle[push] = toe - foot_vector(plant.yaw, pitch[push])
     return ankle, pitch
 
 

@@ -24,10 +24,12 @@ from data_prep.builtin.body import (
     leg_length,
     pose_joints,
 )
-from data_prep.builtin.gait import Plant, SwingShape, foot_track, minimum_jerk
+from data_prep.builtin.gait import Plant, SwingShape, foot_track, foot_vector, minimum_jerk
 
 FPS = 20.0
 LEFT, RIGHT = 0, 1
+SHOULDER_HALF_WIDTH = 0.19  # shoulder joint to the body's midline (m)
+GRAVITY = 9.81
 ACCELERATION = 4.0  # m/s^2 when starting or stopping a walk or run
 SIDES = ("left", "right")
 
@@ -60,6 +62,16 @@ def standing_height(half_width: float) -> float:
 
 def smoothstep(x: np.ndarray) -> np.ndarray:
     return minimum_jerk(x)
+
+
+def flight_time(height: float) -> float:
+    """Seconds in the air for a ballistic rise of `height` metres."""
+    return 2 * np.sqrt(2 * height / GRAVITY)
+
+
+def ballistic_rise(t: np.ndarray, duration: float) -> np.ndarray:
+    """Height (m) over the take-off point, t seconds into a flight of `duration` seconds."""
+    return 0.5 * GRAVITY * t * (duration - t)
 
 
 def envelope(n: int, ramp: int) -> np.ndarray:
@@ -174,8 +186,13 @@ class ClipBuilder:
         return tr
 
     def rest_arm(self, side: int, n: int, flex: np.ndarray | float = 0.05,
-                 elbow_extra: np.ndarray | float = 0.0):
+                 elbow_extra: np.ndarray | float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+        """The clip's resting arm, optionally flexed forward and bent more: (n, 3) twice."""
         s = self.style
+        if np.ndim(flex) == 0 and np.ndim(elbow_extra) == 0:
+            wrist, pole = arm_pose(side, np.array([flex]), np.array([s.arm_abduct]),
+                                   np.array([s.arm_elbow + elbow_extra]))
+            return np.repeat(wrist, n, 0), np.repeat(pole, n, 0)
         return arm_pose(side, np.broadcast_to(flex, (n,)), np.full(n, s.arm_abduct),
                         s.arm_elbow + np.broadcast_to(elbow_extra, (n,)))
 
@@ -292,174 +309,130 @@ class ClipBuilder:
         self._layer(tr, upper)
         return self._commit(tr)
 
-    def _feet_follow(self, tr: PoseTracks, times_mask: np.ndarray, start_xz: np.ndarray,
-                     end_xz: np.ndarray, rise: np.ndarray, tuck: np.ndarray) -> None:
-        """During flight, carry both ankles with the pelvis from one plant pair to the next."""
-        idx = np.nonzero(times_mask)[0]
-        s = np.linspace(0, 1, len(idx) + 2)[1:-1]
-        for side in (LEFT, RIGHT):
-            a0 = tr.ankle[side, idx[0] - 1].copy()
-            a1 = a0.copy()
-            a1[[0, 2]] += end_xz - start_xz
-            path = a0 * (1 - minimum_jerk(s))[:, None] + a1 * minimum_jerk(s)[:, None]
-            path[:, 1] += rise + tuck
-            tr.ankle[side, idx] = path
-
     def jump(self, *, forward: float = 0.0, height: float = 0.25, reps: int = 1,
              upper: dict | None = None) -> tuple[int, int]:
-        """Countermovement jumps: crouch, push off onto the toes, fly, land and absorb."""
+        """Countermovement jumps of `height` m, each `forward` m long: crouch with the arms
+        back, push off onto the toes swinging the arms up, fly, land and absorb."""
         crouch_t, push_t, land_t = 0.45, 0.15, 0.45
-        flight_t = 2 * np.sqrt(2 * height / 9.81)
+        flight_t = flight_time(height)
         one = crouch_t + push_t + flight_t + land_t
         n = int(np.ceil((0.2 + reps * one + 0.2) * FPS)) + 1
         times = np.arange(n) / FPS
         tr = self._stand_tracks(n)
         depth = 0.2 + 0.15 * (height - 0.15)
+        takeoff_y = self.height + 0.06
         y = np.full(n, self.height)
         arm_flex = np.full(n, 0.05)
         lean = np.zeros(n)
         toe_roll = np.zeros(n)
-        xz = np.repeat(self.root_xz[None], n, 0)
-        fwd = _rot2(np.array([0.0, 0.0, 1.0]), self.heading)[[0, 2]]
+        travel = np.zeros((n, 3))
+        hop = _rot2(np.array([0.0, 0.0, forward]), self.heading)
         t0 = 0.2
         for rep in range(reps):
-            a = t0 + crouch_t
-            b = a + push_t
-            c = b + flight_t
-            d = c + land_t
+            a, b = t0 + crouch_t, t0 + crouch_t + push_t
+            c, d = b + flight_t, b + flight_t + land_t
             crouch = (times >= t0) & (times < a)
-            s = (times[crouch] - t0) / crouch_t
-            y[crouch] = self.height - depth * smoothstep(s)
-            arm_flex[crouch] = 0.05 - 0.9 * smoothstep(s)
-            lean[crouch] = 0.45 * smoothstep(s)
+            s = smoothstep((times[crouch] - t0) / crouch_t)
+            y[crouch] = self.height - depth * s
+            arm_flex[crouch] = 0.05 - 0.9 * s
+            lean[crouch] = 0.45 * s
             push = (times >= a) & (times < b)
-            s = (times[push] - a) / push_t
-            takeoff_y = self.height + 0.06
-            y[push] = self.height - depth + (takeoff_y - self.height + depth) * smoothstep(s)
-            arm_flex[push] = -0.85 + 2.4 * smoothstep(s)
-            lean[push] = 0.45 * (1 - smoothstep(s))
-            toe_roll[push] = smoothstep(s)
+            s = smoothstep((times[push] - a) / push_t)
+            y[push] = self.height - depth + (takeoff_y - self.height + depth) * s
+            arm_flex[push] = -0.85 + 2.4 * s
+            lean[push] = 0.45 * (1 - s)
+            toe_roll[push] = s
             fly = (times >= b) & (times < c)
             tf = times[fly] - b
-            v0 = 9.81 * flight_t / 2
-            rise = v0 * tf - 0.5 * 9.81 * tf ** 2
-            y[fly] = takeoff_y + rise
+            y[fly] = takeoff_y + ballistic_rise(tf, flight_t)
             arm_flex[fly] = 1.55 - 0.8 * tf / flight_t
             toe_roll[fly] = 1.0
+            travel[fly] = rep * hop + np.outer(minimum_jerk(tf / flight_t), hop)
+            travel[times >= c] = (rep + 1) * hop
             land = (times >= c) & (times <= d + 0.05)
             s = np.clip((times[land] - c) / land_t, 0, 1)
-            absorb = np.sin(np.pi * s) * 0.75 * depth
-            y[land] = takeoff_y - (takeoff_y - self.height) * smoothstep(s * 3) - absorb
+            y[land] = takeoff_y - (takeoff_y - self.height) * smoothstep(s * 3) - np.sin(
+                np.pi * s) * 0.75 * depth
             arm_flex[land] = 0.75 * (1 - smoothstep(s)) + 0.05
             lean[land] = 0.35 * np.sin(np.pi * s)
             toe_roll[land] = 1 - smoothstep(s * 4)
-            start_xz = xz[0].copy() if rep == 0 else xz[int(t0 * FPS)].copy()
-            end_xz = start_xz + fwd * forward
-            xz[times >= b] = end_xz
-            xz[fly] = start_xz + np.outer(tf / flight_t, end_xz - start_xz)
-            tr.root[:, 1] = y
-            tr.root[:, [0, 2]] = xz
-            # Feet: planted through crouch and push, with the body in flight, planted again.
-            if fly.any():
-                first = np.nonzero(fly)[0][0]
-                for side in (LEFT, RIGHT):
-                    tr.ankle[side, first:] = tr.ankle[side, first - 1]
-                tuck = -0.12 * np.sin(np.pi * tf / flight_t) * 0
-                self._feet_follow(tr, fly, start_xz, end_xz, rise, tuck)
-                last = np.nonzero(fly)[0][-1]
-                for side in (LEFT, RIGHT):
-                    tr.ankle[side, last + 1:] = tr.ankle[side, first - 1] + np.array(
-                        [end_xz[0] - start_xz[0], 0.0, end_xz[1] - start_xz[1]])
             t0 = d
+        tr.root[:, 1] = y
+        tr.root[:, [0, 2]] += travel[:, [0, 2]]
+        airborne = y - takeoff_y
         for side in (LEFT, RIGHT):
+            # Feet ride with the body in flight (their heels already up from the push-off).
+            tr.ankle[side] += travel
+            tr.ankle[side, :, 1] += np.where(airborne > 0, airborne, 0.0) * (toe_roll >= 1)
             tr.foot_pitch[side] = FLAT_PITCH + 0.6 * toe_roll
+            self._raise_heel(tr, side, FLAT_PITCH)
             tr.wrist[side], tr.elbow_pole[side] = self.rest_arm(side, n, arm_flex, 0.3)
-        # Heels rise about the planted toes while pushing off and landing.
-        self._toe_pivot(tr, toe_roll)
         tr.spine[:, 0] = self.style.lean + lean
         tr.pelvis[:, 0] = 0.3 * lean
         self._layer(tr, upper)
         return self._commit(tr)
 
-    def _toe_pivot(self, tr: PoseTracks, roll: np.ndarray) -> None:
-        """Lift the heels by rotating each foot about its toe where `roll` > 0 (in place)."""
-        from data_prep.builtin.gait import _foot_vector
-        for side in (LEFT, RIGHT):
-            flat = _foot_vector(tr.foot_yaw[side], FLAT_PITCH)
-            rolled = _foot_vector(tr.foot_yaw[side], tr.foot_pitch[side])
-            on = roll > 0
-            tr.ankle[side, on] += flat[on] - rolled[on]
+    @staticmethod
+    def _raise_heel(tr: PoseTracks, side: int, base_pitch: np.ndarray | float) -> None:
+        """Rotate a foot about its toe from `base_pitch` to its tracked pitch (in place): the
+        toe joint stays where it was and the ankle rises."""
+        tr.ankle[side] += (foot_vector(tr.foot_yaw[side], base_pitch)
+                           - foot_vector(tr.foot_yaw[side], tr.foot_pitch[side]))
 
     def hop(self, side: int, *, reps: int = 2, forward: float = 0.0,
             upper: dict | None = None) -> tuple[int, int]:
-        """Hops on the `side` foot; the other leg is held up with the knee bent."""
-        lift_t, hop_t, flight_t, settle_t = 0.45, 0.22, 0.3, 0.45
-        n = int(np.ceil((lift_t + reps * (hop_t + flight_t) + settle_t + 0.3) * FPS)) + 1
+        """`reps` hops on the `side` foot, each `forward` m long; the other foot is held up
+        behind with the knee bent, riding with the pelvis."""
+        lift_t, dip_t, land_t, settle_t = 0.45, 0.22, 0.15, 0.45
+        flight_t = flight_time(0.11)
+        n = int(np.ceil((lift_t + reps * (dip_t + flight_t + 0.05) + settle_t + 0.3) * FPS)) + 1
         times = np.arange(n) / FPS
         tr = self._stand_tracks(n)
         other = 1 - side
-        fwd = _rot2(np.array([0.0, 0.0, 1.0]), self.heading)
-        # Weight shift over the stance foot, then the free foot comes up behind.
-        shift = np.clip(smoothstep(times / lift_t) * smoothstep((times[-1] - times) / settle_t),
-                        0, 1)
-        stance_xz = self.feet[side][[0, 2]]
-        base_xz = self.root_xz + (stance_xz - self.root_xz) * 0.8 * shift[:, None]
+        # Weight over the stance foot, released at the end.
+        shift = smoothstep(times / lift_t) * smoothstep((times[-1] - times) / settle_t)
+        base_xz = self.root_xz + np.outer(0.8 * shift, self.feet[side][[0, 2]] - self.root_xz)
         y = np.full(n, self.height) - 0.02 * shift
-        xz = base_xz.copy()
         roll = np.zeros(n)
+        travel = np.zeros((n, 3))
+        rise = np.zeros(n)
+        step = _rot2(np.array([0.0, 0.0, forward]), self.heading)
         t0 = lift_t
-        step = fwd[[0, 2]] * forward
-        offset = np.zeros(2)
-        for _ in range(reps):
-            a = t0 + hop_t
-            b = a + flight_t
+        for k in range(reps):
+            a, b = t0 + dip_t, t0 + dip_t + flight_t
             dip = (times >= t0) & (times < a)
-            s = (times[dip] - t0) / hop_t
-            y[dip] -= 0.07 * np.sin(np.pi * s * 0.5 + 0.0) * (1 - s) + 0.07 * s
+            s = (times[dip] - t0) / dip_t
+            y[dip] += -0.07 * np.sin(np.pi * s) + 0.04 * smoothstep(s)
             roll[dip] = smoothstep(s)
             fly = (times >= a) & (times < b)
             tf = times[fly] - a
-            v0 = 9.81 * flight_t / 2
-            rise = v0 * tf - 0.5 * 9.81 * tf ** 2
-            y[fly] += -0.07 + 0.1 + rise
+            rise[fly] = ballistic_rise(tf, flight_t)
+            y[fly] += 0.04 + rise[fly]
             roll[fly] = 1.0
-            xz[fly] = base_xz[fly] + offset + np.outer(tf / flight_t, step)
-            first = np.nonzero(fly)[0][0]
-            tr.ankle[side, first:] = tr.ankle[side, first - 1]
-            path_s = tf / flight_t
-            tr.ankle[side, fly] = tr.ankle[side, first - 1] + np.outer(
-                minimum_jerk(path_s), [step[0], 0, step[1]])
-            tr.ankle[side, fly, 1] += rise + 0.03
-            offset = offset + step
-            tr.ankle[side, np.nonzero(fly)[0][-1] + 1:] = tr.ankle[side, first - 1] + np.array(
-                [step[0], 0, step[1]])
-            land = (times >= b) & (times < b + 0.15)
-            s = (times[land] - b) / 0.15
-            y[land] += -0.04 * np.sin(np.pi * s) + 0.03 * (1 - s)
+            travel[fly] = k * step + np.outer(minimum_jerk(tf / flight_t), step)
+            travel[times >= b] = (k + 1) * step
+            land = (times >= b) & (times < b + land_t)
+            s = (times[land] - b) / land_t
+            y[land] += 0.04 * (1 - smoothstep(s)) - 0.05 * np.sin(np.pi * s)
             roll[land] = 1 - smoothstep(s)
             t0 = b + 0.05
-        xz[times >= t0] += offset
         tr.root[:, 1] = y
-        tr.root[:, [0, 2]] = xz
+        tr.root[:, [0, 2]] = base_xz + travel[:, [0, 2]]
+        tr.ankle[side] += travel
+        tr.ankle[side, :, 1] += rise
         tr.foot_pitch[side] = FLAT_PITCH + 0.5 * roll
-        self._toe_pivot(tr, roll * (np.arange(n) >= 0))
-        # The free foot: lifted behind, the knee bent, riding with the pelvis.
+        self._raise_heel(tr, side, FLAT_PITCH)
         held = smoothstep(times / lift_t) * smoothstep((times[-1] - 0.15 - times) / settle_t)
         outward = self.style.half_width * (1 if other == LEFT else -1)
-        lifted = _rot2(np.array([outward, 0.0, -0.25]), self.heading)
-        rest = tr.ankle[other].copy()
-        final = rest[-1].copy()
-        final[[0, 2]] += offset
-        for i in range(n):
-            target = np.array([xz[i, 0], y[i] - 0.52, xz[i, 1]]) + lifted
-            base = rest[i] if times[i] < t0 else final
-            tr.ankle[other, i] = base * (1 - held[i]) + target * held[i]
+        lifted = tr.root + _rot2(np.array([outward, -0.52, -0.25]), tr.heading)
+        planted = self.feet[other] + np.where(times[:, None] < t0, 0.0, travel[-1])
+        tr.ankle[other] = planted * (1 - held[:, None]) + lifted * held[:, None]
         tr.foot_pitch[other] = FLAT_PITCH + 0.5 * held
         tr.pelvis[:, 1] = 0.06 * shift * (1 if side == RIGHT else -1)
-        arm_out = 0.35 * held
         for s_ in (LEFT, RIGHT):
             tr.wrist[s_], tr.elbow_pole[s_] = arm_pose(
-                s_, 0.2 * held, self.style.arm_abduct + arm_out, self.style.arm_elbow + 0.5 * held)
+                s_, 0.2 * held, self.style.arm_abduct + 0.35 * held,
+                self.style.arm_elbow + 0.5 * held)
         self._layer(tr, upper)
         return self._commit(tr)
 
@@ -550,13 +523,17 @@ class ClipBuilder:
             head = 0.35 * depth
             arm = 0.05 + 0.9 * depth * amount
         elif kind == "pick_up":
-            drop, back, pitch, head = 0.3, 0.1, 1.05, 0.4
+            # Deep enough for the hands (hanging from a pitched torso) to reach the floor.
+            drop, back, pitch, head = 0.42, 0.12, 1.25, 0.4
             arm = 0.05 + 1.35 * amount
         elif kind == "stretch":
-            arm = 0.05 + 3.0 * amount
-            abduct = self.style.arm_abduct + 0.15 * amount
+            # Arms overhead, then a lean to one side and the other while up there.
+            arm = 0.05 + 2.85 * amount
+            abduct = self.style.arm_abduct + 0.3 * amount
             elbow = -self.style.arm_elbow * amount
             tr.spine[:, 0] -= 0.12 * amount
+            held = np.clip((times - 0.2 - down_t) / max(hold, 1e-3), 0, 1)
+            tr.spine[:, 1] += 0.3 * np.sin(2 * np.pi * held) * amount
             head = -0.25
         tr.root[:, 1] -= drop * amount
         tr.root[:, [0, 2]] += np.outer(back * amount, bw[[0, 2]])
@@ -591,8 +568,8 @@ class ClipBuilder:
         # Kneeling: the heel rises over the toes as the knee nears the floor.
         pitch = pitch + 0.9 * down
         tr.ankle[side], tr.foot_pitch[side], tr.foot_yaw[side] = ankle, pitch, yaw
-        self._toe_pivot_one(tr, side, down * 0.9)
-        tr.root[:, 1] = self.height - (self.height - 0.5) * down
+        self._raise_heel(tr, side, pitch - 0.9 * down)
+        tr.root[:, 1] = self.height - (self.height - 0.47) * down
         tr.root[:, [0, 2]] += np.outer(0.22 * (smoothstep((times - a) / (c - a))
                                                - smoothstep((times - d) / (f - d))), back[[0, 2]])
         tr.spine[:, 0] += 0.15 * np.sin(np.pi * np.clip((times - a) / (c - a), 0, 1))
@@ -600,22 +577,11 @@ class ClipBuilder:
             tr.wrist[s_], tr.elbow_pole[s_] = self.rest_arm(s_, n, 0.05 + 0.5 * down, 0.6 * down)
         return self._commit(tr)
 
-    def _toe_pivot_one(self, tr: PoseTracks, side: int, extra: np.ndarray) -> None:
-        from data_prep.builtin.gait import _foot_vector
-        base = tr.foot_pitch[side] - extra
-        flat = _foot_vector(tr.foot_yaw[side], base)
-        rolled = _foot_vector(tr.foot_yaw[side], tr.foot_pitch[side])
-        tr.ankle[side] += flat - rolled
-
     # -- upper body layers -----------------------------------------------------------------
 
     def _layer(self, tr: PoseTracks, upper: dict | None) -> None:
         if upper is not None:
             apply_upper(tr, upper, self.style, self.rng)
-
-    def upper_only(self, upper: dict, duration: float) -> tuple[int, int]:
-        """Stand and perform an upper-body action."""
-        return self.stand(duration, upper=upper)
 
     # -- output ----------------------------------------------------------------------------
 
@@ -663,7 +629,6 @@ def apply_upper(tr: PoseTracks, upper: dict, style: Style, rng: np.random.Genera
     env = envelope(n, ramp)
     core = np.clip((np.arange(n) - ramp) / max(1, n - 2 * ramp), 0, 1)
     for s in sides:
-        outward = 1.0
         if action == "wave":
             osc = np.sin(2 * np.pi * reps * core)
             flex = 0.5 * env
@@ -676,20 +641,16 @@ def apply_upper(tr: PoseTracks, upper: dict, style: Style, rng: np.random.Genera
             wrist, pole = arm_pose(s, 0.05 + 2.85 * up, style.arm_abduct + 0.1 * up,
                                    style.arm_elbow * (1 - up) + 0.05)
         elif action == "clap":
-            phase = 0.5 - 0.5 * np.cos(2 * np.pi * reps * core)
-            apart = (0.16 + 0.12 * phase) * env
-            inward = -1.0 if s == LEFT else 1.0
-            target = np.stack([inward * (0.2 - apart) * 1.0 + 0 * outward,
-                               -0.22 + 0.0 * env, 0.33 * env + 0.05], -1)
+            # Hands meet at the midline in front of the chest, `reps` times.
+            gap = 0.03 + 0.25 * (0.5 - 0.5 * np.cos(2 * np.pi * reps * core))
+            toward_middle = -1.0 if s == LEFT else 1.0
+            clap = np.stack([toward_middle * (SHOULDER_HALF_WIDTH - gap / 2),
+                             np.full(n, -0.2), np.full(n, 0.34)], -1)
             rest, rest_pole = arm_pose(s, np.full(n, 0.05), np.full(n, style.arm_abduct),
                                        np.full(n, style.arm_elbow))
-            clap_target = np.stack([-(0.2 - apart) * (1 if s == LEFT else -1) * 1.0,
-                                    np.full(n, -0.2), np.full(n, 0.36)], -1)
-            clap_target[:, 0] = (apart - 0.19) * (1 if s == LEFT else -1)
-            wrist = rest * (1 - env[:, None]) + clap_target * env[:, None]
-            del target
-            pole = np.array([0.8 if s == LEFT else -0.8, -1.0, -0.6])
-            pole = np.broadcast_to(pole, (n, 3)).copy()
+            wrist = rest * (1 - env[:, None]) + clap * env[:, None]
+            pole = rest_pole * (1 - env[:, None]) + np.array(
+                [-0.8 * toward_middle, -1.0, -0.6]) * env[:, None]
         elif action == "punch":
             guard, guard_pole = arm_pose(s, np.full(n, 0.6), np.full(n, 0.25),
                                          np.full(n, 2.2), -0.5)

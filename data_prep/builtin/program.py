@@ -161,7 +161,8 @@ def _perform(builder: ClipBuilder, seg: dict, rng: np.random.Generator) -> dict:
         kind = {"sit_stand": "sit"}.get(a, a)
         depth = {"bow": 0.9 if p.get("deep") else 0.45, "squat": float(rng.uniform(0.6, 1.0))
                  }.get(a, 0.5)
-        builder.lower(kind, reps=p.get("reps", 1), depth=depth, hold=float(rng.uniform(0.4, 1.0)))
+        hold = float(rng.uniform(1.2, 1.8) if a == "stretch" else rng.uniform(0.4, 1.0))
+        builder.lower(kind, reps=p.get("reps", 1), depth=depth, hold=hold)
     elif a in UPPER:
         reps = p.get("reps", 2)
         duration = {"wave": 0.9 + 0.45 * reps, "clap": 0.8 + 0.4 * reps, "punch": 0.8 + 0.55 * reps,
