@@ -79,6 +79,31 @@ class Reconstruction:
         return self.reconstruct(list(motions))
 
 
+def tokenizer_reconstruction(tokenizer, batch_size: int = 64) -> Reconstruction:
+    """A `Reconstruction` through a frozen tokenizer's ``reconstruct((B, T, D), lengths)``.
+
+    Motions are batched with zero padding; each result is cut to its length rounded down to
+    the tokenizer's downsampling factor.
+    """
+    import torch
+
+    def rebuild(motions: list[np.ndarray]) -> list[np.ndarray]:
+        out = []
+        for s in range(0, len(motions), batch_size):
+            chunk = motions[s:s + batch_size]
+            lengths = [m.shape[0] // tokenizer.downsample * tokenizer.downsample for m in chunk]
+            padded = np.zeros((len(chunk), max(lengths), chunk[0].shape[1]), np.float32)
+            for i, (m, n) in enumerate(zip(chunk, lengths, strict=True)):
+                padded[i, :n] = m[:n]
+            with torch.no_grad():
+                rec = tokenizer.reconstruct(torch.from_numpy(padded), torch.tensor(lengths))
+            rec = rec.cpu().numpy()
+            out += [rec[i, :n] for i, n in enumerate(lengths)]
+        return out
+
+    return Reconstruction(rebuild)
+
+
 @dataclass(frozen=True)
 class Interval:
     """Mean and 95% half-width over repeats."""
