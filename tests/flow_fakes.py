@@ -12,6 +12,7 @@ import torch
 from mogeflow.fingerprint import fingerprint_arrays
 from mogeflow.flow.train import CodeCaptionSet
 from mogeflow.motion.skeleton import HUMANML3D
+from mogeflow.text.encoders import TextEmbedding, TextEncoder, TextEncoderConfig
 
 
 class FakeTokenizer:
@@ -51,12 +52,14 @@ class FakeTokenizer:
         return out.view(b, n * self.downsample, self.feature_dim)
 
 
-def code_caption_set(tokenizer: FakeTokenizer, n: int = 24, seed: int = 0) -> CodeCaptionSet:
-    """Clips whose codes depend on their caption: 'walk' clips use low codes, 'jump' high."""
+def code_caption_set(tokenizer: FakeTokenizer, n: int = 24, seed: int = 0,
+                     max_frames: int = 49) -> CodeCaptionSet:
+    """Clips whose codes depend on their caption: 'walk' clips use low codes, 'jump' high.
+    Latent lengths 10..max_frames."""
     rng = np.random.default_rng(seed)
     names, codes, captions = [], [], []
     for i in range(n):
-        frames = int(rng.integers(10, 50))
+        frames = int(rng.integers(10, max_frames + 1))
         jump = i % 2 == 1
         base = rng.integers(64, 128, size=(frames, 6)) if jump else rng.integers(0, 64, (frames, 6))
         names.append(f"clip{i:03d}")
@@ -64,3 +67,30 @@ def code_caption_set(tokenizer: FakeTokenizer, n: int = 24, seed: int = 0) -> Co
         captions.append(["a person jumps up", "someone hops"] if jump
                         else ["a person walks forward", "someone strolls ahead"])
     return CodeCaptionSet(names, codes, captions)
+
+
+class FakeTextEncoder(TextEncoder):
+    """Word-hash text encoder (16-d): each word a fixed random vector; cheap for process tests
+    that are not about text (the real MiniLM is tested in test_text_encoders)."""
+
+    dim = pooled_dim = 16
+    fingerprint = "f" * 64
+
+    def __init__(self):
+        super().__init__(TextEncoderConfig(kind="minilm"))
+
+    def _module(self) -> torch.nn.Module:
+        return torch.nn.Identity()
+
+    def _encode(self, captions: list[str]) -> TextEmbedding:
+        words = [["<s>", *c.split()] for c in captions]
+        n = max(len(w) for w in words)
+        tokens = torch.zeros(len(captions), n, self.dim)
+        mask = torch.zeros(len(captions), n, dtype=torch.bool)
+        for i, ws in enumerate(words):
+            for j, w in enumerate(ws):
+                seed = int.from_bytes(w.encode()[:8].ljust(8, b"\0"), "little") % 2**31
+                tokens[i, j] = torch.randn(self.dim, generator=torch.Generator().manual_seed(seed))
+                mask[i, j] = True
+        pooled = torch.nn.functional.normalize(tokens.sum(1), dim=-1)
+        return TextEmbedding(tokens, mask, pooled)

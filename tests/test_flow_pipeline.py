@@ -24,9 +24,10 @@ def one_thread():
 def trained(tmp_path_factory):
     out = tmp_path_factory.mktemp("prior")
     tok = FakeTokenizer()
-    config = FlowTrainConfig.for_preset("tiny", steps=300, batch_size=16, lr=3e-3,
-                                        val_every=300, checkpoint_every=300)
-    prior_dir = train_flow(tok, code_caption_set(tok, 32), code_caption_set(tok, 8, seed=1),
+    config = FlowTrainConfig.for_preset("tiny", steps=200, batch_size=16, lr=3e-3,
+                                        val_every=200, checkpoint_every=200)
+    prior_dir = train_flow(tok, code_caption_set(tok, 32, max_frames=24),
+                           code_caption_set(tok, 8, seed=1, max_frames=24),
                            config, out, text_encoder=MiniLMTextEncoder(), progress=False)
     tok_dir = out / "tokenizer"
     tok_dir.mkdir()
@@ -38,7 +39,7 @@ def trained(tmp_path_factory):
 
 def test_prior_learned_the_text(trained):
     pipe, _ = trained
-    jump, walk = pipe(["a person jumps up", "a person walks forward"], [120, 120], steps=10,
+    jump, walk = pipe(["a person jumps up", "a person walks forward"], [80, 80], steps=10,
                       guidance=2.0, seed=0)
     # training clips: jump captions use codes 64..127, walk captions 0..63
     assert (jump.codes >= 64).mean() > 0.8

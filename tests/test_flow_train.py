@@ -66,6 +66,9 @@ def test_checkpoint_and_prior_refuse_another_tokenizer(tmp_path, encoder, data):
     tok, train, val = data
     prior_dir = train_flow(tok, train, val, _config(steps=2), tmp_path, text_encoder=encoder,
                            progress=False)
+    with pytest.raises(ValueError, match="other FlowTrainConfig"):
+        train_flow(tok, train, val, _config(steps=4, lr=0.5), tmp_path, text_encoder=encoder,
+                   progress=False)
     other = FakeTokenizer(seed=5)
     with pytest.raises(FingerprintMismatch) as err:
         train_flow(other, train, val, _config(steps=4), tmp_path, text_encoder=encoder,

@@ -71,7 +71,7 @@ class FlowFieldConfig:
 
 PRESETS: dict[str, dict] = {
     "tiny": dict(hidden=48, depth=2, heads=2, mlp_ratio=2.0, time_freq_dim=32),
-    "cpu": dict(hidden=192, depth=4, heads=4, mlp_ratio=4.0, time_freq_dim=64),
+    "cpu": dict(hidden=144, depth=4, heads=4, mlp_ratio=4.0, time_freq_dim=64),
     "S": dict(hidden=756, depth=12, heads=14),
     "B": dict(hidden=1008, depth=12, heads=12),
     "M": dict(hidden=1152, depth=14, heads=16),

@@ -299,6 +299,10 @@ def train_flow(tokenizer, train: CodeCaptionSet, val: CodeCaptionSet, config: Fl
             check_fingerprint(ckpt.extra[key], fingerprints[key], what=what,
                               expected_from=f"the checkpoint {ckpt_path}",
                               actual_from=f"the {what} passed to train_flow")
+        if ckpt.config != config_to_dict(config):
+            raise ValueError(f"{ckpt_path} was written with other FlowTrainConfig settings; "
+                             f"resume with the same settings or use another out_dir (its "
+                             f"settings: {ckpt.config})")
         start = ckpt.step
 
     maker = BatchMaker(train, tokenizer, space, cache, config.cond_dropout, dev)
