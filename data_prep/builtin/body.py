@@ -142,7 +142,9 @@ def arm_pose(side: int, flex: np.ndarray, abduct: np.ndarray, elbow: np.ndarray,
     bend = R.qrot(R.axis_angle_to_quat(upper * (-outward * twist)[..., None]), bend)
     fore = np.cos(elbow)[..., None] * upper + np.sin(elbow)[..., None] * bend
     a, b = arm_lengths(side)
-    return upper * a + fore * b, upper
+    # The elbow sits opposite the bend: robust even when the arm is nearly straight and the
+    # wrist target wobbles across the upper arm's line.
+    return upper * a + fore * b, upper - bend
 
 
 def two_bone_ik(start: np.ndarray, target: np.ndarray, a: float, b: float, pole: np.ndarray,

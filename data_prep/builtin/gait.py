@@ -36,14 +36,17 @@ class Plant:
 class SwingShape:
     """How a foot travels between plants: lift height (m), forward bulge at mid swing (m, in
     the foot's facing direction), time of the highest point (0..1), heel-toe roll or not,
-    and the extra toe-down pitch of a forefoot stance (running: the toe joint sits where a
-    flat foot's would, the heel stays up)."""
+    the extra toe-down pitch of a forefoot stance (running: the toe joint sits where a
+    flat foot's would, the heel stays up), and how much the swing path follows the pelvis
+    (0: eased between the plants in the world; 1: eased relative to the moving pelvis, so
+    a fast runner's foot leaves the ground already travelling instead of lagging behind)."""
 
     lift: float = 0.08
     bulge: float = 0.0
     peak: float = 0.5
     roll: bool = True
     stance_pitch: float = 0.0
+    body_follow: float = 0.0
 
 
 def minimum_jerk(s: np.ndarray) -> np.ndarray:
@@ -97,11 +100,15 @@ def _stance(plant: Plant, t: np.ndarray, shape: SwingShape) -> tuple[np.ndarray,
 
 
 def foot_track(plants: list[Plant], times: np.ndarray, shape: SwingShape,
-               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+               root: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """A foot's ankle positions (n, 3), pitch (n,) and yaw (n,) at `times` (n,) seconds.
 
     `plants` are in time order; the first may start at -inf and the last end at +inf.
+    `root` (n, 3): the pelvis positions at `times`, needed when `shape.body_follow` > 0.
     """
+    def root_at(t: float) -> np.ndarray:
+        return np.array([np.interp(t, times, root[:, k]) for k in range(3)])
+
     n = len(times)
     ankle = np.zeros((n, 3))
     pitch = np.zeros(n)
@@ -123,6 +130,10 @@ def foot_track(plants: list[Plant], times: np.ndarray, shape: SwingShape,
         turn = np.angle(np.exp(1j * (nxt.yaw - plant.yaw)))
         yaw[swinging] = plant.yaw + turn * minimum_jerk(s)
         path = start_ankle * (1 - m) + end_ankle * m
+        if shape.body_follow > 0:
+            rel0, rel1 = start_ankle - root_at(plant.lift), end_ankle - root_at(nxt.land)
+            body = root[swinging] + rel0 * (1 - m) + rel1 * m
+            path[:, [0, 2]] += shape.body_follow * (body[:, [0, 2]] - path[:, [0, 2]])
         arc = _lift_arc(s, shape.peak)
         path[:, 1] += shape.lift * arc
         path += shape.bulge * np.sin(np.pi * s)[:, None] * _forward(yaw[swinging])

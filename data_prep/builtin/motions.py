@@ -126,7 +126,7 @@ def gait_for(action: str, step_time: float, amplitude: float) -> Gait:
         fast = action == "run"
         return Gait(step_time, 0.34 if fast else 0.4,
                     SwingShape(lift=0.28 if fast else 0.18, bulge=0.05, peak=0.45, roll=False,
-                               stance_pitch=0.55 if fast else 0.4),
+                               stance_pitch=0.55 if fast else 0.4, body_follow=0.6),
                     arm_swing=(0.6 if fast else 0.45) * a, elbow=1.45 if fast else 1.3,
                     bob=-0.03, crouch=0.05 if fast else 0.035, lean=0.14 if fast else 0.09)
     if action == "march":
@@ -276,7 +276,7 @@ class ClipBuilder:
             plants[side].append(Plant(pos, float(heading[mid] + toe_out), land=land))
         for side in (LEFT, RIGHT):
             tr.ankle[side], tr.foot_pitch[side], tr.foot_yaw[side] = foot_track(
-                plants[side], times, gait.shape)
+                plants[side], times, gait.shape, root)
 
         # Gait signal: +1 when the left foot lands, -1 for the right, eased in between.
         key_t = np.concatenate([[start], lands])
