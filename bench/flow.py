@@ -84,10 +84,11 @@ def speed(pipe, batch: int = 32, frames: int = 196, steps: int = 10, guidance: f
 
 
 def quality(pipe, dataset, repeats: int, steps_grid, guidance_grid) -> dict:
-    """The evaluator table (real-motion row included) for each steps x guidance x terminal."""
-    from mogeflow.eval.protocol import evaluate
+    """The evaluator table for each steps x guidance x terminal, beside the real-motion row and
+    the tokenizer's reconstruction (the FID floor any prior on this tokenizer faces)."""
+    from mogeflow.eval.protocol import evaluate, tokenizer_reconstruction
 
-    rows = {}
+    rows = {"tokenizer reconstruction": tokenizer_reconstruction(pipe.tokenizer)}
     for n in steps_grid:
         for s in guidance_grid:
             for mode in ("nearest", "continuous"):

@@ -59,3 +59,32 @@ def test_real_tokenizer_end_to_end(tmp_path):
                                                                          steps=1, seed=1),
                                                    tmp_path / "tok2", device="cpu",
                                                    progress=False).tokenizer)
+
+
+def test_training_reports_quick_r3_and_fid_with_the_frozen_evaluator(tmp_path):
+    from flow_fakes import FakeTextEncoder
+
+    from mogeflow.data import load_dataset
+    from mogeflow.eval.evaluator import EvaluatorConfig
+    from mogeflow.eval.train_evaluator import EvaluatorTrainConfig, train_evaluator
+    from mogeflow.pipeline import evaluation_hook
+    from mogeflow.training import read_jsonl
+
+    dataset = load_dataset("builtin", size="tiny", progress=False)
+    evaluator = train_evaluator(dataset, EvaluatorTrainConfig(
+        model=EvaluatorConfig(movement_hidden=16, movement_latent=16, text_hidden=16,
+                              motion_hidden=16, embed_dim=16),
+        steps=2, batch_size=8, warmup_steps=1, eval_every=2, checkpoint_every=2),
+        progress=False)
+    tok = train_tokenizer(dataset, train_preset("tiny", steps=2), tmp_path / "tok",
+                          device="cpu", progress=False).tokenizer
+    sets = [CodeCaptionSet.from_export(tok.export_codes(dataset, s, tmp_path / f"{s}.npz",
+                                                        progress=False), dataset, tok)
+            for s in ("train", "val")]
+    encoder = FakeTextEncoder()  # cheap text: this test is about the evaluator hand-off
+    hook = evaluation_hook(tok, encoder, dataset, split="test", evaluator=evaluator, steps=2)
+    train_flow(tok, *sets, FlowTrainConfig.for_preset("tiny", steps=2, batch_size=4,
+                                                      val_batches=1),
+               tmp_path / "flow", text_encoder=encoder, evaluate=hook, progress=False)
+    last = read_jsonl(tmp_path / "flow" / "history.jsonl")[-1]
+    assert 0.0 <= last["val_R@3"] <= 1.0 and np.isfinite(last["val_FID"]) and last["val_FID"] > 0
