@@ -1,5 +1,6 @@
 """The evaluator: published module names/shapes, safe loading, GloVe lookup, training, refusal."""
 
+import json
 import pickle
 from collections import OrderedDict
 
@@ -14,7 +15,13 @@ from mogeflow.eval.evaluator import (
     TextMotionEvaluator,
     load_official_evaluator,
 )
-from mogeflow.eval.train_evaluator import EvaluatorTrainConfig, contrastive_loss, train_evaluator
+from mogeflow.eval.train_evaluator import (
+    EvaluatorTrainConfig,
+    contrastive_loss,
+    load_evaluator,
+    main,
+    train_evaluator,
+)
 from mogeflow.eval.words import POS_CLASSES, POS_INDEX, WordVectors, load_plain_pickle, pos_class
 from mogeflow.fingerprint import FingerprintMismatch
 
@@ -240,3 +247,24 @@ def test_training_resumes_bit_identically(fixture_corpus, tmp_path, one_thread):
     resumed = train_evaluator(fixture_corpus, cfg, out_dir=part, progress=False)
     for (k, a), b in zip(full.state_dict().items(), resumed.state_dict().values(), strict=True):
         assert torch.equal(a, b), k
+
+
+def test_load_evaluator_trains_once_then_loads_from_cache(fixture_corpus, tmp_path, one_thread):
+    first = load_evaluator(fixture_corpus, cache_dir=tmp_path, config=TINY, progress=False)
+    folders = list(tmp_path.iterdir())
+    assert len(folders) == 1 and (folders[0] / "evaluator.safetensors").is_file()
+    mtime = (folders[0] / "evaluator.safetensors").stat().st_mtime_ns
+    second = load_evaluator(fixture_corpus, cache_dir=tmp_path, config=TINY, progress=False)
+    assert second.fingerprint == first.fingerprint
+    assert (folders[0] / "evaluator.safetensors").stat().st_mtime_ns == mtime
+    assert second.training_report["train_samples"] == 96
+
+
+def test_training_script(fixture_corpus, tmp_path, one_thread, capsys):
+    main(["--dataset", str(fixture_corpus.path), "--out", str(tmp_path / "ev"), "--steps", "3",
+          "--batch-size", "16"])
+    out = capsys.readouterr().out
+    assert out.startswith("step 3: val R@1")  # the validation line, then the JSON report
+    printed = json.loads(out[out.index("{"):])
+    assert printed["training"]["steps"] == 3
+    assert TextMotionEvaluator.load(tmp_path / "ev").fingerprint == printed["fingerprint"]

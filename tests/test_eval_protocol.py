@@ -9,7 +9,14 @@ from eval_corpus import fixture_corpus as fixture_corpus_fixture
 from eval_corpus import one_thread as one_thread_fixture
 
 from mogeflow.eval.evaluator import EvaluatorConfig, TextMotionEvaluator
-from mogeflow.eval.protocol import REAL_ROW, Reconstruction, evaluate, interval, repeat_seed
+from mogeflow.eval.protocol import (
+    REAL_ROW,
+    Reconstruction,
+    evaluate,
+    interval,
+    repeat_seed,
+    tokenizer_reconstruction,
+)
 from mogeflow.eval.words import WordVectors
 from mogeflow.fingerprint import FingerprintMismatch
 
@@ -80,6 +87,28 @@ def test_identity_reconstruction_scores_like_the_real_row(fixture_corpus, evalua
     assert "MultiModality" not in result.rows["identity"]
     with pytest.raises(ValueError, match="needs the real motions"):
         identity(["a"], np.array([40]), 0)
+
+
+class _HalvingTokenizer:
+    """Stands in for a FrozenTokenizer: halves features, zeroes frames past the length."""
+
+    downsample = 4
+
+    def reconstruct(self, features, lengths):
+        out = features * 0.5
+        for i, n in enumerate(lengths.tolist()):
+            out[i, n:] = 0
+        return out
+
+
+def test_tokenizer_reconstruction_batches_and_cuts_to_lengths():
+    rng = np.random.default_rng(0)
+    motions = [rng.normal(size=(n, 263)).astype(np.float32) for n in (40, 47, 196)]
+    rebuilt = tokenizer_reconstruction(_HalvingTokenizer(), batch_size=2)(
+        ["a", "b", "c"], np.array([40, 47, 196]), 0, motions=motions)
+    assert [r.shape[0] for r in rebuilt] == [40, 44, 196]
+    for m, r in zip(motions, rebuilt, strict=True):
+        np.testing.assert_allclose(r, 0.5 * m[:len(r)], rtol=1e-6)
 
 
 def test_protocol_json_records_everything(fixture_corpus, evaluator, tmp_path):

@@ -56,15 +56,15 @@ class EvaluatorTrainConfig:
     model: EvaluatorConfig = field(default_factory=lambda: EvaluatorConfig(
         movement_hidden=128, movement_latent=128, text_hidden=128, motion_hidden=128,
         embed_dim=128))
-    steps: int = 3000
+    steps: int = 1000
     batch_size: int = 64
     lr: float = 1e-3
     weight_decay: float = 1e-4
     warmup_steps: int = 100
     temperature: float = 2.0
     grad_clip: float = 1.0
-    eval_every: int = 500
-    checkpoint_every: int = 500
+    eval_every: int = 250
+    checkpoint_every: int = 250
     seed: int = 0
 
 
