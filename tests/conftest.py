@@ -5,7 +5,13 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-import pytest
+# Test models are tiny: a second thread buys nothing and, on a loaded machine, OpenMP
+# oversubscription made one tokenizer step 15x slower. Set before torch is imported, so
+# notebook kernels started by the chain test inherit it too.
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("MKL_NUM_THREADS", "1")
+
+import pytest  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 FIXTURES = Path(os.environ.get("MOGEFLOW_FIXTURES", ROOT.parent / "shared" / "fixtures"))
@@ -32,3 +38,31 @@ def pytest_configure(config):
 def pytest_collection_modifyitems(session, config, items):
     """Unit tests first, then the notebook chain: `make test` reads in that order."""
     items.sort(key=lambda item: item.get_closest_marker("notebooks") is not None)
+
+
+@pytest.fixture(scope="session")
+def builtin_tiny(tmp_path_factory):
+    """The built-in `tiny` corpus (with the real subset when fixtures exist), built once."""
+    from mogeflow.data import load_dataset
+
+    root = tmp_path_factory.mktemp("builtin_tiny")
+    return load_dataset("builtin", size="tiny", seed=0, root=root / "data", progress=False)
+
+
+@pytest.fixture(scope="session")
+def tiny_tokenizer(builtin_tiny, tmp_path_factory):
+    """A PartVQ trained briefly (80 steps of the tiny preset) on the built-in tiny corpus."""
+    from mogeflow.tokenizer.config import train_preset
+    from mogeflow.tokenizer.train import train_tokenizer
+
+    out = tmp_path_factory.mktemp("tiny_tokenizer")
+    config = train_preset("tiny", steps=80, val_every=80, ckpt_every=80)
+    return train_tokenizer(builtin_tiny, config, out, progress=False).tokenizer
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _private_cache(tmp_path_factory):
+    """Keep the suite's dataset/split/caption caches out of the user's ~/.cache/mogeflow."""
+    if "MOGEFLOW_CACHE" not in os.environ:
+        os.environ["MOGEFLOW_CACHE"] = str(tmp_path_factory.mktemp("mogeflow_cache"))
+    yield
