@@ -32,9 +32,11 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
+from tqdm.auto import tqdm
 
 from mogeflow.eval import metrics
 from mogeflow.eval.evaluator import TextMotionEvaluator, random_unit_crop
+from mogeflow.eval.train_evaluator import load_evaluator
 
 GenerateFn = Callable[[list[str], np.ndarray, int], list[np.ndarray]]
 
@@ -244,13 +246,9 @@ def evaluate(generate_fn: GenerateFn | Mapping[str, GenerateFn] | None, dataset,
 
     Returns an `EvaluationResult`; `result.table()` prints it, `result.save(path)` writes JSON.
     """
-    from tqdm.auto import tqdm
-
     if repeats < 1:
         raise ValueError(f"repeats must be >= 1, got {repeats}")
     if evaluator is None:
-        from mogeflow.eval.train_evaluator import load_evaluator
-
         evaluator = load_evaluator(dataset, progress=progress)
     evaluator.check_dataset(dataset.fingerprint, source=f"dataset {dataset.path}",
                             allow_mismatch=allow_mismatch)

@@ -22,7 +22,7 @@ from __future__ import annotations
 import argparse
 import json
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -135,6 +135,13 @@ def retrieval_on(model: TextMotionEvaluator, pairs: _Pairs, seed: int) -> dict |
             "MM-Dist": scores.mm_dist}
 
 
+def for_dataset(config: EvaluatorTrainConfig, dataset) -> EvaluatorTrainConfig:
+    """A copy of `config` with the feature layout (skeleton, width) of `dataset`."""
+    model = replace(config.model, skeleton=dataset.skeleton.name,
+                    feature_dim=int(dataset.feature_dim))
+    return replace(config, model=model)
+
+
 def _dataset_identity(dataset) -> dict:
     return {"name": getattr(dataset, "name", str(dataset)), "fingerprint": dataset.fingerprint}
 
@@ -153,9 +160,7 @@ def train_evaluator(dataset, config: EvaluatorTrainConfig | None = None, *,
             the resumable ``train_state.pt`` and ``history.jsonl``) are written.
         resume: continue from ``out_dir/train_state.pt`` when present.
     """
-    config = config or EvaluatorTrainConfig()
-    config.model.skeleton = dataset.skeleton.name
-    config.model.feature_dim = int(dataset.feature_dim)
+    config = for_dataset(config or EvaluatorTrainConfig(), dataset)
     seed_everything(config.seed)
     words = WordVectors.glove_6b_50d()
     model = TextMotionEvaluator(config.model, words, dataset.mean,
@@ -242,9 +247,7 @@ def load_evaluator(dataset, cache_dir: str | Path | None = None,
     The cache folder is ``cache_dir`` (default ``$MOGEFLOW_CACHE/evaluators``) /
     ``evaluator_cache_key(dataset, config)``; an interrupted training resumes there.
     """
-    config = config or EvaluatorTrainConfig()
-    config.model.skeleton = dataset.skeleton.name
-    config.model.feature_dim = int(dataset.feature_dim)
+    config = for_dataset(config or EvaluatorTrainConfig(), dataset)
     base = Path(cache_dir) if cache_dir is not None else cache_root() / "evaluators"
     folder = base / evaluator_cache_key(dataset, config)
     if (folder / "evaluator.json").is_file():
