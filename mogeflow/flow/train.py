@@ -16,6 +16,7 @@ Checkpoints, EMA, resume, DDP and the progress bar come from `mogeflow.training`
 
 from __future__ import annotations
 
+import argparse
 import copy
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -356,3 +357,60 @@ def train_flow(tokenizer, train: CodeCaptionSet, val: CodeCaptionSet, config: Fl
     if ctx.distributed:
         dist.barrier()
     return out_dir / PRIOR_DIR
+
+
+def _parse(argv=None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(prog="python -m mogeflow.flow.train",
+                                description="Train the MoGeFlow prior on a frozen tokenizer "
+                                            "(torchrun --nproc_per_node=N for DDP).")
+    p.add_argument("--tokenizer-dir", required=True, help="a frozen tokenizer folder")
+    p.add_argument("--dataset", default="builtin", help="'builtin' or a HumanML3D-layout folder")
+    p.add_argument("--size", default="small", help="built-in corpus size (tiny/small/full)")
+    p.add_argument("--codes-dir", help="folder with train.npz/val.npz code exports "
+                                       "(default OUT/codes, written when missing)")
+    p.add_argument("--preset", default="cpu", help="tiny / cpu / S / B / M / L")
+    p.add_argument("--steps", type=int, help="optimiser steps (default: the preset's)")
+    p.add_argument("--batch-size", type=int, help="global batch (default: the preset's)")
+    p.add_argument("--lr", type=float, help="peak learning rate (default: the preset's)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--text", default="minilm", choices=("minilm", "clip"))
+    p.add_argument("--clip-path", default="", help="local CLIP weights for --text clip")
+    p.add_argument("--out", required=True, help="output folder (checkpoint, history, prior/)")
+    p.add_argument("--no-resume", action="store_true",
+                   help="start over even when OUT holds a checkpoint")
+    p.add_argument("--device", help="cpu / cuda (default: cuda when available)")
+    return p.parse_args(argv)
+
+
+def main(argv=None) -> None:
+    from mogeflow.data import load_dataset
+    from mogeflow.tokenizer.frozen import FrozenTokenizer
+    from mogeflow.training import shutdown_distributed
+
+    args = _parse(argv)
+    init_distributed(args.device)  # before rank 0 exports the codes the others wait for
+    overrides = {k: v for k, v in {"steps": args.steps, "batch_size": args.batch_size,
+                                   "lr": args.lr}.items() if v is not None}
+    config = FlowTrainConfig.for_preset(
+        args.preset, seed=args.seed,
+        text=TextEncoderConfig(kind=args.text, clip_path=args.clip_path), **overrides)
+    dataset = load_dataset(args.dataset, size=args.size, progress=is_main())
+    tokenizer = FrozenTokenizer.load(args.tokenizer_dir)
+    codes = Path(args.codes_dir) if args.codes_dir else Path(args.out) / "codes"
+    if is_main():
+        for split in ("train", "val"):
+            if not (codes / f"{split}.npz").exists():
+                tokenizer.export_codes(dataset, split, codes / f"{split}.npz")
+    if dist.is_initialized():
+        dist.barrier()
+    sets = [CodeCaptionSet.from_export(codes / f"{s}.npz", dataset, tokenizer)
+            for s in ("train", "val")]
+    prior_dir = train_flow(tokenizer, *sets, config, args.out, resume=not args.no_resume,
+                           device=args.device, tokenizer_dir=args.tokenizer_dir)
+    if is_main():
+        print(f"prior written to {prior_dir}", flush=True)
+    shutdown_distributed()
+
+
+if __name__ == "__main__":
+    main()
