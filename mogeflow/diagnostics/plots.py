@@ -49,8 +49,9 @@ def distance_scatter(prototypes: list[Prototypes], codebooks: list[np.ndarray],
                    label="shuffled control", rasterized=True)
         ax.scatter(d_code[pick], d_motion[pick], s=3, alpha=0.35, color="tab:blue",
                    label="codes", rasterized=True)
-        ax.set_title(f"{proto.interface}: rho={row.rho:.2f} (shuffled "
-                     f"{row.shuffled_rho_mean:+.2f}), {m}/{proto.codebook_size}")
+        ax.set_title(f"{proto.interface}\nrho={row.rho:.2f} (shuffled "
+                     f"{row.shuffled_rho_mean:+.2f}), {m}/{proto.codebook_size} codes",
+                     fontsize=10)
         ax.set_xlabel("codebook distance")
         ax.set_ylabel("prototype distance")
     for ax in list(axes.flat)[n:]:
