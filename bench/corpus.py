@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import json
 import platform
+import resource
 import tempfile
 import time
 import warnings
@@ -44,6 +45,13 @@ def physical_stats(folder: Path) -> dict:
             "joint_step_max_m": {"median": float(np.median(a[:, 4])), "max": float(a[:, 4].max())}}
 
 
+def _cpu_seconds() -> float:
+    """CPU time of this process and its finished worker processes (user + system)."""
+    own = resource.getrusage(resource.RUSAGE_SELF)
+    workers = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + workers.ru_utime + workers.ru_stime
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--size", default="small")
@@ -52,16 +60,22 @@ def main() -> None:
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         start = time.perf_counter()
+        cpu_start = _cpu_seconds()
         with warnings.catch_warnings(record=True):
             folder = build_corpus(Path(tmp) / "corpus", size=args.size, seed=0,
                                   workers=args.workers)
         seconds = time.perf_counter() - start
+        cpu = _cpu_seconds() - cpu_start
         manifest = json.loads((folder / "manifest.json").read_text())
         stats = physical_stats(folder)
     result = {"size": args.size, "workers": args.workers, "seconds": round(seconds, 1),
+              "cpu_seconds": round(cpu, 1),
+              "uncontended_estimate_seconds": round(cpu / args.workers, 1),
               "target_seconds": 120, "counts": manifest["counts"],
               "real_subset": manifest["real_subset"], "physics": stats,
-              "machine": platform.platform(), "note": "2 shared CPU cores"}
+              "machine": platform.platform(),
+              "note": "2 CPU cores shared with other jobs: wall time depends on their load; "
+                      "cpu_seconds / workers is the time on 2 idle cores"}
     Path(args.out).write_text(json.dumps(result, indent=1))
     print(json.dumps(result, indent=1))
 

@@ -225,7 +225,8 @@ def verb_phrases(action: str, p: dict, rng: np.random.Generator) -> list[str]:
 
 def _gerund(template: str) -> str:
     """Mark the verb slots of a template for the gerund form ("<walk>" -> "<<walk>>")."""
-    return " ".join(f"<{w}>" if w.startswith("<") else w for w in template.split())
+    return " ".join(f"<{w}>" if w.startswith("<") and not w.startswith("<<") else w
+                    for w in template.split())
 
 
 def clip_captions(segments: list[dict], rng: np.random.Generator, count: int = 3,
@@ -250,7 +251,8 @@ def clip_captions(segments: list[dict], rng: np.random.Generator, count: int = 3
             last = i == len(parts) - 2
             join = " and finally " if (last and len(parts) == 3) else joiners[
                 int(rng.integers(len(joiners)))]
-            sentence += join + vp
+            # "before" takes a gerund: "waves before walking forward".
+            sentence += join + (_gerund(vp) if join == " before " else vp)
         tokens = _render_words(f"{subject} {sentence}")
         caption = render(tokens)
         if caption not in captions:

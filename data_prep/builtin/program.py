@@ -92,6 +92,8 @@ def sample_program(rng: np.random.Generator) -> list[dict]:
     program = []
     for _ in range(count):
         action = names[int(rng.choice(len(names), p=weights / weights.sum()))]
+        while program and action == program[-1]["action"]:
+            action = names[int(rng.choice(len(names), p=weights / weights.sum()))]
         segment = {"action": action, "params": sample_params(action, rng)}
         if action in LAYER_BASES and rng.random() < 0.3:
             layer = LAYERS[int(rng.integers(len(LAYERS)))]
