@@ -45,3 +45,40 @@ def code_statistics(codes: torch.Tensor, num_codes: int) -> dict[str, list[float
         perplexity.append(float(torch.exp(-(prob * prob.clamp_min(1e-12).log()).sum())))
         hist.append(counts.long().tolist())
     return {"usage": usage, "perplexity": perplexity, "dead_codes": dead, "histogram": hist}
+
+
+@torch.no_grad()
+def reconstruction_report(tokenizer, clips: list, *, batch_size: int = 64) -> dict:
+    """Round-trip quality of a `FrozenTokenizer` over raw clips (each (T_i, D)).
+
+    Each clip is cropped to its first T_i // 4 * 4 frames and encoded alone (clips of one
+    length share a batch). Returns frame-weighted MPJPE in mm (global and root-aligned),
+    feature L1 in the tokenizer's normalised space, and the code statistics over all clips.
+    """
+    unit = tokenizer.downsample
+    steps = [len(c) // unit for c in clips]
+    by_steps: dict[int, list[int]] = {}
+    for i, s in enumerate(steps):
+        if s > 0:
+            by_steps.setdefault(s, []).append(i)
+    frames = err_g = err_l = l1 = 0.0
+    codes = []
+    for s, idx in sorted(by_steps.items()):
+        for start in range(0, len(idx), batch_size):
+            chunk = idx[start:start + batch_size]
+            x = torch.stack([torch.as_tensor(clips[i][:s * unit], dtype=torch.float32)
+                             for i in chunk]).to(tokenizer.device)
+            c = tokenizer.encode(x)
+            recon = tokenizer.decode(c)
+            n = x.shape[0] * x.shape[1]
+            g, loc = mpjpe_mm(recon, x, tokenizer.skeleton)
+            err_g, err_l = err_g + g * n, err_l + loc * n
+            l1 += float((tokenizer.normalize(recon) - tokenizer.normalize(x)).abs().mean()) * n
+            frames += n
+            codes.append(c.reshape(-1, c.shape[-1]))
+    if frames == 0:
+        raise ValueError(f"no clip has at least {unit} frames to reconstruct")
+    stats = code_statistics(torch.cat(codes), tokenizer.num_codes)
+    return {"clips": sum(len(v) for v in by_steps.values()), "frames": int(frames),
+            "mpjpe_mm": err_g / frames, "mpjpe_root_aligned_mm": err_l / frames,
+            "feature_l1": l1 / frames, **stats}

@@ -1,0 +1,86 @@
+"""PartVQ on the built-in `small` corpus with the `cpu` preset, the generic RVQ beside it.
+
+Targets (issue 4): test-split MPJPE <= 35 mm; >= 90% of the 128 codes of every group used on
+the test split; training <= 15 min on 2 cores; the `real` subset (never trained on) and a
+ResidualVQ with a matched parameter count reported beside it.
+Run: `nice -n 10 python -m bench tokenizer` (runs go to runs/bench_tokenizer/).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import shutil
+import time
+from pathlib import Path
+
+import torch
+
+from bench.common import write_result
+from mogeflow.data import load_dataset
+from mogeflow.tokenizer.config import train_preset
+from mogeflow.tokenizer.metrics import reconstruction_report
+from mogeflow.tokenizer.partition import Partition
+from mogeflow.tokenizer.partvq import PartVQ
+from mogeflow.tokenizer.residual_vq import ResidualVQ
+from mogeflow.tokenizer.train import train_tokenizer
+
+RUNS = Path(__file__).resolve().parents[1] / "runs" / "bench_tokenizer"
+
+
+def param_count(model: torch.nn.Module) -> int:
+    return sum(p.numel() for p in model.parameters())
+
+
+def matched_rvq_width(partvq_params: int, config) -> int:
+    """The RVQ width whose parameter count is closest to the PartVQ's."""
+    def count(width):
+        return param_count(ResidualVQ(dataclasses.replace(config, kind="rvq", width=width)))
+    return min(range(8, 4 * config.width + 1, 4), key=lambda w: abs(count(w) - partvq_params))
+
+
+def run(dataset, config, name: str) -> dict:
+    out = RUNS / name
+    shutil.rmtree(out, ignore_errors=True)
+    wall, cpu = time.perf_counter(), time.process_time()
+    result = train_tokenizer(dataset, config, out)
+    wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
+    tok = result.tokenizer
+    row = {"kind": config.tokenizer.kind, "width": config.tokenizer.width,
+           "parameters": param_count(tok.model), "steps": config.steps,
+           "train_wall_seconds": wall, "train_cpu_seconds": cpu, "groups": tok.group_names,
+           "tokenizer_fingerprint": tok.fingerprint}
+    for split in ("test", "real"):
+        clips = [s.features for s in dataset.split(split)]
+        report = reconstruction_report(tok, clips)
+        report.pop("histogram")
+        row[split] = report
+    return row
+
+
+def main() -> None:
+    # One thread: on a shared machine two OpenMP threads spin-wait and cost ~10x the CPU.
+    torch.set_num_threads(1)
+    dataset = load_dataset("builtin", size="small")
+    config = train_preset("cpu")
+    partvq = run(dataset, config, "partvq")
+    part = Partition.load(RUNS / "partvq" / "partition.json")
+    width = matched_rvq_width(param_count(PartVQ(config.tokenizer, part.dims)), config.tokenizer)
+    rvq_config = dataclasses.replace(
+        config, tokenizer=dataclasses.replace(config.tokenizer, kind="rvq", width=width))
+    rvq = run(dataset, rvq_config, "rvq")
+    test = partvq["test"]
+    write_result("tokenizer", {
+        "dataset": dataset.name, "dataset_fingerprint": dataset.fingerprint,
+        "preset": "cpu", "partvq": partvq, "rvq_matched": rvq,
+        "targets": {
+            "test_mpjpe_mm<=35": test["mpjpe_mm"] <= 35.0,
+            "test_usage_every_group>=0.9": min(test["usage"]) >= 0.9,
+            "train_wall_seconds<=900": partvq["train_wall_seconds"] <= 900.0,
+        },
+        "note": "wall time on a machine shared by several engineers; train_cpu_seconds is "
+                "this process's CPU time (1 torch thread)",
+    })
+
+
+if __name__ == "__main__":
+    main()
