@@ -24,7 +24,7 @@ at initialisation every block is the identity on its input and the field's veloc
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, replace
+from dataclasses import dataclass, replace
 
 import torch
 import torch.nn.functional as F
@@ -64,9 +64,6 @@ class FlowFieldConfig:
         if self.hidden % self.heads or (self.hidden // self.heads) % 2:
             raise ValueError(f"hidden={self.hidden} / heads={self.heads} must be an even "
                              "integer (rotary embeddings rotate pairs of dims)")
-
-    def to_dict(self) -> dict:
-        return asdict(self)
 
 
 PRESETS: dict[str, dict] = {

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import functools
 import os
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 
 import torch
@@ -79,9 +79,6 @@ class TextEncoderConfig:
     clip_path: str = ""
     clip_arch: str = "ViT-B-32"
     max_tokens: int = 64
-
-    def to_dict(self) -> dict:
-        return asdict(self)
 
 
 def check_captions(captions) -> list[str]:
