@@ -53,7 +53,7 @@ class CodeSpace(nn.Module):
     def endpoints(self, tokenizer, codes: torch.Tensor) -> torch.Tensor:
         """x_1 (B, T, P, D): normalised frozen embeddings of codes (B, T, P)."""
         with torch.no_grad():
-            return self.normalize(tokenizer.embed(codes).float())
+            return self.normalize(tokenizer.embed(codes).float().to(self.mean.device))
 
     def nearest_codes(self, tokenizer, states: torch.Tensor) -> torch.Tensor:
         """(B, T, P) codes: each group component to its nearest entry of its own codebook.
@@ -62,4 +62,4 @@ class CodeSpace(nn.Module):
         normalised one, so states are denormalised first.
         """
         with torch.no_grad():
-            return tokenizer.project(self.denormalize(states))
+            return tokenizer.project(self.denormalize(states)).to(states.device)

@@ -249,7 +249,7 @@ def train_flow(tokenizer, train: CodeCaptionSet, val: CodeCaptionSet, config: Fl
     job; calling again with resume=True continues bit-identically).
 
     Args:
-        tokenizer: the frozen tokenizer whose codes `train`/`val` hold.
+        tokenizer: the frozen tokenizer whose codes `train`/`val` hold (moved to the device).
         out_dir: gets `checkpoint.pt` (resumable, atomic), `history.jsonl` (metrics per log
             step) and `prior/` (EMA weights + config).
         text_encoder: built from `config.text` when None.
@@ -266,6 +266,8 @@ def train_flow(tokenizer, train: CodeCaptionSet, val: CodeCaptionSet, config: Fl
     field_config = config.field_config or preset_config(config.preset)
     encoder = text_encoder or build_text_encoder(config.text)
     space = CodeSpace.from_tokenizer(tokenizer).to(dev)
+    if hasattr(tokenizer, "to"):
+        tokenizer.to(dev)  # code lookups on the training device
     if field_config.num_groups != space.num_groups or field_config.group_dim != space.group_dim:
         field_config = FlowFieldConfig(**{**config_to_dict(field_config),
                                           "num_groups": space.num_groups,
