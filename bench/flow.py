@@ -107,30 +107,37 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--size", default="small")
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--quality", action="store_true", help="also run the evaluator table")
+    parser.add_argument("--steps-grid", type=int, nargs="+", default=[10, 25, 50])
+    parser.add_argument("--guidance-grid", type=float, nargs="+", default=[1.0, 2.0, 4.0, 8.0])
+    parser.add_argument("--skip-speed", action="store_true")
     args = parser.parse_args(argv if argv is not None else [])
     from mogeflow.pipeline import MoGeFlowPipeline
 
     with tempfile.TemporaryDirectory() as tmp:
         source = args.pipeline or cpu_artifacts(Path(tmp))
         pipe = MoGeFlowPipeline.from_pretrained(source)
-        start = time.perf_counter()
-        # on a shared machine one thread often beats two (no hand-offs between busy cores)
-        by_threads = {}
-        for threads in sorted({1, os.cpu_count() or 1}):
-            torch.set_num_threads(threads)
-            by_threads[threads] = speed(pipe)
-        best = min(by_threads.values(), key=lambda r: r["ms_per_motion"])
-        result = {"speed": best, "speed_by_threads": by_threads,
-                  "pipeline": str(args.pipeline or "cpu-size, untrained"),
-                  "speed_seconds": time.perf_counter() - start}
-        write_result("flow", result)
+        if not args.skip_speed:
+            run_speed(pipe, args)
         if args.quality:
             from mogeflow.data import load_dataset
 
             ds = load_dataset(args.dataset, size=args.size, progress=False)
             write_result("flow_quality", {"pipeline": str(args.pipeline), "repeats": args.repeats,
-                                          "table": quality(pipe, ds, args.repeats, (10, 25, 50),
-                                                           (1.0, 2.0, 4.0, 8.0))})
+                                          "table": quality(pipe, ds, args.repeats,
+                                                           args.steps_grid, args.guidance_grid)})
+
+
+def run_speed(pipe, args) -> None:
+    start = time.perf_counter()
+    # on a shared machine one thread often beats two (no hand-offs between busy cores)
+    by_threads = {}
+    for threads in sorted({1, os.cpu_count() or 1}):
+        torch.set_num_threads(threads)
+        by_threads[threads] = speed(pipe)
+    best = min(by_threads.values(), key=lambda r: r["ms_per_motion"])
+    write_result("flow", {"speed": best, "speed_by_threads": by_threads,
+                          "pipeline": str(args.pipeline or "cpu-size, untrained"),
+                          "speed_seconds": time.perf_counter() - start})
 
 
 if __name__ == "__main__":
