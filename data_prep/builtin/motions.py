@@ -5,7 +5,8 @@ faces, where each foot is planted) and appends one action after another. Every a
 and ends standing with both feet planted, with eased starts and stops, so any sequence joins
 smoothly; upper-body actions can also be layered over a locomotion segment. Speeds, step
 times and ranges of motion follow typical adult values (walking about 1.3 m/s at ~110 steps
-per minute, running 3-4.5 m/s at ~180 steps per minute with a flight phase).
+per minute, running 2.7-4.5 m/s at ~180 steps per minute with a flight phase on the
+forefoot).
 """
 
 from __future__ import annotations
@@ -55,7 +56,7 @@ class Style:
                    noise=rng.uniform(0.5, 1.5))
 
 
-def standing_height(half_width: float) -> float:
+def standing_height() -> float:
     """Pelvis height of a relaxed stance (knees just short of locked)."""
     return ANKLE_HEIGHT + 0.97 * leg_length(LEFT) + 0.085
 
@@ -86,7 +87,8 @@ def _rot2(vec: np.ndarray, yaw: np.ndarray | float) -> np.ndarray:
     yaw = np.asarray(yaw, dtype=np.float64)
     c, s = np.cos(yaw), np.sin(yaw)
     x, y, z = vec[..., 0], vec[..., 1], vec[..., 2]
-    return np.stack([c * x + s * z, y + 0 * yaw, -s * x + c * z], -1)
+    return np.stack([c * x + s * z, np.broadcast_to(y, np.broadcast(x, yaw).shape),
+                     -s * x + c * z], -1)
 
 
 @dataclass(frozen=True)
@@ -151,7 +153,7 @@ class ClipBuilder:
         self.parts: list[PoseTracks] = []
         self.root_xz = np.zeros(2)
         self.heading = heading
-        self.height = standing_height(style.half_width)
+        self.height = standing_height()
         w = style.half_width
         self.feet = [np.array([w, ANKLE_HEIGHT, 0.0]), np.array([-w, ANKLE_HEIGHT, 0.0])]
         self.feet = [_rot2(f, heading) for f in self.feet]
@@ -206,9 +208,6 @@ class ClipBuilder:
             self.foot_yaw[side] = float(tr.foot_yaw[side, -1])
         return start, self.frames
 
-    def seconds(self, x: float) -> int:
-        return max(2, int(round(x * FPS / self.style.tempo)))
-
     # -- lower body ------------------------------------------------------------------------
 
     def stand(self, duration: float, upper: dict | None = None) -> tuple[int, int]:
@@ -226,9 +225,10 @@ class ClipBuilder:
                  lead: int | None = None, upper: dict | None = None) -> tuple[int, int]:
         """Steps with a root path: `speed` m/s toward `direction` (rad from facing, +left),
         turning by `turn` rad over the segment; `steps` moving steps plus a closing step."""
-        gait = gait_for(action, step_time, self.style.amplitude)
+        gait = gait_for(action, step_time / self.style.tempo, self.style.amplitude)
         tau = gait.step_time
         swing = (1 - gait.duty) * 2 * tau
+        stance = gait.duty * 2 * tau
         start = 0.15
         if lead is None:
             lead = LEFT if (turn > 0 or direction > 0.1) else (
@@ -261,7 +261,6 @@ class ClipBuilder:
         tr.root[:, [0, 2]] = root[:, [0, 2]]
 
         # Footsteps: each foot lands so that at mid-stance it sits under its hip.
-        stance = 2 * tau * gait.duty
         plants = [[Plant(self.feet[s].copy(), self.foot_yaw[s])] for s in (LEFT, RIGHT)]
         w = self.style.half_width
         for k, land in enumerate(lands):
@@ -288,11 +287,12 @@ class ClipBuilder:
         signal = key_v[idx] + (key_v[idx + 1] - key_v[idx]) * (0.5 - 0.5 * np.cos(np.pi * u))
         signal = np.where(times < start, 0.0, signal)
 
-        # Pelvis: bob twice per stride, sway, twist with the legs; torso counter-rotates.
+        # Pelvis: bobs once per step (walking: highest at mid-stance; running, bob < 0:
+        # lowest at mid-stance), sways and twists with the legs; the torso counter-rotates.
         effort = np.clip(speed_env + (0.5 if speed < 0.2 else 0.0) * up * down, 0, 1)
-        phase = 2 * np.pi * (times - lands[0]) / tau
+        phase = 2 * np.pi * (times - lands[0] - 0.5 * stance) / tau
         tr.root[:, 1] = self.height - gait.crouch * effort - gait.bob * effort * (
-            0.5 + 0.5 * np.cos(phase))
+            0.5 - 0.5 * np.cos(phase))
         tr.pelvis[:, 2] = -0.09 * self.style.amplitude * signal * (speed > 0.5)
         tr.pelvis[:, 1] = 0.03 * signal * effort
         tr.spine[:, 2] = 0.07 * signal * (speed > 0.5)
@@ -310,7 +310,7 @@ class ClipBuilder:
         return self._commit(tr)
 
     def jump(self, *, forward: float = 0.0, height: float = 0.25, reps: int = 1,
-             upper: dict | None = None) -> tuple[int, int]:
+             ) -> tuple[int, int]:
         """Countermovement jumps of `height` m, each `forward` m long: crouch with the arms
         back, push off onto the toes swinging the arms up, fly, land and absorb."""
         crouch_t, push_t, land_t = 0.45, 0.15, 0.45
@@ -369,7 +369,6 @@ class ClipBuilder:
             tr.wrist[side], tr.elbow_pole[side] = self.rest_arm(side, n, arm_flex, 0.3)
         tr.spine[:, 0] = self.style.lean + lean
         tr.pelvis[:, 0] = 0.3 * lean
-        self._layer(tr, upper)
         return self._commit(tr)
 
     @staticmethod
@@ -379,8 +378,7 @@ class ClipBuilder:
         tr.ankle[side] += (foot_vector(tr.foot_yaw[side], base_pitch)
                            - foot_vector(tr.foot_yaw[side], tr.foot_pitch[side]))
 
-    def hop(self, side: int, *, reps: int = 2, forward: float = 0.0,
-            upper: dict | None = None) -> tuple[int, int]:
+    def hop(self, side: int, *, reps: int = 2, forward: float = 0.0) -> tuple[int, int]:
         """`reps` hops on the `side` foot, each `forward` m long; the other foot is held up
         behind with the knee bent, riding with the pelvis."""
         lift_t, dip_t, land_t, settle_t = 0.45, 0.22, 0.15, 0.45
@@ -433,7 +431,6 @@ class ClipBuilder:
             tr.wrist[s_], tr.elbow_pole[s_] = arm_pose(
                 s_, 0.2 * held, self.style.arm_abduct + 0.35 * held,
                 self.style.arm_elbow + 0.5 * held)
-        self._layer(tr, upper)
         return self._commit(tr)
 
     def kick(self, side: int, *, reps: int = 1, height: float = 0.7) -> tuple[int, int]:
@@ -485,7 +482,7 @@ class ClipBuilder:
         return self._commit(tr)
 
     def lower(self, kind: str, *, reps: int = 1, depth: float = 0.5,
-              hold: float = 0.6, upper: dict | None = None) -> tuple[int, int]:
+              hold: float = 0.6) -> tuple[int, int]:
         """Planted-feet actions that move the pelvis and torso: squat, sit, bow, pick up."""
         down_t = {"squat": 0.75, "sit": 1.1, "bow": 0.8, "pick_up": 1.0, "stretch": 0.9}[kind]
         one = 2 * down_t + hold
@@ -543,7 +540,6 @@ class ClipBuilder:
         for side in (LEFT, RIGHT):
             tr.wrist[side], tr.elbow_pole[side] = arm_pose(
                 side, arm, abduct, self.style.arm_elbow + elbow)
-        self._layer(tr, upper)
         return self._commit(tr)
 
     def kneel(self, side: int, *, hold: float = 1.0) -> tuple[int, int]:
