@@ -225,3 +225,17 @@ def test_unknown_skeleton_and_wrong_feature_width():
         joints_from_features(torch.zeros(2, 10, 263), lengths=torch.tensor([3]))
     with pytest.raises(ValueError, match="Motion.joints"):
         Motion(joints=np.zeros((5, 21, 3)))
+
+
+def test_motion_exports_to_bvh_and_gif(tmp_path, official):
+    from mogeflow.motion.bvh import bvh_to_humanml3d_order, read_bvh
+
+    motion = Motion(joints=official[0][:24])
+    back = bvh_to_humanml3d_order(read_bvh(motion.to_bvh(tmp_path / "m.bvh")))
+    assert np.abs(back - official[0][:24]).max() < 1e-3
+    import imageio.v3 as iio
+
+    from mogeflow.viz import get_renderer
+
+    gif = motion.to_gif(tmp_path / "m.gif", renderer=get_renderer("matplotlib"), step=2)
+    assert iio.imread(gif, index=None).shape[0] == 12

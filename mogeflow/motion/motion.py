@@ -107,3 +107,22 @@ class Motion:
         path = Path(path)
         np.save(path, self.joints.astype(np.float32))
         return path
+
+    def to_bvh(self, path: str | Path) -> Path:
+        """Write a BVH on the 22-joint SMPL hierarchy (HumanML3D skeleton), for Blender."""
+        from mogeflow.viz.export import to_bvh
+
+        return to_bvh(self, path)
+
+    # The renderers live in mogeflow.viz, which imports this module; import them on use.
+    def to_mp4(self, path: str | Path, **kwargs) -> Path:
+        """Render an MP4 with the default renderer (see `mogeflow.viz.export.to_mp4`)."""
+        from mogeflow.viz.export import to_mp4
+
+        return to_mp4(self, path, **kwargs)
+
+    def to_gif(self, path: str | Path, **kwargs) -> Path:
+        """Render a looping GIF with the default renderer (see `mogeflow.viz.export.to_gif`)."""
+        from mogeflow.viz.export import to_gif
+
+        return to_gif(self, path, **kwargs)
