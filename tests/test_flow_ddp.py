@@ -45,8 +45,16 @@ def _free_port() -> int:
 @pytest.mark.slow
 def test_two_process_ddp_matches_one_process(tmp_path):
     cache = str(tmp_path / "cache")
-    _worker(0, 1, _free_port(), str(tmp_path / "one"), cache)
-    mp.spawn(_worker, args=(2, _free_port(), str(tmp_path / "two"), cache), nprocs=2)
+    threads = torch.get_num_threads()
+    try:
+        _worker(0, 1, _free_port(), str(tmp_path / "one"), cache)
+    finally:
+        torch.set_num_threads(threads)
+        for key in ("RANK", "WORLD_SIZE", "LOCAL_RANK", "MASTER_ADDR", "MASTER_PORT"):
+            os.environ.pop(key, None)
+    # fork: the workers inherit the loaded modules instead of importing them again
+    mp.start_processes(_worker, args=(2, _free_port(), str(tmp_path / "two"), cache), nprocs=2,
+                       start_method="fork")
     one = torch.load(tmp_path / "one" / CHECKPOINT, weights_only=True)
     two = torch.load(tmp_path / "two" / CHECKPOINT, weights_only=True)
     assert one["step"] == two["step"] == 3
