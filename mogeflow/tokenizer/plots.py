@@ -79,3 +79,76 @@ def save_partition_plots(partition: Partition, out_dir: str | Path) -> list[Path
         plt.close(fig)
         paths.append(out_dir / name)
     return paths
+
+
+def loss_curve_figure(history: list[dict]) -> plt.Figure:
+    """Training loss per step (and its reconstruction term); validation MPJPE beside it."""
+    train = [r for r in history if "loss" in r]
+    val = [r for r in history if r.get("split") == "val"]
+    fig, (ax, ax_v) = plt.subplots(1, 2, figsize=(10, 3.5))
+    ax.plot([r["step"] for r in train], [r["loss"] for r in train], label="loss")
+    ax.plot([r["step"] for r in train], [r["recon"] for r in train], label="smooth-L1 recon")
+    ax.set_xlabel("step")
+    ax.set_yscale("log")
+    ax.legend()
+    ax.set_title("training")
+    if val:
+        steps = [r["step"] for r in val]
+        ax_v.plot(steps, [r["mpjpe_mm"] for r in val], "o-", label="MPJPE global")
+        ax_v.plot(steps, [r["mpjpe_root_aligned_mm"] for r in val], "o-",
+                  label="MPJPE root-aligned")
+        ax_v.set_ylabel("mm")
+        ax_v.legend()
+    ax_v.set_xlabel("step")
+    ax_v.set_title("validation")
+    fig.tight_layout()
+    return fig
+
+
+def code_usage_figure(histograms: list[list[int]], names: list[str]) -> plt.Figure:
+    """One panel per codebook: entry counts sorted high to low, with the share in use."""
+    cols = min(3, len(names))
+    rows = -(-len(names) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(4 * cols, 2.6 * rows), squeeze=False)
+    for ax, counts, name in zip(axes.flat, histograms, names, strict=False):
+        counts = np.sort(np.asarray(counts))[::-1]
+        ax.bar(np.arange(len(counts)), counts, width=1.0)
+        ax.set_title(f"{name}: {np.mean(counts > 0):.0%} used", fontsize=9)
+        ax.set_xlabel("entries (sorted)")
+    for ax in axes.flat[len(names):]:
+        ax.set_axis_off()
+    fig.tight_layout()
+    return fig
+
+
+def reconstruction_figure(original: np.ndarray, reconstructed: np.ndarray, *, title: str = "",
+                          frames: int = 5, skeleton: str = "humanml3d") -> plt.Figure:
+    """Skeleton frames (side view, x-y) of a clip (top) and its reconstruction (bottom).
+
+    original, reconstructed: (T, J, 3) joint positions.
+    """
+    skel = get_skeleton(skeleton)
+    picks = np.linspace(0, len(original) - 1, frames).round().astype(int)
+    fig, axes = plt.subplots(2, frames, figsize=(2 * frames, 4.4), squeeze=False)
+    lo = np.minimum(original.min((0, 1)), reconstructed.min((0, 1)))
+    hi = np.maximum(original.max((0, 1)), reconstructed.max((0, 1)))
+    for row, (joints, label) in enumerate(((original, "original"),
+                                          (reconstructed, "reconstruction"))):
+        for col, t in enumerate(picks):
+            ax = axes[row, col]
+            for j, p in enumerate(skel.parents):
+                if p >= 0:
+                    ax.plot(joints[t, [p, j], 2], joints[t, [p, j], 1],
+                            color="C0" if row == 0 else "C3", lw=2)
+            ax.set_xlim(lo[2] - 0.2, hi[2] + 0.2)
+            ax.set_ylim(lo[1] - 0.1, hi[1] + 0.1)
+            ax.set_aspect("equal")
+            ax.set_xticks([])
+            ax.set_yticks([])
+            if col == 0:
+                ax.set_ylabel(label)
+            if row == 0:
+                ax.set_title(f"frame {t}", fontsize=8)
+    fig.suptitle(title)
+    fig.tight_layout()
+    return fig
