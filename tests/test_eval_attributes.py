@@ -1,5 +1,7 @@
 """Attribute checks on constructed motions with known answers (a real pose moved by hand)."""
 
+import json
+
 import numpy as np
 import pytest
 from conftest import fixture_path
@@ -128,3 +130,38 @@ def test_report_scores_features_and_skips_real_clips(pose):
         attribute_report([motion, motion], [gt])
     with pytest.raises(ValueError, match=r"\(T, 22, 3\)"):
         check_clip(motion[:, :5], gt)
+
+
+def test_dataset_report_on_real_and_reconstructed_clips(tmp_path, pose):
+    from mogeflow.data import MotionDataset
+    from mogeflow.eval.attributes import dataset_attribute_report
+    from mogeflow.eval.protocol import Reconstruction
+
+    yaw0 = heading_yaw(pose[None])[0]
+    fwd = np.array([np.sin(yaw0), np.cos(yaw0)])
+    for sub in ("new_joint_vecs", "texts", "attributes"):
+        (tmp_path / sub).mkdir()
+    for i, speed in enumerate((0.9, 1.25, 1.6)):
+        feats = features_from_joints(walking(pose, 62, fwd * speed / 20))
+        np.save(tmp_path / "new_joint_vecs" / f"c{i}.npy", feats)
+        (tmp_path / "texts" / f"c{i}.txt").write_text(
+            "a person walks forward#a/DET person/NOUN walk/VERB forward/ADV#0.0#0.0\n")
+        word = ("slowly", "normally", "quickly")[i]
+        (tmp_path / "attributes" / f"c{i}.json").write_text(json.dumps(clip(
+            f"c{i}", 61, segment("walk", {"speed": word, "steps": 6}, 0, 61,
+                                 distance_m=speed * 3, speed_mps=speed))))
+    (tmp_path / "test.txt").write_text("c0\nc1\nc2\n")
+    np.save(tmp_path / "Mean.npy", np.zeros(263, np.float32))
+    np.save(tmp_path / "Std.npy", np.ones(263, np.float32))
+    ds = MotionDataset(tmp_path, use_cache=False, progress=False)
+    real = dataset_attribute_report(ds, "test")
+    assert real.overall == 1.0 and real.counts()["speed class"] == 3
+    def in_place(motions):  # a "reconstruction" that loses the root's travel
+        out = [m.copy() for m in motions]
+        for m in out:
+            m[:, 1:3] = 0.0
+        return out
+
+    frozen = dataset_attribute_report(ds, "test", generate_fn=Reconstruction(in_place))
+    assert frozen.per_attribute()["travel direction"] == 0.0
+    assert frozen.per_attribute()["speed class"] == pytest.approx(1 / 3)  # "slowly" survives

@@ -34,6 +34,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.signal import find_peaks
 
+from mogeflow.eval.protocol import Reconstruction
 from mogeflow.motion import joints_from_features
 from mogeflow.motion.kinematics import facing_direction
 from mogeflow.motion.physics import foot_skating, ground_penetration
@@ -421,7 +422,8 @@ def dataset_attribute_report(dataset, split: str = "test", generate_fn=None, see
     """Attribute checks of a split's whole-clip samples: real motions, or `generate_fn`'s.
 
     With `generate_fn` (see `mogeflow.eval.protocol.GenerateFn`), each clip's first caption
-    and length are generated in batches of 32 with seeds seed, seed+1, ...
+    and length are generated in batches of 32 with seeds seed, seed+1, ...; a
+    `Reconstruction` rebuilds the real clips instead.
     """
     samples = [s for s in dataset.split(split) if s.start == 0 and s.name == s.clip]
     attrs = [dataset.attributes(s.clip) for s in samples]
@@ -429,6 +431,8 @@ def dataset_attribute_report(dataset, split: str = "test", generate_fn=None, see
     samples, attrs = [samples[i] for i in keep], [attrs[i] for i in keep]
     if generate_fn is None:
         motions = [s.features for s in samples]
+    elif isinstance(generate_fn, Reconstruction):
+        motions = generate_fn.reconstruct([s.features for s in samples])
     else:
         motions = []
         for b in range(0, len(samples), 32):
