@@ -10,11 +10,12 @@ import numpy as np
 import pytest
 
 from data_prep.builtin import build_corpus
-from data_prep.builtin.corpus import make_clip
+from data_prep.builtin.corpus import make_clip, real_clips
 from data_prep.builtin.phrases import swap_sides
 from data_prep.builtin.program import ACTIONS, MAX_FRAMES, MIN_FRAMES
 from mogeflow.motion import HUMANML3D, physics
 from mogeflow.motion.kinematics import facing_direction
+from tests.conftest import FIXTURES
 
 # Limits of the physical checks (issue 3); joint steps: the fastest limbs (a running knee, a
 # kicking foot, a throwing hand) reach about 15-18 m/s, i.e. 0.9 m per frame at 20 fps.
@@ -229,3 +230,21 @@ def test_bad_arguments_raise(tmp_path, corpus):
         build_corpus(tmp_path / "x", size="huge")
     with pytest.raises(FileExistsError, match="not empty"):
         build_corpus(corpus, size="tiny")
+
+
+def test_real_subset_is_test_only_when_fixtures_exist(corpus):
+    real = _split(corpus, "real")
+    if not FIXTURES.is_dir():
+        pytest.skip(f"real-data fixtures not found at {FIXTURES}")
+    assert len(real) >= 10
+    assert set(real) <= set(_split(corpus, "test"))
+    assert not set(real) & (set(_split(corpus, "train")) | set(_split(corpus, "val")))
+    for name in real:
+        joints, features, attributes = _load(corpus, name)
+        assert attributes["real"] and len(_captions(corpus, name)) >= 1
+        assert MIN_FRAMES - 1 <= len(features) <= MAX_FRAMES - 1
+
+
+def test_real_subset_degrades_with_a_reason(tmp_path):
+    clips, reason = real_clips(tmp_path / "no-fixtures-here")
+    assert clips == [] and reason and "no-fixtures-here" in reason

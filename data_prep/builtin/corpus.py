@@ -116,12 +116,12 @@ def real_clips(fixtures_dir: Path) -> tuple[list[dict], str | None]:
     Uses `data_prep.mocap.real_fixture_clips`; returns ([], reason) when it or the fixtures
     are unavailable. Clips shorter than 2 s are skipped with a warning naming them.
     """
+    if not Path(fixtures_dir).is_dir():
+        return [], f"fixtures folder {fixtures_dir} not found (set MOGEFLOW_FIXTURES)"
     try:
         from data_prep.mocap import real_fixture_clips
     except ImportError as err:
         return [], f"data_prep.mocap.real_fixture_clips is not available ({err})"
-    if not Path(fixtures_dir).is_dir():
-        return [], f"fixtures folder {fixtures_dir} not found (set MOGEFLOW_FIXTURES)"
     clips, skipped = [], []
     for real in real_fixture_clips(fixtures_dir):
         joints = np.asarray(real.joints, dtype=np.float64)

@@ -30,6 +30,9 @@ VERBS = {  # lemma -> (third person, gerund)
                                                                                "staying"),
     "do": ("does", "doing"), "make": ("makes", "making"), "hold": ("holds", "holding"),
     "reach": ("reaches", "reaching"), "toss": ("tosses", "tossing"),
+    "stroll": ("strolls", "strolling"), "sprint": ("sprints", "sprinting"),
+    "twirl": ("twirls", "twirling"), "back": ("backs", "backing"), "drop": ("drops",
+                                                                          "dropping"),
 }
 
 LEXICON = {  # word -> (lemma, POS)
@@ -37,7 +40,9 @@ LEXICON = {  # word -> (lemma, POS)
     **{w: (w, "NOUN") for w in ("person man woman figure someone step circle hand arm leg foot "
                                 "knee head floor ground object ball place spot time meter "
                                 "degree air turn kick punch jump hop squat bow wave clap "
-                                "stretch side body chair way waist direction").split()},
+                                "stretch side body chair way waist direction pace guy lady "
+                                "individual")
+                               .split()},
     "steps": ("step", "NOUN"), "hands": ("hand", "NOUN"), "arms": ("arm", "NOUN"),
     "feet": ("foot", "NOUN"), "knees": ("knee", "NOUN"), "times": ("time", "NOUN"),
     "meters": ("meter", "NOUN"), "degrees": ("degree", "NOUN"), "punches": ("punch", "NOUN"),
@@ -49,17 +54,19 @@ LEXICON = {  # word -> (lemma, POS)
     **{w: (w, "ADV") for w in ("forward backward backwards back slowly quickly fast briefly "
                                "then finally again clockwise counterclockwise sideways "
                                "twice once still overhead high normally steadily "
-                               "deeply slightly briskly afterwards straight about").split()},
+                               "deeply slightly briskly afterwards straight about ahead")
+                              .split()},
     **{w: (w, "ADJ") for w in ("left right both high full half quick slow big deep small "
-                               "steady short upright").split()},
+                               "steady short upright easy").split()},
     **{w: (w, "NUM") for w in "one two three four five six seven eight 45 90 135 180".split()},
-    **{w: (w, "OTHER") for w in "and while before".split()},
+    **{w: (w, "OTHER") for w in "and while before hello".split()},
     "is": ("be", "AUX"),
 }
 
 NUMBER_WORDS = {1: "one", 2: "two", 3: "three", 4: "four", 5: "five", 6: "six", 7: "seven",
                 8: "eight"}
-SUBJECTS = ("a person", "a man", "a woman", "someone", "the person", "a figure")
+SUBJECTS = ("a person", "a man", "a woman", "someone", "the person", "a figure", "a guy",
+            "a lady", "the man", "the woman", "an individual")
 SWAPS = {"left": "right", "right": "left", "clockwise": "counterclockwise",
          "counterclockwise": "clockwise"}
 
@@ -120,6 +127,10 @@ def verb_phrases(action: str, p: dict, rng: np.random.Generator) -> list[str]:
         adv = _speed_adverb(p["speed"], rng)
         go = {"walk": "<walk>", "jog": "<jog>", "run": "<run>"}[action]
         out = [f"{go} forward {adv}", f"{go} {adv} forward", f"{go} straight forward {adv}"]
+        out += {("walk", "slowly"): ["<stroll> forward", "<stroll> slowly forward"],
+                ("run", "quickly"): ["<sprint> forward", "<sprint> straight ahead"],
+                ("jog", "slowly"): ["<jog> forward at an easy pace"],
+                }.get((action, p["speed"]), [])
         if n <= 4:
             noun = "step" if n == 1 else "steps"
             out += [f"<take> {num} {noun} forward" if action == "walk" else
@@ -131,7 +142,8 @@ def verb_phrases(action: str, p: dict, rng: np.random.Generator) -> list[str]:
         return [" ".join(o.split()) for o in out]
     if action == "walk_backward":
         adv = _speed_adverb(p["speed"], rng)
-        out = [f"<walk> backward {adv}", f"<step> back {adv}", f"<move> backwards {adv}"]
+        out = [f"<walk> backward {adv}", f"<step> back {adv}", f"<move> backwards {adv}",
+               f"<back> up {adv}"]
         if n <= 4:
             out.append(f"<take> {num} {'step' if n == 1 else 'steps'} backward")
         return [" ".join(o.split()) for o in out]
@@ -156,6 +168,7 @@ def verb_phrases(action: str, p: dict, rng: np.random.Generator) -> list[str]:
                 f"<walk> around in a {size} circle {d}"]
     if action == "spin":
         return [f"<spin> around to the {side}", f"<turn> around quickly to the {side}",
+                f"<twirl> around to the {side}",
                 f"<spin> to the {side} in place", f"<make> a full turn to the {side}"]
     if action == "march":
         return ["<march> in place and <lift> the knees high", "<march> with high knees",
@@ -184,7 +197,8 @@ def verb_phrases(action: str, p: dict, rng: np.random.Generator) -> list[str]:
                 "<sit> down briefly and <stand> up again"]
     if action == "kneel":
         return [f"<kneel> down on the {side} knee", f"<kneel> on the {side} knee and <stand> up",
-                f"<go> down on the {side} knee then <get> up"]
+                f"<go> down on the {side} knee then <get> up",
+                f"<drop> to the {side} knee and <get> back up"]
     if action == "bow":
         depth = "deeply" if p["deep"] else "slightly"
         t = times_phrase(n)
@@ -193,7 +207,7 @@ def verb_phrases(action: str, p: dict, rng: np.random.Generator) -> list[str]:
     if action == "wave":
         hand = "both hands" if side == "both" else f"the {side} hand"
         return [f"<wave> {hand}", f"<wave> with {hand}", f"<raise> {hand} and <wave>",
-                f"<wave> {hand} in the air"]
+                f"<wave> {hand} in the air", f"<wave> hello with {hand}"]
     if action == "raise_arms":
         arms = "both arms" if side == "both" else f"the {side} arm"
         return [f"<raise> {arms} up", f"<lift> {arms} overhead", f"<raise> {arms} over the head"
