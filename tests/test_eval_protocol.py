@@ -124,6 +124,9 @@ def test_protocol_json_records_everything(fixture_corpus, evaluator, tmp_path):
     assert p["evaluator"]["fingerprint"] == evaluator.fingerprint
     assert p["diversity_pairs"] == 64
     assert any("left out" in n for n in data["notes"])
+    # The corpus's "xqzzy" is not a GloVe word: counted once per encoded caption.
+    assert set(p["missing_words"]) == {"xqzzy"} and p["missing_words"]["xqzzy"] > 0
+    assert any("xqzzy" in n and "'unk'" in n for n in data["notes"])
     fid = data["per_repeat"]["noise"]["FID"]
     assert data["summary"]["noise"]["FID"]["half_width"] == pytest.approx(
         1.96 * np.std(fid) / np.sqrt(2))

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections import Counter
 from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -270,6 +271,7 @@ def evaluate(generate_fn: GenerateFn | Mapping[str, GenerateFn] | None, dataset,
                      f"{diversity_pairs} samples)")
     mm_prompts = min(mm_prompts, n_used)
 
+    missing_before = Counter(evaluator.words.missing)
     reference_rng = np.random.default_rng(derived_seed(seed, _REFERENCE))
     reference = _draw(samples, np.arange(len(samples)), reference_rng, unit)
     reference_stats = metrics.gaussian_stats(evaluator.encode_motions(reference.motions))
@@ -315,6 +317,11 @@ def evaluate(generate_fn: GenerateFn | Mapping[str, GenerateFn] | None, dataset,
             for m, v in scores.items():
                 rows[row][m].append(v)
 
+    missing = evaluator.words.missing - missing_before
+    if missing:
+        notes.append(f"{len(missing)} distinct caption word(s) not in {evaluator.words.source} "
+                     f"were encoded as 'unk': " + ", ".join(
+                         f"{w} ({n})" for w, n in missing.most_common(20)))
     protocol = {
         "split": split, "samples_in_split": len(samples), "samples_per_repeat": n_used,
         "batch_size": batch_size, "repeats": repeats, "seed": seed, "repeat_seeds": seeds,
@@ -329,5 +336,6 @@ def evaluate(generate_fn: GenerateFn | Mapping[str, GenerateFn] | None, dataset,
                       "trained_on": evaluator.dataset_fingerprint,
                       "allow_mismatch": allow_mismatch},
         "rows": list(rows),
+        "missing_words": dict(missing.most_common()),
     }
     return EvaluationResult(rows, protocol, notes)
