@@ -134,7 +134,9 @@ class FrozenTokenizer:
 
     # ------------------------------------------------------------------ tensors
     def _tensor(self, x, dtype=torch.float32) -> torch.Tensor:
-        return torch.as_tensor(x, dtype=dtype).to(self.device)
+        if isinstance(x, np.ndarray):
+            x = torch.tensor(x)  # a copy: dataset tables are read-only views
+        return torch.as_tensor(x).to(self.device, dtype)
 
     def normalize(self, features) -> torch.Tensor:
         """(..., D) raw -> the tokenizer's normalised space."""
