@@ -10,7 +10,6 @@ from __future__ import annotations
 import argparse
 import json
 import platform
-import resource
 import tempfile
 import time
 import warnings
@@ -19,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from data_prep.builtin import build_corpus
+from data_prep.builtin.corpus import make_clip
 from mogeflow.motion import physics
 
 
@@ -45,11 +45,13 @@ def physical_stats(folder: Path) -> dict:
             "joint_step_max_m": {"median": float(np.median(a[:, 4])), "max": float(a[:, 4].max())}}
 
 
-def _cpu_seconds() -> float:
-    """CPU time of this process and its finished worker processes (user + system)."""
-    own = resource.getrusage(resource.RUSAGE_SELF)
-    workers = resource.getrusage(resource.RUSAGE_CHILDREN)
-    return own.ru_utime + own.ru_stime + workers.ru_utime + workers.ru_stime
+def cpu_per_clip(samples: int = 60) -> float:
+    """CPU seconds to make one base clip and its mirror (process time, so other jobs on the
+    machine barely affect it)."""
+    start = time.process_time()
+    for index in range(samples):
+        make_clip(index, 0)
+    return (time.process_time() - start) / samples
 
 
 def main() -> None:
@@ -58,24 +60,25 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--out", default=str(Path(__file__).parent / "results" / "corpus.json"))
     args = parser.parse_args()
+    per_clip = cpu_per_clip()
     with tempfile.TemporaryDirectory() as tmp:
         start = time.perf_counter()
-        cpu_start = _cpu_seconds()
         with warnings.catch_warnings(record=True):
             folder = build_corpus(Path(tmp) / "corpus", size=args.size, seed=0,
                                   workers=args.workers)
         seconds = time.perf_counter() - start
-        cpu = _cpu_seconds() - cpu_start
         manifest = json.loads((folder / "manifest.json").read_text())
         stats = physical_stats(folder)
     result = {"size": args.size, "workers": args.workers, "seconds": round(seconds, 1),
-              "cpu_seconds": round(cpu, 1),
-              "uncontended_estimate_seconds": round(cpu / args.workers, 1),
+              "cpu_seconds_per_base_clip": round(per_clip, 4),
+              "idle_cores_estimate_seconds": round(
+                  per_clip * manifest["counts"]["synthetic"] / 2 / args.workers, 1),
               "target_seconds": 120, "counts": manifest["counts"],
               "real_subset": manifest["real_subset"], "physics": stats,
               "machine": platform.platform(),
               "note": "2 CPU cores shared with other jobs: wall time depends on their load; "
-                      "cpu_seconds / workers is the time on 2 idle cores"}
+                      "idle_cores_estimate_seconds = CPU per clip x clips / workers "
+                      "(generation only, without file writing)"}
     Path(args.out).write_text(json.dumps(result, indent=1))
     print(json.dumps(result, indent=1))
 
