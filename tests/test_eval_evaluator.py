@@ -24,6 +24,7 @@ from mogeflow.eval.train_evaluator import (
 )
 from mogeflow.eval.words import POS_CLASSES, POS_INDEX, WordVectors, load_plain_pickle, pos_class
 from mogeflow.fingerprint import FingerprintMismatch
+from mogeflow.training import Progress
 
 fixture_corpus = fixture_corpus_fixture
 one_thread = one_thread_fixture
@@ -220,15 +221,13 @@ def test_train_save_load_roundtrip_and_dataset_refusal(fixture_corpus, tmp_path,
         TextMotionEvaluator.load(tmp_path / "ev")
 
 
-def test_training_resumes_bit_identically(fixture_corpus, tmp_path, one_thread):
+def test_training_resumes_bit_identically(fixture_corpus, tmp_path, one_thread, monkeypatch):
     short_run = EvaluatorTrainConfig(**{**TINY.__dict__, "steps": 20})
     full = train_evaluator(fixture_corpus, short_run, out_dir=tmp_path / "a", progress=False)
-    # Interrupt after the checkpoint at step 10 by training a 10-step run with the same schedule.
+    # The same schedule with a checkpoint every 10 steps, interrupted at step 12.
     cfg = EvaluatorTrainConfig(**{**TINY.__dict__, "steps": 20, "checkpoint_every": 10})
-    import mogeflow.eval.train_evaluator as te
-
     part = tmp_path / "b"
-    original = te.Progress.step
+    original = Progress.step
     calls = {"n": 0}
 
     def interrupt(self, n=1, **stats):
@@ -237,12 +236,10 @@ def test_training_resumes_bit_identically(fixture_corpus, tmp_path, one_thread):
         if calls["n"] == 12:
             raise KeyboardInterrupt
 
-    te.Progress.step = interrupt
-    try:
+    with monkeypatch.context() as patch:
+        patch.setattr(Progress, "step", interrupt)
         with pytest.raises(KeyboardInterrupt):
             train_evaluator(fixture_corpus, cfg, out_dir=part, progress=False)
-    finally:
-        te.Progress.step = original
     assert (part / "train_state.pt").is_file()
     resumed = train_evaluator(fixture_corpus, cfg, out_dir=part, progress=False)
     for (k, a), b in zip(full.state_dict().items(), resumed.state_dict().values(), strict=True):
