@@ -18,8 +18,8 @@ from mogeflow.motion.kinematics import facing_direction
 from tests.conftest import FIXTURES
 
 # Limits of the physical checks (issue 3); joint steps: the fastest limbs (a running knee, a
-# kicking foot, a throwing hand) reach about 15-18 m/s, i.e. 0.9 m per frame at 20 fps.
-MAX_JOINT_STEP = 0.9
+# kicking foot, a throwing hand) reach about 15 m/s, i.e. 0.75 m per frame at 20 fps.
+MAX_JOINT_STEP = 0.75
 SPEED_RANGES = {"walk": (0.8, 1.8), "jog": (1.8, 3.0), "run": (2.5, 5.0),
                 "walk_backward": (0.3, 1.1), "side_step": (0.25, 0.85)}
 POS = {"VERB", "NOUN", "DET", "ADP", "NUM", "AUX", "PRON", "ADJ", "ADV", "OTHER"}
@@ -85,6 +85,7 @@ def test_every_action_occurs(corpus, synthetic):
 
 
 def test_clip_lengths_and_attribute_spans(corpus, synthetic):
+    truncated = 0
     for name in synthetic:
         joints, features, attributes = _load(corpus, name)
         assert joints.shape == (len(features), 22, 3) and features.shape[1] == 263
@@ -94,6 +95,8 @@ def test_clip_lengths_and_attribute_spans(corpus, synthetic):
         for seg in attributes["segments"]:
             assert previous_end <= seg["start"] < seg["end"] <= len(features), (name, seg)
             previous_end = seg["end"]
+            truncated += seg.get("truncated", False)
+    assert truncated <= 0.02 * len(synthetic)
 
 
 def test_every_clip_is_physically_plausible(corpus, synthetic):

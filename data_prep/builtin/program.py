@@ -139,12 +139,13 @@ def _perform(builder: ClipBuilder, seg: dict, rng: np.random.Generator) -> dict:
         radius = float(rng.uniform(0.9, 1.3))
         turn = 2 * np.pi * p["fraction"] * (1 if p["direction"] == "counterclockwise" else -1)
         step_time = 0.55
-        # At most 14 steps (under 8 s), tightening the radius when needed.
-        steps = min(14, max(3, int(round(abs(turn) * radius / (speed * step_time)))))
-        radius = steps * speed * step_time / abs(turn)
+        # At most 12 steps, so that the circle fits a clip with room to spare.
+        steps = min(12, max(3, int(round(abs(turn) * radius / (speed * step_time)))))
         builder.locomote("walk", speed=speed, step_time=step_time, steps=steps, turn=turn,
                          upper=upper)
-        extra |= {"speed_mps": round(speed, 3), "radius": round(radius, 2)}
+        path = builder.parts[-1].root[:, [0, 2]]
+        walked = float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
+        extra |= {"speed_mps": round(speed, 3), "radius": round(walked / abs(turn), 2)}
     elif a == "march":
         builder.locomote("march", speed=0.0, step_time=0.55, steps=p["steps"], upper=upper)
     elif a == "stand":
@@ -182,8 +183,9 @@ def _perform(builder: ClipBuilder, seg: dict, rng: np.random.Generator) -> dict:
 def synthesize(program: list[dict], seed: int) -> tuple[np.ndarray, list[dict]]:
     """Perform a program: joints (T, 22, 3) and segments with `start`/`end` frame spans.
 
-    Segments that would push the clip past 9.8 s are dropped from the end (the first always
-    stays); a clip shorter than 2 s is padded by standing.
+    Segments that would push the clip past 9.8 s are dropped from the end; a first segment
+    that alone is too long is cut (marked `truncated`); a clip shorter than 2 s is padded
+    by standing.
     """
     rng = np.random.default_rng(seed)
     style = Style.sample(rng)
@@ -200,8 +202,10 @@ def synthesize(program: list[dict], seed: int) -> tuple[np.ndarray, list[dict]]:
         done.append(copy.deepcopy(seg) | {"start": start, "end": builder.frames} | (
             {"measured": extra} if extra else {}))
     if builder.frames > MAX_FRAMES - 4:
+        # Only a single over-long first segment gets here; its ground truth says so.
         builder.parts[-1] = _trim(builder.parts[-1], builder.frames - (MAX_FRAMES - 4))
         done[-1]["end"] = builder.frames
+        done[-1]["truncated"] = True
     tail = max(0.2, (MIN_FRAMES + 2 - builder.frames) / FPS) if builder.frames < MAX_FRAMES - 8 \
         else 0.0
     if tail:
