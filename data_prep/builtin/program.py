@@ -2,8 +2,24 @@
 
 `sample_program(rng)` draws 1-3 segments (some with an upper-body action layered on), and
 `synthesize(program, seed)` performs them with a `ClipBuilder`, returning joints (T, 22, 3)
-and the ground-truth segments with their frame spans. `mirror_program` swaps sides, so the
+and the ground-truth segments with their frame spans. `mirror_segments` swaps sides, so the
 mirrored copy's attributes describe the mirrored motion.
+
+Ground truth per segment (`attributes/NAME.json`): {"action", "params", "start", "end"} plus
+"upper" (a layered action with its params) and "measured" (what the motion really did):
+
+    walk, jog, run       speed (slowly|normally|quickly), steps; measured speed_mps, cruise
+                         (frames at full speed), distance_m, meters
+    walk_backward        speed, steps (measured as for walk)
+    side_step            speed, direction (left|right), steps
+    turn                 side (left|right), angle (45|90|135|180 degrees)
+    walk_circle          direction (clockwise|counterclockwise), fraction (0.5|1.0);
+                         measured speed_mps, radius
+    spin                 side;   march: steps;   stand: seconds
+    jump                 reps (1-3), height (m);   jump_forward: reps, distance (m)
+    hop, kick, punch     side, reps;   kneel, throw: side;   squat, clap: reps
+    bow                  reps, deep;   wave: side (left|right|both), reps;
+    raise_arms           side (left|right|both);   sit_stand, stretch, pick_up: none
 """
 
 from __future__ import annotations
