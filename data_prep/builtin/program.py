@@ -149,7 +149,7 @@ def _perform(builder: ClipBuilder, seg: dict, rng: np.random.Generator) -> dict:
                          upper=upper)
     elif a == "spin":
         angle = 2 * np.pi * (1 if p["side"] == "left" else -1)
-        builder.locomote("spin", speed=0.0, step_time=0.3, steps=6, turn=angle)
+        builder.locomote("spin", speed=0.0, step_time=0.3, steps=8, turn=angle)
     elif a == "walk_circle":
         speed = float(rng.uniform(0.9, 1.2))
         radius = float(rng.uniform(0.9, 1.3))
