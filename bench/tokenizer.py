@@ -1,8 +1,10 @@
 """PartVQ on the built-in `small` corpus with the `cpu` preset, the generic RVQ beside it.
 
-Targets (issue 4): test-split MPJPE <= 35 mm; >= 90% of the 128 codes of every group used on
-the test split; training <= 15 min on 2 cores; the `real` subset (never trained on) and a
-ResidualVQ with a matched parameter count reported beside it.
+Targets (issue 4): test-split MPJPE <= 35 mm (root-aligned, the usual tokenizer
+reconstruction MPJPE; the global one, with the integrated root path, is reported beside it);
+>= 90% of the 128 codes of every group used on the test split; training <= 15 min on 2
+cores; the `real` subset (never trained on) and a ResidualVQ with a matched parameter count
+reported beside it.
 Run: `nice -n 10 python -m bench tokenizer` (runs go to runs/bench_tokenizer/).
 """
 
@@ -73,7 +75,8 @@ def main() -> None:
         "dataset": dataset.name, "dataset_fingerprint": dataset.fingerprint,
         "preset": "cpu", "partvq": partvq, "rvq_matched": rvq,
         "targets": {
-            "test_mpjpe_mm<=35": test["mpjpe_mm"] <= 35.0,
+            "test_mpjpe_root_aligned_mm<=35": test["mpjpe_root_aligned_mm"] <= 35.0,
+            "test_mpjpe_global_mm<=35": test["mpjpe_mm"] <= 35.0,
             "test_usage_every_group>=0.9": min(test["usage"]) >= 0.9,
             "train_wall_seconds<=900": partvq["train_wall_seconds"] <= 900.0,
         },

@@ -67,6 +67,7 @@ def _partition_for(config: TrainConfig, dataset: MotionDataset, out_dir: Path,
     part = resolve_partition(config.partition, clips, dataset.skeleton,
                              num_groups=config.num_groups, seed=config.seed)
     if T.is_main():
+        # matplotlib only where plots are written (not in every DDP worker or import)
         from mogeflow.tokenizer.plots import save_partition_plots
 
         part.save(saved)
