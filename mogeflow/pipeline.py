@@ -28,6 +28,7 @@ import torch
 
 from mogeflow.fingerprint import check_fingerprint
 from mogeflow.flow.codespace import CodeSpace
+from mogeflow.flow.edit import edit as edit_motion
 from mogeflow.flow.length import MAX_FRAMES, MIN_FRAMES, UNIT_FRAMES
 from mogeflow.flow.prior import FlowPrior, PriorInfo, load_prior, save_prior
 from mogeflow.flow.sample import check_terminal, sample_states, seeded_noise, terminal_codes
@@ -261,6 +262,11 @@ class MoGeFlowPipeline:
                     features[j], skeleton=self._skeleton, fps=self._fps, text=prompts[i],
                     codes=end.codes[j, :int(latent[i])].cpu().numpy(), meta=meta))
         return motions
+
+    def edit(self, motion: Motion, prompt: str, **options) -> Motion:
+        """Regenerate a time span (frames= or seconds=) and/or body-part groups (groups=) of
+        `motion`, keeping the rest on the source's path; see `mogeflow.flow.edit.edit`."""
+        return edit_motion(self, motion, prompt, **options)
 
     def _decode(self, decoder_input: torch.Tensor, latent: torch.Tensor) -> list[np.ndarray]:
         """Decode each sample at its own length (no padding enters the decoder)."""

@@ -1,0 +1,214 @@
+"""Motion editing: replacement guidance keeps the source exactly where kept; spans, groups,
+strength, continuation, seams and every bad input, on the tiny tokenizer and a tiny prior."""
+
+import numpy as np
+import pytest
+import torch
+from flow_fakes import FakeTextEncoder
+
+from mogeflow.flow.edit import (
+    ReplacementField,
+    continue_motion,
+    edit,
+    replacement_states,
+    seam_spike,
+    source_codes,
+)
+from mogeflow.flow.prior import load_prior
+from mogeflow.flow.train import CodeCaptionSet, FlowTrainConfig, train_flow
+from mogeflow.motion.motion import Motion
+from mogeflow.pipeline import MoGeFlowPipeline
+from mogeflow.text.encoders import TextEmbedding
+
+STEPS = 4
+
+
+@pytest.fixture(scope="module")
+def pipe(builtin_tiny, tiny_tokenizer, tmp_path_factory):
+    """A prior trained for 30 steps on the tiny tokenizer's codes of the tiny corpus."""
+    out = tmp_path_factory.mktemp("edit_prior")
+    sets = [CodeCaptionSet.from_export(
+        tiny_tokenizer.export_codes(builtin_tiny, s, out / f"{s}.npz", progress=False),
+        builtin_tiny, tiny_tokenizer) for s in ("train", "val")]
+    config = FlowTrainConfig.for_preset("tiny", steps=30, val_every=30, val_batches=1,
+                                        checkpoint_every=30)
+    prior_dir = train_flow(tiny_tokenizer, *sets, config, out / "flow",
+                           text_encoder=FakeTextEncoder(), progress=False)
+    prior, space, info = load_prior(prior_dir)
+    return MoGeFlowPipeline(prior, space, tiny_tokenizer, FakeTextEncoder(), info)
+
+
+@pytest.fixture(scope="module")
+def source(builtin_tiny):
+    """A test clip of 120 frames or more."""
+    sample = next(s for s in builtin_tiny.split("test") if s.length >= 120)
+    return builtin_tiny.motion(sample)
+
+
+def test_replacement_field_feeds_the_field_the_source_path():
+    g = torch.Generator().manual_seed(0)
+    x_0, x_1 = torch.randn(2, 5, 3, 4, generator=g), torch.randn(2, 5, 3, 4, generator=g)
+    keep = torch.rand(2, 5, 3, generator=g) < 0.5
+    seen = []
+
+    def field(x, t, **conditions):
+        seen.append((x.clone(), t.clone()))
+        return torch.sin(x) + t.view(-1, 1, 1, 1)
+
+    text = TextEmbedding(torch.randn(2, 3, 8, generator=g), torch.ones(2, 3, dtype=torch.bool),
+                         torch.randn(2, 8, generator=g))
+    states = replacement_states(field, x_0, x_1, keep, text, text.select(torch.tensor([0])),
+                                torch.tensor([5, 5]), steps=5, guidance=2.0, solver="heun",
+                                strength=0.6)
+    assert len(seen) == 2 * 3  # heun: two evaluations per step; ceil(5 * 0.6) = 3 steps
+    assert torch.allclose(seen[0][1], torch.full((4,), 0.4))  # starts at t = 1 - strength
+    k = keep.repeat(2, 1, 1)
+    for x, t in seen:
+        tb = t.view(-1, 1, 1, 1)
+        path = (1 - tb) * x_0.repeat(2, 1, 1, 1) + tb * x_1.repeat(2, 1, 1, 1)
+        torch.testing.assert_close(x[k], path[k])
+    assert torch.equal(states[keep], x_1[keep])
+    assert not torch.allclose(states[~keep], x_1[~keep])
+    # without the final overwrite the kept entries already ride the path to x_1
+    rf = ReplacementField(field, x_0, x_1, keep, 0.0)
+    v = rf(x_0, torch.zeros(2))
+    torch.testing.assert_close(v[keep], (x_1 - x_0)[keep])
+
+
+def test_group_edit_keeps_the_other_groups_codes(pipe, source, tiny_tokenizer):
+    names = tiny_tokenizer.group_names
+    edited_names = names[:2]
+    out = pipe.edit(source, "a person waves", groups=edited_names, steps=STEPS, seed=1)
+    src = source_codes(pipe, source)
+    n = len(source.features) // 4
+    assert isinstance(out, Motion) and out.num_frames == 4 * n
+    assert out.codes.shape == src.shape
+    kept = [i for i, g in enumerate(names) if g not in edited_names]
+    np.testing.assert_array_equal(out.codes[:, kept], src[:, kept])
+    assert (out.codes[:, :2] != src[:, :2]).any()
+    assert out.meta["edit"]["groups"] == edited_names and out.meta["edit"]["boundaries"] == []
+    # decoding the codes gives the features (nearest terminal)
+    decoded = tiny_tokenizer.decode(torch.from_numpy(out.codes)[None])[0].numpy()
+    np.testing.assert_allclose(out.features, decoded, atol=1e-5)
+
+
+def test_span_edit_keeps_frames_outside_and_widens_to_latent_frames(pipe, source):
+    out = edit(pipe, source, "a person jumps", frames=(41, 79), steps=STEPS, seed=2)
+    src = source_codes(pipe, source)
+    info = out.meta["edit"]
+    assert info["latent"] == [10, 20] and info["frames"] == [40, 80]
+    assert info["boundaries"] == [40, 80]
+    np.testing.assert_array_equal(out.codes[:10], src[:10])
+    np.testing.assert_array_equal(out.codes[20:], src[20:])
+    assert (out.codes[10:20] != src[10:20]).any()
+    by_seconds = edit(pipe, source, "a person jumps", seconds=(2.05, 3.95), steps=STEPS, seed=2)
+    np.testing.assert_array_equal(by_seconds.codes, out.codes)
+
+
+def test_editing_everything_is_generation(pipe, source):
+    n = len(source.features) // 4 * 4
+    out = edit(pipe, source, "a person runs", steps=STEPS, guidance=3.0, seed=5)
+    generated, = pipe(["a person runs"], [n], steps=STEPS, guidance=3.0, seed=5)
+    np.testing.assert_array_equal(out.codes, generated.codes)
+    np.testing.assert_allclose(out.features, generated.features, atol=1e-5)
+
+
+def test_strength_starts_from_the_source(pipe, source):
+    src = source_codes(pipe, source)
+    region = slice(8, 24)
+
+    def same(strength, seed):
+        out = edit(pipe, source, "a person kicks", frames=(32, 96), strength=strength,
+                   steps=10, seed=seed)
+        return float((out.codes[region] == src[region]).mean())
+
+    light = np.mean([same(0.05, s) for s in range(3)])
+    full = np.mean([same(1.0, s) for s in range(3)])
+    assert light > 0.9 and light > full + 0.2
+
+
+def test_same_seed_same_edit(pipe, source):
+    kwargs = dict(groups=pipe.tokenizer.group_names[-1:], frames=(20, 100), steps=STEPS)
+    a = edit(pipe, source, "someone claps", seed=3, **kwargs)
+    b = edit(pipe, source, "someone claps", seed=3, **kwargs)
+    c = edit(pipe, source, "someone claps", seed=4, **kwargs)
+    np.testing.assert_array_equal(a.features, b.features)
+    assert not np.array_equal(a.codes, c.codes)
+
+
+@pytest.mark.parametrize("at", ["end", "start"])
+def test_continuation_adds_frames_and_keeps_the_source(pipe, source, at):
+    src = source_codes(pipe, source)
+    n = len(src)
+    out = continue_motion(pipe, source, "then the person turns left", 1.1, at=at, steps=STEPS,
+                          seed=0)
+    assert out.num_frames == 4 * (n + 6)  # 22 frames -> 6 latent frames
+    kept = slice(0, n) if at == "end" else slice(6, 6 + n)
+    np.testing.assert_array_equal(out.codes[kept], src)
+    assert out.meta["edit"]["boundaries"] == [4 * n if at == "end" else 24]
+    assert out.meta["edit"]["kind"] == f"continue_{at}"
+
+
+def test_seam_spike_finds_a_jump(source):
+    joints = source.joints.astype(np.float64)
+    smooth = seam_spike(joints, joints, [30, 60])
+    typical = np.median(np.linalg.norm(np.diff(joints, axis=0), axis=-1).max(-1))
+    jumped = joints.copy()
+    jumped[60:] += np.array([20 * typical, 0.0, 0.0])
+    spiky = seam_spike(joints, jumped, [30, 60])
+    assert smooth.shape == (2,) and smooth.max() < 4
+    assert spiky[1] > 10 and spiky[0] == pytest.approx(smooth[0])
+    with pytest.raises(ValueError, match="outside"):
+        seam_spike(joints, joints, [0])
+    with pytest.raises(ValueError, match="does not move"):
+        seam_spike(np.zeros((10, 22, 3)), joints, [5])
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(frames=(0, 1000)), "outside the clip"),
+    (dict(frames=(-4, 20)), "outside the clip"),
+    (dict(seconds=(1.0, 99.0)), "outside the clip"),
+    (dict(frames=(40, 40)), "empty"),
+    (dict(seconds=(3.0, 2.0)), "empty"),
+    (dict(frames=(1.5, 20)), "whole frame"),
+    (dict(frames=(0, 20), seconds=(0, 1)), "not both"),
+    (dict(frames=40), "pair"),
+    (dict(groups=["tail"]), r"unknown group name.*\['tail'\].*groups are"),
+    (dict(groups=[]), "empty"),
+    (dict(strength=0.0), "strength"),
+    (dict(strength=1.5), "strength"),
+    (dict(steps=0), "steps"),
+    (dict(guidance=-1.0), "guidance"),
+    (dict(solver="rk4"), "solver"),
+    (dict(terminal="soft"), "terminal"),
+    (dict(seed=1.5), "seed"),
+])
+def test_bad_edit_input(pipe, source, kwargs, match, monkeypatch):
+    def no_compute(*args, **kw):
+        raise AssertionError("computed before checking the input")
+
+    monkeypatch.setattr(pipe.tokenizer, "encode", no_compute)
+    with pytest.raises(ValueError, match=match):
+        edit(pipe, source, "a person waves", **kwargs)
+
+
+def test_bad_source_and_prompt(pipe, source):
+    with pytest.raises(ValueError, match="Motion"):
+        edit(pipe, source.joints, "a person waves")
+    with pytest.raises(ValueError, match="prompt"):
+        edit(pipe, source, None)
+    short = Motion.from_features(source.features[:30])
+    with pytest.raises(ValueError, match="30 frames"):
+        edit(pipe, short, "a person waves")
+    fast = Motion(joints=source.joints, features=source.features, fps=30.0)
+    with pytest.raises(ValueError, match="fps"):
+        edit(pipe, fast, "a person waves")
+
+
+@pytest.mark.parametrize("extra, at, match", [
+    (0, "end", "positive"), (-1.0, "end", "positive"), (float("nan"), "end", "positive"),
+    (30.0, "end", "at most"), (1.0, "middle", "at must be"),
+])
+def test_bad_continuation(pipe, source, extra, at, match):
+    with pytest.raises(ValueError, match=match):
+        continue_motion(pipe, source, "then walks", extra, at=at)
