@@ -212,3 +212,69 @@ def test_bad_source_and_prompt(pipe, source):
 def test_bad_continuation(pipe, source, extra, at, match):
     with pytest.raises(ValueError, match=match):
         continue_motion(pipe, source, "then walks", extra, at=at)
+
+
+def _gif_frame_count(output) -> int:
+    import base64
+    import io
+
+    import imageio.v3 as iio
+
+    data = output["data"]["image/gif"]
+    raw = base64.b64decode(data) if isinstance(data, str) else data
+    return iio.imread(io.BytesIO(raw), index=None).shape[0]
+
+
+@pytest.fixture
+def panel_parts(pipe, builtin_tiny):
+    from mogeflow.viz import MatplotlibRenderer
+    from mogeflow.viz.edit_panel import LAST_GENERATED, EditPanel
+    from mogeflow.viz.widgets import SamplerApp
+
+    renderer = MatplotlibRenderer(width=64, height=64)
+    sampler = SamplerApp(pipe, renderer=renderer)
+    panel = EditPanel(pipe, dataset=builtin_tiny, count=2, sampler=sampler, renderer=renderer,
+                      step=8)
+    return panel, sampler, LAST_GENERATED
+
+
+def test_edit_panel_headless(panel_parts, pipe):
+    panel, _, _ = panel_parts
+    names = pipe.tokenizer.group_names
+    assert list(panel.groups) == names and len(panel.source.options) == 3
+    source = panel.chosen()
+    duration = len(source.features) // 4 * 4 / 20
+    assert panel.span.max == pytest.approx(duration)
+    panel.span.value = (1.0, 2.0)
+    for name in names[2:]:
+        panel.groups[name].value = False
+    panel.prompt.value = "a person waves"
+    panel.steps.value = STEPS
+    panel.button.click()
+    assert panel.last_error is None, panel.status.value
+    assert "mogeflow-success" in panel.status.value
+    edited = panel.edited
+    assert edited.meta["edit"]["frames"] == [20, 40]
+    assert edited.meta["edit"]["groups"] == names[:2]
+    src = source_codes(pipe, source)
+    np.testing.assert_array_equal(edited.codes[:, 2:], src[:, 2:])
+    np.testing.assert_array_equal(edited.codes[:5], src[:5])
+    gif, = panel.output.outputs
+    assert _gif_frame_count(gif) == -(-edited.num_frames // 8)
+
+
+def test_edit_panel_reports_errors_and_uses_the_sampler(panel_parts, source):
+    panel, sampler, last = panel_parts
+    for box in panel.groups.values():
+        box.value = False
+    assert panel.run() is None
+    assert "mogeflow-error" in panel.status.value and "tick" in panel.status.value
+    assert "Traceback" not in panel.status.value and panel.output.outputs == ()
+    panel.source.value = last
+    assert panel.run() is None and "sample one first" in panel.status.value
+    sampler.motions = [source]
+    panel.source.value = last
+    panel.groups[next(iter(panel.groups))].value = True
+    panel.steps.value = STEPS
+    assert panel.run() is not None and panel.source_motion is source
+    assert panel.span.max == pytest.approx(len(source.features) // 4 * 4 / 20)
