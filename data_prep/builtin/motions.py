@@ -95,7 +95,7 @@ def _rot2(vec: np.ndarray, yaw: np.ndarray | float) -> np.ndarray:
 class Gait:
     """Step time (s per step), duty factor (stance share of a stride), swing shape, arm swing
     and elbow bend (rad), vertical bob (m, negative = lowest at mid-stance), pelvis drop (m),
-    forward lean (rad)."""
+    forward lean (rad), sideways sway of the pelvis over the stance foot (m)."""
 
     step_time: float
     duty: float
@@ -105,6 +105,7 @@ class Gait:
     bob: float
     crouch: float = 0.0
     lean: float = 0.0
+    sway: float = 0.02
 
 
 SPEEDS = {  # action -> speed word -> (m/s range, step time s)
@@ -130,10 +131,11 @@ def gait_for(action: str, step_time: float, amplitude: float) -> Gait:
                     SwingShape(lift=0.28 if fast else 0.18, bulge=0.05, peak=0.45, roll=False,
                                stance_pitch=0.55 if fast else 0.4, body_follow=0.6),
                     arm_swing=(0.6 if fast else 0.45) * a, elbow=1.45 if fast else 1.3,
-                    bob=-0.03, crouch=0.05 if fast else 0.035, lean=0.14 if fast else 0.09)
+                    bob=-0.03, crouch=0.05 if fast else 0.035, lean=0.14 if fast else 0.09,
+                    sway=0.008)
     if action == "march":
         return Gait(step_time, 0.62, SwingShape(lift=0.36, bulge=0.22, peak=0.5, roll=False),
-                    arm_swing=0.55 * a, elbow=1.3, bob=0.01)
+                    arm_swing=0.55 * a, elbow=1.3, bob=0.01, sway=0.03)
     if action in ("walk_backward", "side_step"):
         return Gait(step_time, 0.64, SwingShape(lift=0.06, roll=False),
                     arm_swing=0.12 * a, elbow=0.35, bob=0.012)
@@ -298,6 +300,13 @@ class ClipBuilder:
         tr.spine[:, 2] = 0.07 * signal * (speed > 0.5)
         tr.spine[:, 0] = self.style.lean + gait.lean * effort
         tr.pelvis[:, 0] = 0.5 * gait.lean * effort
+        # The pelvis shifts over the stance foot a quarter step after it lands.
+        over_stance = np.interp(times - 0.25 * tau, times, signal)
+        tr.root += _rot2(np.array([1.0, 0.0, 0.0]), heading) * (
+            gait.sway * effort * over_stance)[:, None]
+        # The head looks a little ahead into a turn.
+        ahead = np.interp(times + 0.3, times, heading) - heading
+        tr.head[:, 1] = np.clip(0.6 * ahead, -0.5, 0.5)
 
         # Arms swing opposite to the legs.
         for side in (LEFT, RIGHT):
