@@ -387,9 +387,10 @@ class ClipBuilder:
         tr.ankle[side] += (foot_vector(tr.foot_yaw[side], base_pitch)
                            - foot_vector(tr.foot_yaw[side], tr.foot_pitch[side]))
 
-    def hop(self, side: int, *, reps: int = 2, forward: float = 0.0) -> tuple[int, int]:
-        """`reps` hops on the `side` foot, each `forward` m long; the other foot is held up
-        behind with the knee bent, riding with the pelvis."""
+    def hop(self, side: int, *, reps: int = 2) -> tuple[int, int]:
+        """`reps` hops in place on the `side` foot; the other foot is held up behind with the
+        knee bent, riding with the pelvis. (In place: a slow sideways drift of a foot in the
+        air would count as a sliding contact under the HumanML3D contact rule.)"""
         lift_t, dip_t, land_t, settle_t = 0.45, 0.22, 0.15, 0.45
         flight_t = flight_time(0.11)
         n = int(np.ceil((lift_t + reps * (dip_t + flight_t + 0.05) + settle_t + 0.3) * FPS)) + 1
@@ -401,11 +402,9 @@ class ClipBuilder:
         base_xz = self.root_xz + np.outer(0.8 * shift, self.feet[side][[0, 2]] - self.root_xz)
         y = np.full(n, self.height) - 0.02 * shift
         roll = np.zeros(n)
-        travel = np.zeros((n, 3))
         rise = np.zeros(n)
-        step = _rot2(np.array([0.0, 0.0, forward]), self.heading)
         t0 = lift_t
-        for k in range(reps):
+        for _ in range(reps):
             a, b = t0 + dip_t, t0 + dip_t + flight_t
             dip = (times >= t0) & (times < a)
             s = (times[dip] - t0) / dip_t
@@ -416,24 +415,20 @@ class ClipBuilder:
             rise[fly] = ballistic_rise(tf, flight_t)
             y[fly] += 0.04 + rise[fly]
             roll[fly] = 1.0
-            travel[fly] = k * step + np.outer(minimum_jerk(tf / flight_t), step)
-            travel[times >= b] = (k + 1) * step
             land = (times >= b) & (times < b + land_t)
             s = (times[land] - b) / land_t
             y[land] += 0.04 * (1 - smoothstep(s)) - 0.05 * np.sin(np.pi * s)
             roll[land] = 1 - smoothstep(s)
             t0 = b + 0.05
         tr.root[:, 1] = y
-        tr.root[:, [0, 2]] = base_xz + travel[:, [0, 2]]
-        tr.ankle[side] += travel
+        tr.root[:, [0, 2]] = base_xz
         tr.ankle[side, :, 1] += rise
-        tr.foot_pitch[side] = FLAT_PITCH + 0.5 * roll
+        tr.foot_pitch[side] = FLAT_PITCH + 0.35 * roll
         self._raise_heel(tr, side, FLAT_PITCH)
         held = smoothstep(times / lift_t) * smoothstep((times[-1] - 0.15 - times) / settle_t)
         outward = self.style.half_width * (1 if other == LEFT else -1)
         lifted = tr.root + _rot2(np.array([outward, -0.52, -0.25]), tr.heading)
-        planted = self.feet[other] + np.where(times[:, None] < t0, 0.0, travel[-1])
-        tr.ankle[other] = planted * (1 - held[:, None]) + lifted * held[:, None]
+        tr.ankle[other] = self.feet[other] * (1 - held[:, None]) + lifted * held[:, None]
         tr.foot_pitch[other] = FLAT_PITCH + 0.5 * held
         tr.pelvis[:, 1] = 0.06 * shift * (1 if side == RIGHT else -1)
         for s_ in (LEFT, RIGHT):

@@ -171,7 +171,7 @@ def _perform(builder: ClipBuilder, seg: dict, rng: np.random.Generator) -> dict:
     elif a == "jump_forward":
         builder.jump(forward=p["distance"], height=0.2, reps=p["reps"])
     elif a == "hop":
-        builder.hop(SIDES.index(p["side"]), reps=p["reps"], forward=float(rng.uniform(0, 0.15)))
+        builder.hop(SIDES.index(p["side"]), reps=p["reps"])
     elif a == "kick":
         builder.kick(SIDES.index(p["side"]), reps=p["reps"], height=float(rng.uniform(0.6, 0.9)))
     elif a == "kneel":
