@@ -251,3 +251,31 @@ def test_real_subset_is_test_only_when_fixtures_exist(corpus):
 def test_real_subset_degrades_with_a_reason(tmp_path):
     clips, reason = real_clips(tmp_path / "no-fixtures-here")
     assert clips == [] and reason and "no-fixtures-here" in reason
+
+
+def test_sides_are_what_the_attributes_say(corpus, synthetic):
+    """The named hand waves / rises, the named foot kicks, the other foot is held up in a hop,
+    in the original clips and in their mirror images alike."""
+    wrists, ankles = {"left": 20, "right": 21}, {"left": 7, "right": 8}
+    other = {"left": "right", "right": "left"}
+    checked = 0
+    for name in synthetic:
+        joints, _, attributes = _load(corpus, name)
+        for seg in attributes["segments"]:
+            for action, params in [(seg["action"], seg["params"])] + (
+                    [(seg["upper"]["action"], seg["upper"]["params"])] if seg.get("upper") else []):
+                side = params.get("side")
+                if side not in ("left", "right"):
+                    continue
+                span = joints[seg["start"]:seg["end"]]
+                if action in ("wave", "raise_arms"):
+                    high, low = wrists[side], wrists[other[side]]
+                elif action == "kick":
+                    high, low = ankles[side], ankles[other[side]]
+                elif action == "hop":
+                    high, low = ankles[other[side]], ankles[side]
+                else:
+                    continue
+                assert span[:, high, 1].max() > span[:, low, 1].max() + 0.1, (name, action, side)
+                checked += 1
+    assert checked > 20
