@@ -1,0 +1,65 @@
+"""Paper Table 5 on the built-in corpus: MoGeFlow against the categorical prior and RVQ + flow.
+
+    python -m bench quality                    # the `cpu` preset (small corpus; hours)
+    python bench/quality.py --preset tiny      # minutes, plumbing only
+
+Trains or reuses (keyed by fingerprints, under runs/bench_quality/) the PartVQ and a
+parameter-matched ResidualVQ, the evaluator, MoGeFlow on each and the masked categorical prior
+on the PartVQ, all priors with the same steps, batch, optimiser and body size, and scores every
+row through `mogeflow.eval.protocol.evaluate`. Writes bench/results/quality_<preset>.json and
+quality_<preset>.md (test split; real subset for the reconstruction rows).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+os.environ.setdefault("HF_HUB_OFFLINE", "1")
+os.environ.setdefault("TRANSFORMERS_OFFLINE", "1")
+
+from bench.common import RESULTS, write_result  # noqa: E402
+from mogeflow.baselines.comparison import comparison_table, run_comparison  # noqa: E402
+
+WORK = Path(__file__).resolve().parents[1] / "runs" / "bench_quality"
+
+
+def markdown(result: dict) -> str:
+    p = result["parameters"]
+    parts = [f"# Quality comparison, preset `{result['preset']['name']}` "
+             f"({result['dataset']['name']})", "",
+             "Test split (mean ± 95% half-width over "
+             f"{result['preset']['repeats']} repeats):", "", comparison_table(result, "test"), "",
+             f"Parameters: flow field (PartVQ) {p['flow_field_partvq']:,}, flow field (RVQ) "
+             f"{p['flow_field_rvq']:,}, masked transformer {p['masked_transformer']:,} "
+             f"({100 * p['masked_vs_flow']:+.1f}% vs flow); length predictor "
+             f"{p['flow_length_predictor']:,} (not used: lengths are given). Budget: "
+             f"{result['budget']['flow']['steps']} steps, batch "
+             f"{result['budget']['flow']['batch_size']}, AdamW lr {result['budget']['flow']['lr']}"
+             f" for every prior. Sampling: {result['sampling']['steps']} steps, guidance "
+             f"{result['sampling']['guidance']}."]
+    if "real" in result["splits"]:
+        parts += ["", "Real subset (motion capture, never trained on; reconstruction rows):", "",
+                  comparison_table(result, "real")]
+    notes = [n for split in result["splits"].values() for n in split.get("notes", [])]
+    if notes:
+        parts += ["", "Notes:", *[f"- {n}" for n in notes]]
+    return "\n".join(parts) + "\n"
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(prog="python bench/quality.py")
+    parser.add_argument("--preset", default="cpu", help="tiny or cpu")
+    parser.add_argument("--work-dir", default=str(WORK))
+    args = parser.parse_args(argv if argv is not None else [])
+    result = run_comparison(args.preset, work_dir=args.work_dir)
+    result["table"] = comparison_table(result)
+    write_result(f"quality_{args.preset}", result)
+    (RESULTS / f"quality_{args.preset}.md").write_text(markdown(result))
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])

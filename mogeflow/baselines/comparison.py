@@ -1,0 +1,318 @@
+"""The paper's Table 5 comparison on a dataset, as one call: `run_comparison(preset)`.
+
+Trains (or reuses, keyed by fingerprints) a PartVQ and a parameter-matched ResidualVQ, the
+frozen evaluator, the MoGeFlow prior on each tokenizer and the masked categorical prior on the
+PartVQ, all priors under ONE budget (the flow preset's `FlowTrainConfig`: steps, batch,
+optimiser, schedule, EMA, condition dropout; body size of the same preset), then scores every
+row through `mogeflow.eval.protocol.evaluate` on the same draws (and attribute checks):
+
+    real motion | PartVQ / RVQ reconstruction | MoGeFlow nearest | MoGeFlow continuous |
+    categorical prior | RVQ + flow
+
+and, on the `real` subset (motion capture, never trained on), the reconstruction rows.
+`comparison_table(result)` renders the markdown table.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from mogeflow.baselines.masked import MaskedPriorPipeline, MaskedTrainConfig, train_masked
+from mogeflow.baselines.rvq_flow import rvq_flow_pipeline
+from mogeflow.eval.attributes import dataset_attribute_report
+from mogeflow.eval.protocol import REAL_ROW, Reconstruction, evaluate, tokenizer_reconstruction
+from mogeflow.eval.train_evaluator import EvaluatorTrainConfig, load_evaluator
+from mogeflow.fingerprint import fingerprint_json, short
+from mogeflow.flow.model import count_parameters
+from mogeflow.flow.train import CodeCaptionSet, FlowTrainConfig, train_flow
+from mogeflow.pipeline import MoGeFlowPipeline
+from mogeflow.tokenizer.config import TrainConfig, train_preset
+from mogeflow.tokenizer.frozen import FINGERPRINT_FILE, FrozenTokenizer
+from mogeflow.tokenizer.partvq import PartVQ
+from mogeflow.tokenizer.residual_vq import ResidualVQ
+from mogeflow.tokenizer.train import FROZEN_DIR, train_tokenizer
+from mogeflow.training import config_to_dict
+
+ROWS = {"partvq_reconstruction": "PartVQ reconstruction",
+        "rvq_reconstruction": "RVQ reconstruction",
+        "flow_nearest": "MoGeFlow nearest", "flow_continuous": "MoGeFlow continuous",
+        "categorical": "categorical prior", "rvq_flow": "RVQ + flow"}
+TABLE_METRICS = (("R@1", "R@1"), ("R@2", "R@2"), ("R@3", "R@3"), ("FID", "FID"),
+                 ("MM-Dist", "MM-Dist"), ("Diversity", "Diversity"),
+                 ("MModality", "MultiModality"))
+
+
+@dataclass(frozen=True)
+class ComparisonPreset:
+    """Sizes of one comparison run.
+
+    Attributes:
+        size: built-in corpus size; tokenizer / flow: presets of those parts, with their
+            step counts (None = the preset's own); evaluator_steps: None = the default
+            evaluator (shared cache); repeats, mm_prompts, mm_samples: the protocol;
+            sample_steps, guidance: Euler steps of the flow and decoding steps of the masked
+            prior (equal network evaluations), and the guidance scale of both.
+    """
+
+    name: str
+    size: str
+    tokenizer: str
+    tokenizer_steps: int | None
+    flow: str
+    flow_steps: int | None
+    evaluator_steps: int | None
+    repeats: int
+    mm_prompts: int
+    mm_samples: int
+    sample_steps: int = 10
+    guidance: float = 4.0
+
+
+PRESETS = {
+    # CI and the notebook chain: plumbing on the tiny corpus, no quality implied
+    "tiny": ComparisonPreset("tiny", size="tiny", tokenizer="tiny", tokenizer_steps=30,
+                             flow="tiny", flow_steps=30, evaluator_steps=30, repeats=2,
+                             mm_prompts=2, mm_samples=10, sample_steps=4),
+    # the benchmark: the small corpus at the cpu sizes (hours on 2 idle cores)
+    "cpu": ComparisonPreset("cpu", size="small", tokenizer="cpu", tokenizer_steps=None,
+                            flow="cpu", flow_steps=None, evaluator_steps=None, repeats=10,
+                            mm_prompts=16, mm_samples=10),
+}
+ALIASES = {"demo": "cpu", "bench": "cpu"}
+"""Chain presets (`mogeflow.pipeline_runner`) that run the `cpu` comparison."""
+
+
+def get_preset(name: str) -> ComparisonPreset:
+    key = ALIASES.get(name, name)
+    if key not in PRESETS:
+        raise ValueError(f"unknown comparison preset {name!r}; choose one of "
+                         f"{sorted(PRESETS) + sorted(ALIASES)}")
+    return PRESETS[key]
+
+
+def matched_rvq_width(partvq_params: int, config: TrainConfig) -> int:
+    """The ResidualVQ width whose parameter count is closest to `partvq_params`."""
+    def count(width: int) -> int:
+        return count_parameters(ResidualVQ(dataclasses.replace(config.tokenizer, kind="rvq",
+                                                               width=width)))
+    return min(range(8, 4 * config.tokenizer.width + 1, 4),
+               key=lambda w: abs(count(w) - partvq_params))
+
+
+def cached_tokenizer(dataset, config: TrainConfig, root: Path, *, progress: bool = True
+                     ) -> FrozenTokenizer:
+    """The tokenizer of `config` on `dataset`: loaded from `root/<kind>-<key>/` or trained."""
+    key = short(fingerprint_json({"dataset": dataset.fingerprint,
+                                  "config": config_to_dict(config)}))
+    out = root / f"tokenizer-{config.tokenizer.kind}-{key}"
+    if (out / FROZEN_DIR / FINGERPRINT_FILE).is_file():
+        return FrozenTokenizer.load(out / FROZEN_DIR)
+    return train_tokenizer(dataset, config, out, progress=progress).tokenizer
+
+
+def code_sets(tokenizer: FrozenTokenizer, dataset, root: Path, progress: bool
+              ) -> list[CodeCaptionSet]:
+    """Train and val code sets of `tokenizer` (exports cached under `root`)."""
+    folder = root / f"codes-{short(tokenizer.fingerprint)}"
+    sets = []
+    for split in ("train", "val"):
+        path = folder / f"{split}.npz"
+        if not path.is_file():
+            tokenizer.export_codes(dataset, split, path, progress=progress)
+        sets.append(CodeCaptionSet.from_export(path, dataset, tokenizer))
+    return sets
+
+
+def _run_dir(root: Path, what: str, tokenizer: FrozenTokenizer, config) -> Path:
+    key = short(fingerprint_json({"tokenizer": tokenizer.fingerprint,
+                                  "config": config_to_dict(config)}))
+    return root / f"{what}-{key}"
+
+
+class TimedGenerator:
+    """A `GenerateFn` that counts the wall time it spends per generated motion."""
+
+    def __init__(self, fn) -> None:
+        self.fn, self.seconds, self.motions = fn, 0.0, 0
+
+    def __call__(self, captions, lengths, seed):
+        start = time.perf_counter()
+        out = self.fn(captions, lengths, seed)
+        self.seconds += time.perf_counter() - start
+        self.motions += len(out)
+        return out
+
+    @property
+    def ms_per_motion(self) -> float:
+        return 1000 * self.seconds / max(self.motions, 1)
+
+
+def timed_reconstruction(tokenizer) -> tuple[Reconstruction, TimedGenerator]:
+    """A tokenizer round trip as a `Reconstruction`, with its timer."""
+    inner = tokenizer_reconstruction(tokenizer)
+    # the timer's "captions" slot carries the motions: it only counts and times the call
+    timer = TimedGenerator(lambda motions, _lengths, _seed: inner.reconstruct(motions))
+    return Reconstruction(lambda motions: timer(motions, None, 0)), timer
+
+
+def _attribute_row(dataset, split: str, fn, seed: int) -> dict:
+    report = dataset_attribute_report(dataset, split, fn, seed=seed)
+    n, p = len(report.checks), report.overall
+    half = 1.96 * math.sqrt(p * (1 - p) / n) if n else float("nan")
+    return {"mean": p, "half_width": half, "checks": n}
+
+
+def run_comparison(preset: str | ComparisonPreset = "tiny", *, dataset=None,
+                   work_dir: str | Path = "runs/comparison", seed: int = 0,
+                   device: str = "cpu", progress: bool = True) -> dict:
+    """Train-or-reuse every artifact of `preset` and score all rows (see module docstring).
+
+    Args:
+        dataset: a `MotionDataset`; default the built-in corpus of the preset's size.
+        work_dir: artifact cache; every folder is keyed by the fingerprints of its inputs,
+            so a rerun reuses what is up to date and interrupted prior runs resume.
+
+    Returns:
+        A JSON-ready dict: preset, dataset, artifacts (fingerprints, folders), parameters,
+        budget, sampling, per split ("test", "real") the protocol summary, per-repeat values
+        and notes, attribute accuracy (test) and ms/motion per row, and timings.
+    """
+    from mogeflow.data import load_dataset
+
+    p = get_preset(preset) if isinstance(preset, str) else preset
+    root = Path(work_dir) / p.name
+    started = time.perf_counter()
+    seconds = {}
+    dataset = dataset or load_dataset("builtin", size=p.size, seed=seed, progress=progress)
+
+    # 1. tokenizers: PartVQ, and a ResidualVQ matched to its parameter count
+    part_config = train_preset(p.tokenizer, **({"steps": p.tokenizer_steps}
+                                               if p.tokenizer_steps else {}), seed=seed)
+    partvq = cached_tokenizer(dataset, part_config, root, progress=progress)
+    part_params = count_parameters(PartVQ(part_config.tokenizer, partvq.partition.dims))
+    width = matched_rvq_width(part_params, part_config)
+    rvq_config = dataclasses.replace(part_config, tokenizer=dataclasses.replace(
+        part_config.tokenizer, kind="rvq", width=width))
+    rvq = cached_tokenizer(dataset, rvq_config, root, progress=progress)
+    seconds["tokenizers"] = time.perf_counter() - started
+
+    # 2. the frozen evaluator
+    eval_config = (EvaluatorTrainConfig(steps=p.evaluator_steps, seed=seed)
+                   if p.evaluator_steps else None)
+    evaluator = load_evaluator(dataset, cache_dir=root / "evaluators" if eval_config else None,
+                               config=eval_config, progress=progress)
+    seconds["evaluator"] = time.perf_counter() - started - sum(seconds.values())
+
+    # 3. priors under one budget
+    flow_config = FlowTrainConfig.for_preset(p.flow, seed=seed, **(
+        {"steps": p.flow_steps} if p.flow_steps else {}))
+    masked_config = MaskedTrainConfig.matching(flow_config)
+    text_cache = root / "text_cache"
+    priors = {}
+    for kind, tok in (("partvq", partvq), ("rvq", rvq)):
+        run = _run_dir(root, f"flow-{kind}", tok, flow_config)
+        priors[kind] = (run / "prior" if (run / "prior" / "config.json").is_file() else
+                        train_flow(tok, *code_sets(tok, dataset, root, progress), flow_config,
+                                   run, cache_dir=text_cache, device=device, progress=progress))
+    run = _run_dir(root, "masked", partvq, masked_config)
+    masked_dir = (run / "prior" if (run / "prior" / "config.json").is_file() else
+                  train_masked(partvq, *code_sets(partvq, dataset, root, progress),
+                               masked_config, run, cache_dir=text_cache, device=device,
+                               progress=progress))
+    seconds["priors"] = time.perf_counter() - started - sum(seconds.values())
+
+    # 4. generate_fns, all scored by one code path
+    flow = MoGeFlowPipeline.from_pretrained(priors["partvq"], tokenizer=partvq, device=device)
+    rvq_flow = rvq_flow_pipeline(priors["rvq"], rvq, device=device)
+    masked = MaskedPriorPipeline.from_pretrained(masked_dir, partvq, device=device)
+    sampling = {"steps": p.sample_steps, "guidance": p.guidance}
+    generators = {
+        "flow_nearest": TimedGenerator(lambda c, n, s: flow.generate_fn(
+            c, n, s, terminal="nearest", **sampling)),
+        "flow_continuous": TimedGenerator(lambda c, n, s: flow.generate_fn(
+            c, n, s, terminal="continuous", **sampling)),
+        "categorical": TimedGenerator(lambda c, n, s: masked.generate_fn(c, n, s, **sampling)),
+        "rvq_flow": TimedGenerator(lambda c, n, s: rvq_flow.generate_fn(
+            c, n, s, terminal="nearest", **sampling)),
+    }
+    reconstructions = {"partvq_reconstruction": timed_reconstruction(partvq),
+                       "rvq_reconstruction": timed_reconstruction(rvq)}
+    timers = {**{k: v[1] for k, v in reconstructions.items()}, **generators}
+
+    # 5. score: test split (every row), real subset (reconstruction rows)
+    fns = {ROWS[k]: v[0] for k, v in reconstructions.items()}
+    fns.update({ROWS[k]: v for k, v in generators.items()})
+    test = evaluate(fns, dataset, split="test", repeats=p.repeats, seed=seed,
+                    evaluator=evaluator, mm_prompts=p.mm_prompts, mm_samples=p.mm_samples,
+                    progress=progress)
+    ms = {ROWS[k]: t.ms_per_motion for k, t in timers.items()}
+    attributes = {REAL_ROW: _attribute_row(dataset, "test", None, seed)}
+    for key, fn in fns.items():
+        attributes[key] = _attribute_row(dataset, "test", fn, seed)
+    splits = {"test": {**test.to_dict(), "attributes": attributes, "ms_per_motion": ms}}
+    if "real" in dataset.splits:
+        n_real = len(dataset.split("real"))
+        batch = min(32, n_real)
+        real = evaluate({ROWS[k]: v[0] for k, v in reconstructions.items()}, dataset,
+                        split="real", repeats=p.repeats, seed=seed, evaluator=evaluator,
+                        batch_size=batch, progress=progress)
+        if batch < 32:
+            real.notes.append(f"R-Precision over batches of {batch} (the real subset has "
+                              f"{n_real} samples), not 32: not comparable to the test rows")
+        splits["real"] = real.to_dict()
+    seconds["scoring"] = time.perf_counter() - started - sum(seconds.values())
+
+    flow_params = count_parameters(flow.prior.field)
+    masked_params = count_parameters(masked.model)
+    return {
+        "preset": asdict(p),
+        "dataset": {"name": dataset.name, "fingerprint": dataset.fingerprint},
+        "artifacts": {
+            "partvq": {"fingerprint": partvq.fingerprint, "parameters": part_params},
+            "rvq": {"fingerprint": rvq.fingerprint, "width": width,
+                    "parameters": count_parameters(rvq.model)},
+            "evaluator": evaluator.fingerprint,
+            "flow_partvq": str(priors["partvq"]), "flow_rvq": str(priors["rvq"]),
+            "masked": str(masked_dir)},
+        "parameters": {
+            "flow_field_partvq": flow_params,
+            "flow_field_rvq": count_parameters(rvq_flow.prior.field),
+            "flow_length_predictor": count_parameters(flow.prior.length),
+            "masked_transformer": masked_params,
+            "masked_vs_flow": masked_params / flow_params - 1.0},
+        "budget": {"flow": config_to_dict(flow_config), "masked": config_to_dict(masked_config)},
+        "sampling": {**sampling, "flow_solver": "euler", "masked_temperature":
+                     masked.defaults.temperature},
+        "splits": splits,
+        "seconds": {**seconds, "total": time.perf_counter() - started},
+        "torch_threads": torch.get_num_threads(),
+    }
+
+
+def _cell(entry: dict | None, digits: int = 3) -> str:
+    if entry is None or entry.get("mean") is None or not np.isfinite(entry["mean"]):
+        return "-"
+    return f"{entry['mean']:.{digits}f} ± {entry['half_width']:.{digits}f}"
+
+
+def comparison_table(result: dict, split: str = "test") -> str:
+    """Markdown: | row | R@1 | R@2 | R@3 | FID | MM-Dist | Diversity | MModality |
+    attribute acc. | ms/motion |, mean ± 95% half-width (attributes: binomial interval over
+    the checks; ms/motion: wall time per generated motion on this machine)."""
+    part = result["splits"][split]
+    head = ["row", *[label for label, _ in TABLE_METRICS], "attribute acc.", "ms/motion"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for row, values in part["summary"].items():
+        cells = [_cell(values.get(metric)) for _, metric in TABLE_METRICS]
+        cells.append(_cell(part.get("attributes", {}).get(row)))
+        ms = part.get("ms_per_motion", {}).get(row)
+        cells.append(f"{ms:.1f}" if ms is not None else "-")
+        lines.append(f"| {row} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
