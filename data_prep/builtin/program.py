@@ -8,14 +8,16 @@ mirrored copy's attributes describe the mirrored motion.
 Ground truth per segment (`attributes/NAME.json`): {"action", "params", "start", "end"} plus
 "upper" (a layered action with its params) and "measured" (what the motion really did):
 
-    walk, jog, run       speed (slowly|normally|quickly), steps; measured speed_mps, cruise
+    walk, jog, run       speed (slowly|normally|quickly), steps (not counting the closing
+                         step that brings the feet together); measured speed_mps, cruise
                          (frames at full speed), distance_m, meters
     walk_backward        speed, steps (measured as for walk)
     side_step            speed, direction (left|right), steps
-    turn                 side (left|right), angle (45|90|135|180 degrees)
+    turn                 side (left|right), angle (45|90|135|180 degrees); measured
+                         turned_deg (positive = left, counterclockwise from above)
     walk_circle          direction (clockwise|counterclockwise), fraction (0.5|1.0);
-                         measured speed_mps, radius
-    spin                 side;   march: steps;   stand: seconds
+                         measured speed_mps, radius, turned_deg
+    spin                 side (measured turned_deg);   march: steps;   stand: seconds
     jump                 reps (1-3), height (m);   jump_forward: reps, distance (m)
     hop, kick, punch     side, reps;   kneel, throw: side;   squat, clap: reps
     bow                  reps, deep;   wave: side (left|right|both), reps;
@@ -131,6 +133,7 @@ def _perform(builder: ClipBuilder, seg: dict, rng: np.random.Generator) -> dict:
     upper = _upper_arg(seg.get("upper"))
     extra: dict = {}
     start_xz = builder.root_xz.copy()
+    start_heading = builder.heading
     if a in ("walk", "jog", "run", "walk_backward", "side_step"):
         (lo, hi), step_time = SPEEDS[a][p["speed"]]
         speed = float(rng.uniform(lo, hi))
@@ -193,6 +196,9 @@ def _perform(builder: ClipBuilder, seg: dict, rng: np.random.Generator) -> dict:
     if a in ("walk", "jog", "run", "walk_backward", "side_step", "jump_forward"):
         distance = float(np.linalg.norm(builder.root_xz - start_xz))
         extra |= {"distance_m": round(distance, 3), "meters": int(round(distance))}
+    if a in ("turn", "spin", "walk_circle"):
+        # Positive is to the left (counterclockwise seen from above).
+        extra["turned_deg"] = round(float(np.degrees(builder.heading - start_heading)), 1)
     return extra
 
 
