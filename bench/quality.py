@@ -52,10 +52,15 @@ def markdown(result: dict) -> str:
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(prog="python bench/quality.py")
-    parser.add_argument("--preset", default="cpu", help="tiny or cpu")
+    parser.add_argument("--preset", default="cpu", help="tiny, small_tiny_prior or cpu")
     parser.add_argument("--work-dir", default=str(WORK))
+    for kind in ("partvq", "rvq"):
+        parser.add_argument(f"--{kind}", help=f"a frozen {kind} tokenizer folder to use "
+                                             "instead of training one (e.g. runs/bench_"
+                                             f"tokenizer/{kind}/tokenizer)")
     args = parser.parse_args(argv if argv is not None else [])
-    result = run_comparison(args.preset, work_dir=args.work_dir)
+    given = {k: getattr(args, k) for k in ("partvq", "rvq") if getattr(args, k)}
+    result = run_comparison(args.preset, work_dir=args.work_dir, tokenizer_dirs=given)
     result["table"] = comparison_table(result)
     write_result(f"quality_{args.preset}", result)
     (RESULTS / f"quality_{args.preset}.md").write_text(markdown(result))

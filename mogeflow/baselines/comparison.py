@@ -35,7 +35,6 @@ from mogeflow.flow.train import CodeCaptionSet, FlowTrainConfig, train_flow
 from mogeflow.pipeline import MoGeFlowPipeline
 from mogeflow.tokenizer.config import TrainConfig, train_preset
 from mogeflow.tokenizer.frozen import FINGERPRINT_FILE, FrozenTokenizer
-from mogeflow.tokenizer.partvq import PartVQ
 from mogeflow.tokenizer.residual_vq import ResidualVQ
 from mogeflow.tokenizer.train import FROZEN_DIR, train_tokenizer
 from mogeflow.training import config_to_dict
@@ -84,6 +83,12 @@ PRESETS = {
     "cpu": ComparisonPreset("cpu", size="small", tokenizer="cpu", tokenizer_steps=None,
                             flow="cpu", flow_steps=None, evaluator_steps=None, repeats=10,
                             mm_prompts=16, mm_samples=10),
+    # the small corpus and cpu tokenizers with tiny priors: what a busy shared CPU finishes
+    # in about an hour
+    "small_tiny_prior": ComparisonPreset("small_tiny_prior", size="small", tokenizer="cpu",
+                                         tokenizer_steps=None, flow="tiny", flow_steps=1000,
+                                         evaluator_steps=None, repeats=3, mm_prompts=8,
+                                         mm_samples=10),
 }
 ALIASES = {"demo": "cpu", "bench": "cpu"}
 """Chain presets (`mogeflow.pipeline_runner`) that run the `cpu` comparison."""
@@ -171,6 +176,7 @@ def _attribute_row(dataset, split: str, fn, seed: int) -> dict:
 
 def run_comparison(preset: str | ComparisonPreset = "tiny", *, dataset=None,
                    work_dir: str | Path = "runs/comparison", seed: int = 0,
+                   tokenizer_dirs: dict[str, str | Path] | None = None,
                    device: str = "cpu", progress: bool = True) -> dict:
     """Train-or-reuse every artifact of `preset` and score all rows (see module docstring).
 
@@ -178,6 +184,9 @@ def run_comparison(preset: str | ComparisonPreset = "tiny", *, dataset=None,
         dataset: a `MotionDataset`; default the built-in corpus of the preset's size.
         work_dir: artifact cache; every folder is keyed by the fingerprints of its inputs,
             so a rerun reuses what is up to date and interrupted prior runs resume.
+        tokenizer_dirs: frozen tokenizer folders to use instead of training, by kind
+            ("partvq", "rvq"), e.g. those of `python -m bench tokenizer`; the RVQ folder is
+            read only after the PartVQ priors are trained.
 
     Returns:
         A JSON-ready dict: preset, dataset, artifacts (fingerprints, folders), parameters,
@@ -192,41 +201,54 @@ def run_comparison(preset: str | ComparisonPreset = "tiny", *, dataset=None,
     seconds = {}
     dataset = dataset or load_dataset("builtin", size=p.size, seed=seed, progress=progress)
 
-    # 1. tokenizers: PartVQ, and a ResidualVQ matched to its parameter count
+    def tokenizer(kind: str, config: TrainConfig) -> FrozenTokenizer:
+        if kind in given:
+            return FrozenTokenizer.load(given[kind])
+        return cached_tokenizer(dataset, config, root, progress=progress)
+
+    def lap(name: str) -> None:
+        seconds[name] = time.perf_counter() - started - sum(seconds.values())
+
+    # 1. the PartVQ, and the frozen evaluator
+    given = {k: Path(v) for k, v in (tokenizer_dirs or {}).items()}
     part_config = train_preset(p.tokenizer, **({"steps": p.tokenizer_steps}
                                                if p.tokenizer_steps else {}), seed=seed)
-    partvq = cached_tokenizer(dataset, part_config, root, progress=progress)
-    part_params = count_parameters(PartVQ(part_config.tokenizer, partvq.partition.dims))
-    width = matched_rvq_width(part_params, part_config)
-    rvq_config = dataclasses.replace(part_config, tokenizer=dataclasses.replace(
-        part_config.tokenizer, kind="rvq", width=width))
-    rvq = cached_tokenizer(dataset, rvq_config, root, progress=progress)
-    seconds["tokenizers"] = time.perf_counter() - started
-
-    # 2. the frozen evaluator
+    partvq = tokenizer("partvq", part_config)
+    lap("partvq")
     eval_config = (EvaluatorTrainConfig(steps=p.evaluator_steps, seed=seed)
                    if p.evaluator_steps else None)
     evaluator = load_evaluator(dataset, cache_dir=root / "evaluators" if eval_config else None,
                                config=eval_config, progress=progress)
-    seconds["evaluator"] = time.perf_counter() - started - sum(seconds.values())
+    lap("evaluator")
 
-    # 3. priors under one budget
+    # 2. priors on the PartVQ under one budget
     flow_config = FlowTrainConfig.for_preset(p.flow, seed=seed, **(
         {"steps": p.flow_steps} if p.flow_steps else {}))
     masked_config = MaskedTrainConfig.matching(flow_config)
     text_cache = root / "text_cache"
-    priors = {}
-    for kind, tok in (("partvq", partvq), ("rvq", rvq)):
+
+    def flow_prior(kind: str, tok: FrozenTokenizer) -> Path:
         run = _run_dir(root, f"flow-{kind}", tok, flow_config)
-        priors[kind] = (run / "prior" if (run / "prior" / "config.json").is_file() else
-                        train_flow(tok, *code_sets(tok, dataset, root, progress), flow_config,
-                                   run, cache_dir=text_cache, device=device, progress=progress))
+        if (run / "prior" / "config.json").is_file():
+            return run / "prior"
+        return train_flow(tok, *code_sets(tok, dataset, root, progress), flow_config, run,
+                          cache_dir=text_cache, device=device, progress=progress)
+
+    priors = {"partvq": flow_prior("partvq", partvq)}
     run = _run_dir(root, "masked", partvq, masked_config)
     masked_dir = (run / "prior" if (run / "prior" / "config.json").is_file() else
                   train_masked(partvq, *code_sets(partvq, dataset, root, progress),
                                masked_config, run, cache_dir=text_cache, device=device,
                                progress=progress))
-    seconds["priors"] = time.perf_counter() - started - sum(seconds.values())
+    lap("priors_partvq")
+
+    # 3. a ResidualVQ matched to the PartVQ's parameter count, and its flow prior
+    part_params = count_parameters(partvq.model)
+    width = matched_rvq_width(part_params, part_config)
+    rvq = tokenizer("rvq", dataclasses.replace(part_config, tokenizer=dataclasses.replace(
+        part_config.tokenizer, kind="rvq", width=width)))
+    priors["rvq"] = flow_prior("rvq", rvq)
+    lap("rvq_and_prior")
 
     # 4. generate_fns, all scored by one code path
     flow = MoGeFlowPipeline.from_pretrained(priors["partvq"], tokenizer=partvq, device=device)
@@ -267,7 +289,7 @@ def run_comparison(preset: str | ComparisonPreset = "tiny", *, dataset=None,
             real.notes.append(f"R-Precision over batches of {batch} (the real subset has "
                               f"{n_real} samples), not 32: not comparable to the test rows")
         splits["real"] = real.to_dict()
-    seconds["scoring"] = time.perf_counter() - started - sum(seconds.values())
+    lap("scoring")
 
     flow_params = count_parameters(flow.prior.field)
     masked_params = count_parameters(masked.model)
@@ -276,8 +298,9 @@ def run_comparison(preset: str | ComparisonPreset = "tiny", *, dataset=None,
         "dataset": {"name": dataset.name, "fingerprint": dataset.fingerprint},
         "artifacts": {
             "partvq": {"fingerprint": partvq.fingerprint, "parameters": part_params},
-            "rvq": {"fingerprint": rvq.fingerprint, "width": width,
+            "rvq": {"fingerprint": rvq.fingerprint, "width": rvq.config.width,
                     "parameters": count_parameters(rvq.model)},
+            "given_tokenizers": {k: str(v) for k, v in given.items()},
             "evaluator": evaluator.fingerprint,
             "flow_partvq": str(priors["partvq"]), "flow_rvq": str(priors["rvq"]),
             "masked": str(masked_dir)},
