@@ -278,3 +278,12 @@ def test_edit_panel_reports_errors_and_uses_the_sampler(panel_parts, source):
     panel.steps.value = STEPS
     assert panel.run() is not None and panel.source_motion is source
     assert panel.span.max == pytest.approx(len(source.features) // 4 * 4 / 20)
+
+
+def test_span_of_an_uncropped_clip(pipe, source):
+    odd = Motion.from_features(source.features[:122])  # encoded: the first 120 frames
+    out = edit(pipe, odd, "a person jumps", frames=(100, 122), steps=STEPS, seed=0)
+    assert out.num_frames == 120 and out.meta["edit"]["latent"] == [25, 30]
+    assert out.meta["edit"]["boundaries"] == [100]
+    with pytest.raises(ValueError, match="not encoded"):
+        edit(pipe, odd, "a person jumps", frames=(120, 122))

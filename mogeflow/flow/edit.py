@@ -174,7 +174,7 @@ def _check_pair(span, what: str) -> tuple[float, float]:
 def span_in_frames(num_frames: int, fps: float, frames=None, seconds=None
                    ) -> tuple[int, int] | None:
     """The half-open frame span [start, end) asked for by `frames` or `seconds` (or None for
-    the whole clip), checked against the clip's `num_frames`."""
+    the whole clip), checked against the clip's `num_frames` (before cropping)."""
     if frames is not None and seconds is not None:
         raise ValueError("give the span either in frames= or in seconds=, not both")
     if frames is None and seconds is None:
@@ -210,6 +210,10 @@ def edit_region(num_latent: int, group_names: list[str], span: tuple[int, int] |
         latent = (0, num_latent)
     else:
         latent = (span[0] // UNIT_FRAMES, min(num_latent, -(-span[1] // UNIT_FRAMES)))
+        if latent[0] >= latent[1]:
+            raise ValueError(f"the edit span {span} lies within the clip's last frames past "
+                             f"{num_latent * UNIT_FRAMES}, which are not encoded (the clip is "
+                             f"cropped to a multiple of {UNIT_FRAMES} frames)")
     return EditRegion(num_latent, latent, names, index, len(group_names))
 
 
@@ -339,7 +343,8 @@ def edit(pipeline, motion: Motion, prompt: str, *, frames=None, seconds=None, gr
     strength = _check_strength(strength)
     settings = _settings(pipeline, steps, guidance, solver, terminal)
     features = source_features(motion, pipeline.tokenizer)
-    span = span_in_frames(len(features), float(pipeline.tokenizer.skeleton.fps), frames, seconds)
+    total = len(motion.features) if motion.features is not None else motion.num_frames - 1
+    span = span_in_frames(total, float(pipeline.tokenizer.skeleton.fps), frames, seconds)
     names = pipeline.tokenizer.group_names
     region = edit_region(len(features) // UNIT_FRAMES, names, span, groups)
     codes = pipeline.tokenizer.encode(features[None])[0].cpu()
