@@ -53,9 +53,7 @@ HISTORY = "history.jsonl"
 class EvaluatorTrainConfig:
     """How an evaluator is trained (stored beside its weights)."""
 
-    model: EvaluatorConfig = field(default_factory=lambda: EvaluatorConfig(
-        movement_hidden=128, movement_latent=128, text_hidden=128, motion_hidden=128,
-        embed_dim=128))
+    model: EvaluatorConfig = field(default_factory=EvaluatorConfig)
     steps: int = 1000
     batch_size: int = 64
     lr: float = 1e-3
