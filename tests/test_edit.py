@@ -278,6 +278,9 @@ def test_edit_panel_reports_errors_and_uses_the_sampler(panel_parts, source):
     panel.steps.value = STEPS
     assert panel.run() is not None and panel.source_motion is source
     assert panel.span.max == pytest.approx(len(source.features) // 4 * 4 / 20)
+    tabs = type(panel).with_sampler(sampler, panel.pipeline, renderer=panel.renderer)
+    assert tabs.children[0] is sampler.widget and tabs.children[1] is tabs.panel.widget
+    assert tabs.get_title(1) == "Edit" and tabs.panel.source.options == (last,)
 
 
 def test_span_of_an_uncropped_clip(pipe, source):
