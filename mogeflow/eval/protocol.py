@@ -269,7 +269,10 @@ def evaluate(generate_fn: GenerateFn | Mapping[str, GenerateFn] | None, dataset,
     if pairs < diversity_pairs:
         notes.append(f"Diversity over {pairs} pairs (the split has fewer than "
                      f"{diversity_pairs} samples)")
-    mm_prompts = min(mm_prompts, n_used)
+    if mm_prompts > n_used:
+        notes.append(f"MultiModality over {n_used} prompts (asked for {mm_prompts}; the split "
+                     f"has only {n_used} samples per repeat)")
+        mm_prompts = n_used
 
     missing_before = Counter(evaluator.words.missing)
     reference_rng = np.random.default_rng(derived_seed(seed, _REFERENCE))
