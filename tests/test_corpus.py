@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import warnings
 from pathlib import Path
 
 import numpy as np
@@ -26,11 +25,10 @@ POS = {"VERB", "NOUN", "DET", "ADP", "NUM", "AUX", "PRON", "ADJ", "ADV", "OTHER"
 
 
 @pytest.fixture(scope="module")
-def corpus(tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("builtin") / "tiny"
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # the real subset may be unavailable outside this repo
-        return build_corpus(out, size="tiny", seed=0)
+def corpus(builtin_tiny) -> Path:
+    """The `tiny` corpus folder, built once per test session by `build_corpus` (through the
+    shared `builtin_tiny` fixture, so the suite generates it only once)."""
+    return Path(builtin_tiny.path)
 
 
 def _split(corpus: Path, name: str) -> list[str]:

@@ -125,11 +125,11 @@ def real_clips(fixtures_dir: Path) -> tuple[list[dict], str | None]:
     clips, skipped = [], []
     for real in real_fixture_clips(fixtures_dir):
         joints = np.asarray(real.joints, dtype=np.float64)
-        windows = max(1, int(np.ceil(len(joints) / (MAX_FRAMES + 1))))
+        windows = max(1, int(np.ceil(len(joints) / MAX_FRAMES)))
         for w in range(windows):
-            part = joints[w * (MAX_FRAMES + 1):(w + 1) * (MAX_FRAMES + 1)]
+            part = joints[w * MAX_FRAMES:(w + 1) * MAX_FRAMES]
             name = f"real_{real.name}" + (f"_{w}" if windows > 1 else "")
-            if len(part) - 1 < MIN_FRAMES:
+            if len(part) < MIN_FRAMES:
                 skipped.append(f"{name} ({len(part)} frames)")
                 continue
             features = features_from_joints(part)
@@ -144,7 +144,7 @@ def real_clips(fixtures_dir: Path) -> tuple[list[dict], str | None]:
                                              "start": 0, "end": len(features)}]}})
     if skipped:
         warnings.warn(f"real subset: skipped {len(skipped)} window(s) shorter than "
-                      f"{MIN_FRAMES + 1} frames: {', '.join(skipped)}", stacklevel=2)
+                      f"{MIN_FRAMES} frames (2 s): {', '.join(skipped)}", stacklevel=2)
     return clips, None
 
 

@@ -42,7 +42,8 @@ ACTIONS = LOCOMOTION + IN_PLACE + UPPER
 LAYER_BASES = ("walk", "walk_backward", "side_step", "walk_circle", "stand", "march")
 LAYERS = ("wave", "raise_arms", "clap", "punch")
 
-MIN_FRAMES, MAX_FRAMES = 41, 197   # 2 s .. 9.8 s of features at 20 fps (T-1 feature frames)
+# Joint frames T of a clip: 2 s .. 9.8 s at 20 fps, i.e. 40..196 feature frames (T-1).
+MIN_FRAMES, MAX_FRAMES = 41, 197
 ACTION_WEIGHTS = {a: 1.0 for a in ACTIONS} | {"walk": 2.5, "run": 1.5, "jog": 1.2, "turn": 1.5,
                                                "stand": 0.6}
 
