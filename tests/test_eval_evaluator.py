@@ -74,7 +74,12 @@ def write_official_checkpoint(path, seed=0):
     g = torch.Generator().manual_seed(seed)
     state = {key: OrderedDict((k, torch.randn(s, generator=g)) for k, s in shapes.items())
              for key, shapes in PUBLISHED_SHAPES.items()}
-    state["epoch"] = 27
+    # Training checkpoints also carry optimiser states and counters: plain data, still loadable.
+    weights = [torch.nn.Parameter(t) for t in state["text_encoder"].values()]
+    adam = torch.optim.Adam(weights)
+    sum(w.sum() for w in weights).backward()
+    adam.step()
+    state.update(epoch=27, iter=1000, opt_text_encoder=adam.state_dict())
     path.parent.mkdir(parents=True, exist_ok=True)
     torch.save(state, path)
     return state
