@@ -581,7 +581,7 @@ class ClipBuilder:
 
     def _layer(self, tr: PoseTracks, upper: dict | None) -> None:
         if upper is not None:
-            apply_upper(tr, upper, self.style, self.rng)
+            apply_upper(tr, upper, self.style)
 
     # -- output ----------------------------------------------------------------------------
 
@@ -616,7 +616,12 @@ class ClipBuilder:
 UPPER_ACTIONS = ("wave", "raise_arms", "clap", "punch", "throw")
 
 
-def apply_upper(tr: PoseTracks, upper: dict, style: Style, rng: np.random.Generator) -> None:
+def _guard(side: int, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """A boxer's guard: fist in front of the chin, elbow down."""
+    return arm_pose(side, np.full(n, 0.6), np.full(n, 0.25), np.full(n, 2.2), -0.5)
+
+
+def apply_upper(tr: PoseTracks, upper: dict, style: Style) -> None:
     """Overwrite the arms (and twist the torso) of `tr` with an upper-body action (in place).
 
     `upper`: {"action": one of UPPER_ACTIONS, "side": "left" | "right" | "both", "reps": int}.
@@ -652,8 +657,7 @@ def apply_upper(tr: PoseTracks, upper: dict, style: Style, rng: np.random.Genera
             pole = rest_pole * (1 - env[:, None]) + np.array(
                 [-0.8 * toward_middle, -1.0, -0.6]) * env[:, None]
         elif action == "punch":
-            guard, guard_pole = arm_pose(s, np.full(n, 0.6), np.full(n, 0.25),
-                                         np.full(n, 2.2), -0.5)
+            guard, _ = _guard(s, n)
             strike = np.array([-0.16 if s == LEFT else 0.16, -0.02, 0.58])
             hits = np.clip(np.sin(np.pi * reps * core), 0, None) ** 6
             rest, rest_pole = arm_pose(s, np.full(n, 0.05), np.full(n, style.arm_abduct),
@@ -678,3 +682,10 @@ def apply_upper(tr: PoseTracks, upper: dict, style: Style, rng: np.random.Genera
             raise ValueError(f"unknown upper-body action {action!r}; known: {UPPER_ACTIONS}")
         tr.wrist[s] = wrist
         tr.elbow_pole[s] = pole
+    if action == "punch" and len(sides) == 1:
+        # The other fist keeps its guard up.
+        other = 1 - sides[0]
+        guard, guard_pole = _guard(other, n)
+        tr.wrist[other] = tr.wrist[other] * (1 - env[:, None]) + guard * env[:, None]
+        tr.elbow_pole[other] = tr.elbow_pole[other] * (1 - env[:, None]) + guard_pole * env[
+            :, None]
