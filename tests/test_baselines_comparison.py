@@ -1,0 +1,69 @@
+"""The comparison's table, figure, presets and timers (the full run is the notebook chain's)."""
+
+from __future__ import annotations
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+from mogeflow.baselines.comparison import (  # noqa: E402
+    TimedGenerator,
+    comparison_table,
+    get_preset,
+    timed_reconstruction,
+)
+from mogeflow.baselines.plots import comparison_figure  # noqa: E402
+from mogeflow.eval.protocol import Reconstruction  # noqa: E402
+
+
+def _iv(mean, half=0.01):
+    return {"mean": mean, "half_width": half}
+
+
+def _result():
+    base = {m: _iv(0.5) for m in ("R@1", "R@2", "R@3", "FID", "MM-Dist", "Diversity")}
+    return {"preset": {"name": "tiny"},
+            "splits": {"test": {
+                "summary": {"real motion": base,
+                            "categorical prior": {**base, "R@3": _iv(0.25, 0.125),
+                                                  "MultiModality": _iv(1.5)}},
+                "attributes": {"real motion": _iv(1.0, 0.0), "categorical prior": _iv(0.75)},
+                "ms_per_motion": {"categorical prior": 12.34}, "notes": []}}}
+
+
+def test_table_has_the_issue_columns_and_rows():
+    lines = comparison_table(_result()).splitlines()
+    assert lines[0] == ("| row | R@1 | R@2 | R@3 | FID | MM-Dist | Diversity | MModality | "
+                        "attribute acc. | ms/motion |")
+    assert lines[2].startswith("| real motion |") and lines[2].endswith("| 1.000 ± 0.000 | - |")
+    cells = [c.strip() for c in lines[3].split("|")[1:-1]]
+    assert cells[0] == "categorical prior" and cells[3] == "0.250 ± 0.125"
+    assert cells[7] == "1.500 ± 0.010" and cells[8] == "0.750 ± 0.010" and cells[9] == "12.3"
+
+
+def test_figure_has_one_panel_per_metric_with_error_bars():
+    fig = comparison_figure(_result())
+    assert len(fig.axes) == 4
+    bars = fig.axes[0].patches
+    assert [round(b.get_height(), 3) for b in bars] == [0.5, 0.25]
+
+
+def test_presets_and_chain_aliases():
+    assert get_preset("demo") is get_preset("cpu")
+    assert get_preset("tiny").size == "tiny"
+    with pytest.raises(ValueError, match="unknown comparison preset"):
+        get_preset("huge")
+
+
+def test_timers_count_motions_and_keep_reconstructions_recognisable(tiny_tokenizer):
+    timed = TimedGenerator(lambda c, n, s: [np.zeros((int(k), 263), np.float32) for k in n])
+    timed(["a", "b"], np.array([40, 44]), 0)
+    assert timed.motions == 2 and timed.ms_per_motion >= 0
+    rec, timer = timed_reconstruction(tiny_tokenizer)
+    assert isinstance(rec, Reconstruction)
+    motions = [np.random.default_rng(0).normal(size=(43, 263)).astype(np.float32)]
+    out = rec(["walk"], np.array([43]), 0, motions=motions)
+    assert out[0].shape == (40, 263) and timer.motions == 1
