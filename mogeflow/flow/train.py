@@ -90,7 +90,7 @@ class FlowTrainConfig:
         short = {"tiny": dict(lr=1e-3, warmup_steps=20, ema_decay=0.99, batch_size=16,
                               steps=200, val_every=50, checkpoint_every=100),
                  "cpu": dict(lr=4e-4, warmup_steps=200, ema_decay=0.999, batch_size=64,
-                             steps=3000)}
+                             steps=1500)}
         return cls(preset=preset, **{**short.get(preset, {}), **overrides})
 
 
