@@ -52,7 +52,7 @@ def test_figure_has_one_panel_per_metric_with_error_bars():
 
 
 def test_presets_and_chain_aliases():
-    assert get_preset("demo") is get_preset("cpu")
+    assert get_preset("bench") is get_preset("cpu")
     assert get_preset("tiny").size == "tiny"
     with pytest.raises(ValueError, match="unknown comparison preset"):
         get_preset("huge")

@@ -90,7 +90,7 @@ PRESETS = {
                                          evaluator_steps=None, repeats=3, mm_prompts=8,
                                          mm_samples=10),
 }
-ALIASES = {"demo": "cpu", "bench": "cpu"}
+ALIASES = {"demo": "small_tiny_prior", "bench": "cpu"}
 """Chain presets (`mogeflow.pipeline_runner`) that run the `cpu` comparison."""
 
 
