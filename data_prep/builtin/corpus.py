@@ -31,7 +31,7 @@ from data_prep.builtin.program import (
 )
 from mogeflow.motion import HUMANML3D, features_from_joints, joints_from_features, mirror_joints
 
-GENERATOR_VERSION = "1"
+GENERATOR_VERSION = "2"
 SIZES = {"tiny": 150, "small": 1500, "full": 6000}  # base clips; mirrors double the count
 SPLIT_SHARES = (0.80, 0.05, 0.15)
 # Feature groups whose std is shared across the group's dims, as HumanML3D's statistics do

@@ -659,7 +659,8 @@ def apply_upper(tr: PoseTracks, upper: dict, style: Style) -> None:
         elif action == "punch":
             guard, _ = _guard(s, n)
             strike = np.array([-0.16 if s == LEFT else 0.16, -0.02, 0.58])
-            hits = np.clip(np.sin(np.pi * reps * core), 0, None) ** 6
+            # |sin| has one lobe per repetition (a clipped sin would give ceil(reps / 2)).
+            hits = np.abs(np.sin(np.pi * reps * core)) ** 6
             rest, rest_pole = arm_pose(s, np.full(n, 0.05), np.full(n, style.arm_abduct),
                                        np.full(n, style.arm_elbow))
             pose = guard * (1 - hits[:, None]) + strike * hits[:, None]
