@@ -10,7 +10,8 @@ each DDP rank takes its shard, so N processes train exactly what one process tra
      (mean over frames and dims), plus the length predictor's cross-entropy on the pooled
      text (its own parameters; no gradient reaches the vector field through it);
   4. AdamW (0.9, 0.95), weight decay 0.01, linear warm-up then cosine, clip grad-norm 1,
-     EMA of the weights (the EMA copy is what validation and sampling use).
+     EMA of the weights with decay min(ema_decay, (1 + step) / (10 + step)) (the EMA copy is
+     what validation and sampling use).
 Checkpoints, EMA, resume, DDP and the progress bar come from `mogeflow.training`.
 """
 
@@ -330,6 +331,8 @@ def train_flow(tokenizer, train: CodeCaptionSet, val: CodeCaptionSet, config: Fl
         (flow + config.length_weight * length).backward()
         grad_norm = torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
         optimizer.step()
+        # EMA warm-up: a short run's average must not keep the zero-initialised start
+        ema.decay = min(config.ema_decay, (1 + step) / (10 + step))
         ema.update(model)
         done = step + 1
         bar.step(flow=float(flow.detach()), length=float(length.detach()))
