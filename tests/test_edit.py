@@ -290,3 +290,25 @@ def test_span_of_an_uncropped_clip(pipe, source):
     assert out.meta["edit"]["boundaries"] == [100]
     with pytest.raises(ValueError, match="not encoded"):
         edit(pipe, odd, "a person jumps", frames=(120, 122))
+
+
+def test_splice_keeps_the_kept_body_parts_exactly(pipe, source, tiny_tokenizer):
+    part = tiny_tokenizer.partition
+    edited = [n for n, joints in zip(part.names, part.joints, strict=True) if 0 not in joints]
+    kept_joints = sorted(j for n, joints in zip(part.names, part.joints, strict=True)
+                         if n not in edited for j in joints)
+    plain = edit(pipe, source, "a person waves", groups=edited[:2], steps=STEPS, seed=1)
+    spliced = edit(pipe, source, "a person waves", groups=edited[:2], steps=STEPS, seed=1,
+                   splice=True)
+    np.testing.assert_array_equal(spliced.codes, plain.codes)
+    cropped = Motion.from_features(source.features[:plain.num_frames])
+    np.testing.assert_allclose(spliced.joints[:, kept_joints], cropped.joints[:, kept_joints],
+                               atol=1e-4)
+    assert not np.allclose(plain.joints[:, kept_joints], cropped.joints[:, kept_joints],
+                           atol=1e-3)
+    dims = [d for i, n in enumerate(part.names) if n in edited[:2] for d in part.dims[i]]
+    np.testing.assert_array_equal(spliced.features[:, dims], plain.features[:, dims])
+    longer = continue_motion(pipe, source, "then walks", 0.4, steps=STEPS, splice=True)
+    np.testing.assert_array_equal(longer.features[:plain.num_frames], cropped.features)
+    with pytest.raises(ValueError, match="splice"):
+        edit(pipe, source, "a person waves", splice="yes")

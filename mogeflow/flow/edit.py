@@ -20,6 +20,12 @@ source's interpolant x_{t_0}^src everywhere (the edited region included) and run
 ceil(steps * s) uniform steps (the same step size as a full run). s = 1 starts from pure
 noise and ignores the source inside the edited region; small s changes it little.
 
+Decoding. The decoder is shared by all groups, so a kept group's decoded joints move a little
+when another group's codes change. `splice=True` takes every kept group's feature dims in kept
+frames from the source's own features after decoding, so kept body parts (and the root, when
+its group is kept) are exactly the source's; a seam may then show where kept and edited parts
+meet. The default decodes the codes as they are.
+
 Units and resolution. Spans are in the source's FEATURE frames (`frames=(start, end)`,
 half-open, at the dataset's fps) or in seconds (`seconds=(start, end)`); give one of them.
 One latent frame covers 4 frames, so a span is widened to whole latent frames (floor of the
@@ -261,7 +267,9 @@ def _settings(pipeline, steps, guidance, solver, terminal) -> dict:
     return s
 
 
-def _check_common(prompt, seed) -> None:
+def _check_common(prompt, seed, splice) -> None:
+    if not isinstance(splice, bool):
+        raise ValueError(f"splice must be True or False, got {splice!r}")
     if not isinstance(prompt, str):
         raise ValueError(f"prompt must be a string ('' = unconditional), got "
                          f"{type(prompt).__name__}")
@@ -309,6 +317,22 @@ def _regenerate(pipeline, codes: torch.Tensor, keep: torch.Tensor, prompt: str, 
     return features, out[0].cpu().numpy().astype(np.int64)
 
 
+def splice_kept(decoded: np.ndarray, source: np.ndarray, keep: torch.Tensor, groups) -> np.ndarray:
+    """Decoded (T, D) features with every dim no edited group reads, in every frame no edit
+    touches, taken from the source's features (T, D) instead.
+
+    A shared decoder reads all groups, so a kept group's decoded joints move a little when
+    another group's codes change; splicing makes the kept body parts (and the root, when its
+    group is kept) exactly the source's. `keep` is (T', P); `groups` the feature dims of each
+    group (`tokenizer.groups`).
+    """
+    edited = torch.zeros(keep.shape[0], decoded.shape[1], dtype=torch.bool)
+    for g, dims in enumerate(groups):
+        edited[:, dims] |= ~keep[:, g:g + 1].cpu()
+    edited = edited.repeat_interleave(UNIT_FRAMES, 0).numpy()
+    return np.where(edited, decoded, source).astype(np.float32)
+
+
 def _motion(pipeline, features: np.ndarray, codes: np.ndarray, prompt: str, settings: dict,
             seed: int, edit: dict) -> Motion:
     skel = pipeline.tokenizer.skeleton
@@ -318,7 +342,8 @@ def _motion(pipeline, features: np.ndarray, codes: np.ndarray, prompt: str, sett
 
 def edit(pipeline, motion: Motion, prompt: str, *, frames=None, seconds=None, groups=None,
          strength: float = 1.0, steps: int | None = None, guidance: float | None = None,
-         solver: str | None = None, terminal: str | None = None, seed: int = 0) -> Motion:
+         solver: str | None = None, terminal: str | None = None, seed: int = 0,
+         splice: bool = False) -> Motion:
     """Regenerate a time span and/or body-part groups of `motion`; keep the rest.
 
     Args:
@@ -333,13 +358,17 @@ def edit(pipeline, motion: Motion, prompt: str, *, frames=None, seconds=None, gr
             t = 1 - strength (SDEdit).
         steps, guidance, solver, terminal: as in the pipeline call (defaults: its defaults).
         seed: the noise (the same as `pipeline(...)` draws for prompt 0 with this seed).
+        splice: False decodes the edited codes as they are (kept body parts may move a little,
+            since the decoder is shared); True takes every kept group's feature dims in kept
+            frames from the source's own features (`splice_kept`): kept parts are exactly the
+            source's, at the cost of a possible seam where kept and edited parts meet.
 
     Returns:
         The edited `Motion` (frames: the source's, cropped to a multiple of 4); its codes are
         the source's codes wherever kept, and `meta["edit"]` holds the region (frames, latent
         frames, groups, seam boundaries), strength and the source's text.
     """
-    _check_common(prompt, seed)
+    _check_common(prompt, seed, splice)
     strength = _check_strength(strength)
     settings = _settings(pipeline, steps, guidance, solver, terminal)
     features = source_features(motion, pipeline.tokenizer)
@@ -348,22 +377,26 @@ def edit(pipeline, motion: Motion, prompt: str, *, frames=None, seconds=None, gr
     names = pipeline.tokenizer.group_names
     region = edit_region(len(features) // UNIT_FRAMES, names, span, groups)
     codes = pipeline.tokenizer.encode(features[None])[0].cpu()
-    out_features, out_codes = _regenerate(pipeline, codes, ~region.mask(), prompt, settings,
-                                          int(seed), strength)
+    keep = ~region.mask()
+    out_features, out_codes = _regenerate(pipeline, codes, keep, prompt, settings, int(seed),
+                                          strength)
+    if splice:
+        out_features = splice_kept(out_features, features, keep, pipeline.tokenizer.groups)
     info = {**region.to_dict(), "kind": "regenerate", "strength": strength,
-            "source_text": motion.text}
+            "splice": bool(splice), "source_text": motion.text}
     return _motion(pipeline, out_features, out_codes, prompt, settings, seed, info)
 
 
 def continue_motion(pipeline, motion: Motion, prompt: str, extra_seconds: float, *,
                     at: str = "end", steps: int | None = None, guidance: float | None = None,
                     solver: str | None = None, terminal: str | None = None,
-                    seed: int = 0) -> Motion:
+                    seed: int = 0, splice: bool = False) -> Motion:
     """Extend `motion` by about `extra_seconds` (whole latent frames, rounded up) before
     (`at="start"`, a prefix) or after it (`at="end"`, a continuation), generating only the
     new frames; the source's frames are kept (all groups). The total must stay within the
-    prior's 196 frames. `meta["edit"]` records the new span and the seam."""
-    _check_common(prompt, seed)
+    prior's 196 frames. `splice=True` keeps the source's own features in its frames (see
+    `edit`). `meta["edit"]` records the new span and the seam."""
+    _check_common(prompt, seed, splice)
     if at not in SIDES:
         raise ValueError(f"at must be one of {list(SIDES)}, got {at!r}")
     if isinstance(extra_seconds, bool) or not isinstance(extra_seconds, Real) or \
@@ -387,9 +420,15 @@ def continue_motion(pipeline, motion: Motion, prompt: str, extra_seconds: float,
                         tuple(pipeline.tokenizer.group_names),
                         tuple(range(pipeline.tokenizer.num_groups)),
                         pipeline.tokenizer.num_groups)
-    out_features, out_codes = _regenerate(pipeline, codes, ~region.mask(), prompt, settings,
-                                          int(seed), 1.0)
+    keep = ~region.mask()
+    out_features, out_codes = _regenerate(pipeline, codes, keep, prompt, settings, int(seed),
+                                          1.0)
+    if splice:
+        placed = np.zeros_like(out_features)
+        placed[offset * UNIT_FRAMES:(offset + n) * UNIT_FRAMES] = features
+        out_features = splice_kept(out_features, placed, keep, pipeline.tokenizer.groups)
     info = {**region.to_dict(), "kind": f"continue_{at}", "strength": 1.0,
+            "splice": bool(splice),
             "source_frames": [offset * UNIT_FRAMES, (offset + n) * UNIT_FRAMES],
             "source_text": motion.text}
     return _motion(pipeline, out_features, out_codes, prompt, settings, seed, info)
