@@ -312,3 +312,19 @@ def test_splice_keeps_the_kept_body_parts_exactly(pipe, source, tiny_tokenizer):
     np.testing.assert_array_equal(longer.features[:plain.num_frames], cropped.features)
     with pytest.raises(ValueError, match="splice"):
         edit(pipe, source, "a person waves", splice="yes")
+
+
+def test_splice_fades_into_an_edited_span(pipe, source, tiny_tokenizer):
+    part = tiny_tokenizer.partition
+    group = part.names[-1]
+    dims = part.dims[-1]
+    kwargs = dict(frames=(40, 80), groups=[group], steps=STEPS, seed=2)
+    plain = edit(pipe, source, "a person waves", **kwargs)
+    spliced = edit(pipe, source, "a person waves", splice=True, **kwargs)
+    src = source.features[:plain.num_frames]
+    for frame, w in ((40, 0.2), (43, 0.8), (76, 0.8), (79, 0.2), (44, 1.0), (60, 1.0)):
+        np.testing.assert_allclose(spliced.features[frame, dims],
+                                   w * plain.features[frame, dims] + (1 - w) * src[frame, dims],
+                                   rtol=1e-5, atol=1e-5)
+    np.testing.assert_array_equal(spliced.features[:40], src[:40])
+    np.testing.assert_array_equal(spliced.features[80:], src[80:])

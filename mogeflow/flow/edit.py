@@ -23,8 +23,9 @@ noise and ignores the source inside the edited region; small s changes it little
 Decoding. The decoder is shared by all groups, so a kept group's decoded joints move a little
 when another group's codes change. `splice=True` takes every kept group's feature dims in kept
 frames from the source's own features after decoding, so kept body parts (and the root, when
-its group is kept) are exactly the source's; a seam may then show where kept and edited parts
-meet. The default decodes the codes as they are.
+its group is kept) are exactly the source's; edited spans fade in from the source over their
+first and last 4 frames, so the switch between the source's features and decoded ones does not
+jump. The default decodes the codes as they are.
 
 Units and resolution. Spans are in the source's FEATURE frames (`frames=(start, end)`,
 half-open, at the dataset's fps) or in seconds (`seconds=(start, end)`); give one of them.
@@ -43,6 +44,7 @@ from numbers import Integral, Real
 
 import numpy as np
 import torch
+from scipy.ndimage import distance_transform_edt
 
 from mogeflow.flow.length import MAX_FRAMES, MIN_FRAMES, UNIT_FRAMES
 from mogeflow.flow.sample import check_terminal, sample_states, seeded_noise, terminal_codes
@@ -52,6 +54,7 @@ from mogeflow.motion.motion import Motion
 from mogeflow.text.encoders import UNCONDITIONAL
 
 SIDES = ("end", "start")
+SPLICE_BLEND = 4  # frames over which a spliced edit fades from the source into the new part
 
 
 class ReplacementField:
@@ -317,21 +320,29 @@ def _regenerate(pipeline, codes: torch.Tensor, keep: torch.Tensor, prompt: str, 
     return features, out[0].cpu().numpy().astype(np.int64)
 
 
-def splice_kept(decoded: np.ndarray, source: np.ndarray, keep: torch.Tensor, groups) -> np.ndarray:
+def splice_kept(decoded: np.ndarray, source: np.ndarray, keep: torch.Tensor, groups,
+                blend: int = SPLICE_BLEND) -> np.ndarray:
     """Decoded (T, D) features with every dim no edited group reads, in every frame no edit
     touches, taken from the source's features (T, D) instead.
 
     A shared decoder reads all groups, so a kept group's decoded joints move a little when
     another group's codes change; splicing makes the kept body parts (and the root, when its
-    group is kept) exactly the source's. `keep` is (T', P); `groups` the feature dims of each
-    group (`tokenizer.groups`).
+    group is kept) exactly the source's. Inside an edited span, the first and last `blend`
+    frames next to kept frames fade from the source to the decoded features (weights
+    1/(blend+1) .. blend/(blend+1)), so the switch does not jump; kept frames stay exact.
+    `keep` is (T', P); `groups` the feature dims of each group (`tokenizer.groups`).
     """
-    edited = torch.zeros(keep.shape[0], decoded.shape[1], dtype=torch.bool)
+    weight = np.zeros(decoded.shape, dtype=np.float64)
     for g, dims in enumerate(groups):
-        edited[:, dims] |= ~keep[:, g:g + 1].cpu()
-    edited = edited.repeat_interleave(UNIT_FRAMES, 0).numpy()
-    return np.where(edited, decoded, source).astype(np.float32)
-
+        edited = (~keep[:, g].cpu()).repeat_interleave(UNIT_FRAMES).numpy()
+        if not edited.any():
+            continue
+        # frames from the nearest kept frame of this group (all edited: no fade)
+        depth = distance_transform_edt(edited) if not edited.all() else \
+            np.full(len(edited), np.inf)
+        w = np.where(edited, np.minimum(depth / (blend + 1), 1.0), 0.0)
+        weight[:, dims] = np.maximum(weight[:, dims], w[:, None])
+    return (weight * decoded + (1 - weight) * source).astype(np.float32)
 
 def _motion(pipeline, features: np.ndarray, codes: np.ndarray, prompt: str, settings: dict,
             seed: int, edit: dict) -> Motion:
@@ -424,8 +435,9 @@ def continue_motion(pipeline, motion: Motion, prompt: str, extra_seconds: float,
     out_features, out_codes = _regenerate(pipeline, codes, keep, prompt, settings, int(seed),
                                           1.0)
     if splice:
-        placed = np.zeros_like(out_features)
-        placed[offset * UNIT_FRAMES:(offset + n) * UNIT_FRAMES] = features
+        # the new frames fade in from the source's edge frame, held
+        lo, hi = offset * UNIT_FRAMES, (offset + n) * UNIT_FRAMES
+        placed = np.pad(features, ((lo, len(out_features) - hi), (0, 0)), mode="edge")
         out_features = splice_kept(out_features, placed, keep, pipeline.tokenizer.groups)
     info = {**region.to_dict(), "kind": f"continue_{at}", "strength": 1.0,
             "splice": bool(splice),
