@@ -11,6 +11,7 @@ Run: `nice -n 10 python -m bench tokenizer` (runs go to runs/bench_tokenizer/).
 from __future__ import annotations
 
 import dataclasses
+import json
 import shutil
 import time
 from pathlib import Path
@@ -20,11 +21,13 @@ import torch
 from bench.common import write_result
 from mogeflow.data import load_dataset
 from mogeflow.tokenizer.config import train_preset
+from mogeflow.tokenizer.frozen import FrozenTokenizer
 from mogeflow.tokenizer.metrics import reconstruction_report
 from mogeflow.tokenizer.partition import Partition
 from mogeflow.tokenizer.partvq import PartVQ
 from mogeflow.tokenizer.residual_vq import ResidualVQ
 from mogeflow.tokenizer.train import train_tokenizer
+from mogeflow.training import config_to_dict
 
 RUNS = Path(__file__).resolve().parents[1] / "runs" / "bench_tokenizer"
 
@@ -40,20 +43,39 @@ def matched_rvq_width(partvq_params: int, config) -> int:
     return min(range(8, 4 * config.width + 1, 4), key=lambda w: abs(count(w) - partvq_params))
 
 
-def run(dataset, config, name: str) -> dict:
+def train_or_reuse(dataset, config, name: str) -> tuple[FrozenTokenizer, dict]:
+    """Train into runs/bench_tokenizer/NAME, or reuse a finished run of the same config and
+    dataset (its recorded training times included), so re-scoring needs no retraining."""
     out = RUNS / name
+    record_path = out / "bench_train.json"
+    if record_path.exists() and (out / "tokenizer").exists():
+        record = json.loads(record_path.read_text())
+        tok = FrozenTokenizer.load(out / "tokenizer")
+        if record["config"] == config_to_dict(config) and \
+                tok.dataset_fingerprint == dataset.fingerprint:
+            return tok, record
     shutil.rmtree(out, ignore_errors=True)
     wall, cpu = time.perf_counter(), time.process_time()
     result = train_tokenizer(dataset, config, out)
-    wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
-    tok = result.tokenizer
+    record = {"train_wall_seconds": time.perf_counter() - wall,
+              "train_cpu_seconds": time.process_time() - cpu, "config": config_to_dict(config)}
+    record_path.write_text(json.dumps(record, indent=2) + "\n")
+    return result.tokenizer, record
+
+
+def run(dataset, config, name: str) -> dict:
+    tok, record = train_or_reuse(dataset, config, name)
     row = {"kind": config.tokenizer.kind, "width": config.tokenizer.width,
            "parameters": param_count(tok.model), "steps": config.steps,
-           "train_wall_seconds": wall, "train_cpu_seconds": cpu, "groups": tok.group_names,
+           "train_wall_seconds": record["train_wall_seconds"],
+           "train_cpu_seconds": record["train_cpu_seconds"], "groups": tok.group_names,
            "tokenizer_fingerprint": tok.fingerprint}
-    for split in ("test", "real"):
-        clips = [s.features for s in dataset.split(split)]
-        report = reconstruction_report(tok, clips)
+    real = set(dataset.real_names)
+    test = dataset.split("test")
+    subsets = {"test": test, "test_builtin": [s for s in test if s.clip not in real],
+               "real": dataset.split("real")}
+    for split, samples in subsets.items():
+        report = reconstruction_report(tok, [s.features for s in samples])
         report.pop("histogram")
         row[split] = report
     return row
@@ -79,9 +101,11 @@ def main() -> None:
             "test_mpjpe_global_mm<=35": test["mpjpe_mm"] <= 35.0,
             "test_usage_every_group>=0.9": min(test["usage"]) >= 0.9,
             "train_wall_seconds<=900": partvq["train_wall_seconds"] <= 900.0,
+            "train_cpu_seconds<=900": partvq["train_cpu_seconds"] <= 900.0,
         },
         "note": "wall time on a machine shared by several engineers; train_cpu_seconds is "
-                "this process's CPU time (1 torch thread)",
+                "this process's CPU time (1 torch thread). 'test' includes the real clips; "
+                "'test_builtin' is the test split without them; 'real' is the real subset",
     })
 
 
