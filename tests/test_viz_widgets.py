@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 import torch
 from flow_fakes import FakeTokenizer, code_caption_set
+from IPython.utils.capture import capture_output
 
 from mogeflow.flow.train import FlowTrainConfig, train_flow
 from mogeflow.motion import Motion, mirror
@@ -26,6 +27,7 @@ from mogeflow.viz import (
     SampleRequest,
     animation_display,
     open_source,
+    show,
     to_bvh,
     to_gif,
     to_mp4,
@@ -160,7 +162,7 @@ def test_app_passes_every_control_to_a_sample_fn(clips, renderer, tmp_path):
     assert app.motions[0].num_frames == 40
 
 
-def test_show_display_object_holds_the_animation(clips, renderer):
+def test_show_display_object_holds_the_animation(clips, renderer, tmp_path):
     motion = Motion.from_features(clips[0][1][:40], text="walk")
     gif = animation_display(motion, renderer=renderer, step=4)
     frames = iio.imread(io.BytesIO(gif.data), index=None, extension=".gif")
@@ -170,6 +172,10 @@ def test_show_display_object_holds_the_animation(clips, renderer):
     assert video.data.startswith("<video") and "data:video/mp4;base64," in video.data
     with pytest.raises(ValueError, match="fmt must be one of"):
         animation_display(motion, renderer=renderer, fmt="avi")
+    with capture_output() as captured:
+        assert show(motion, renderer=renderer, step=8, path=tmp_path / "walk.gif") is None
+    assert [list(o.data) for o in captured.outputs] == [["image/gif", "text/plain"]]
+    assert iio.imread(tmp_path / "walk.gif", index=None).shape[0] == 5
 
 
 def test_exports_write_files_our_reader_and_bvhio_open(clips, renderer, tmp_path):

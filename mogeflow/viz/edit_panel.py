@@ -2,7 +2,8 @@
 
 Choose a source motion (a dataset split's clips, given motions, or the sampler app's last
 generated motion), a time span in seconds, the body-part groups to regenerate (the tokenizer's
-partition), a prompt and a strength; Edit shows the source and the edited motion side by side
+partition), a prompt, a strength and whether to splice the kept parts' features from the
+source (exact kept parts); Edit shows the source and the edited motion side by side
 (`mogeflow.flow.edit` does the work, through `MoGeFlowPipeline.edit`). Shown on its own or as
 a tab beside the sampler (`EditPanel.with_sampler`). Every failure ends as a readable status
 message, never as a traceback inside the widget.
@@ -78,6 +79,9 @@ class EditPanel:
         self.steps = widgets.IntSlider(value=defaults.steps, min=2, max=128,
                                        description="Steps", style=style)
         self.seed = widgets.IntText(value=0, description="Seed", style=style)
+        self.splice = widgets.Checkbox(value=False, description="exact kept parts (splice)",
+                                       indent=False, tooltip="take the kept body parts' "
+                                       "features from the source after decoding")
         self.button = widgets.Button(description="Edit", button_style="primary", icon="pencil")
         self.status = widgets.HTML(value=_status("ready: choose a span and groups", "info"))
         self.output = widgets.Output(layout=widgets.Layout(min_height="40px"))
@@ -87,7 +91,7 @@ class EditPanel:
             self.source, self.span,
             widgets.HBox([widgets.Label("Regenerate"), *self.groups.values()]),
             self.prompt, widgets.HBox([self.strength, self.guidance]),
-            widgets.HBox([self.steps, self.seed]),
+            widgets.HBox([self.steps, self.seed, self.splice]),
             widgets.HBox([self.button, self.status]), self.output,
         ])
         self._source_changed()
@@ -153,7 +157,8 @@ class EditPanel:
                                         groups=groups, strength=float(self.strength.value),
                                         steps=int(self.steps.value),
                                         guidance=float(self.guidance.value),
-                                        seed=int(self.seed.value))
+                                        seed=int(self.seed.value),
+                                        splice=bool(self.splice.value))
             self.source_motion, self.edited = source, edited
             self._show(source, edited)
             info = edited.meta["edit"]

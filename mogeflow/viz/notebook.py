@@ -49,9 +49,9 @@ def animation_display(motions, *, renderer: Renderer | None = None, fmt: str = "
                 f'src="data:video/mp4;base64,{data}"></video>')
 
 
-def show(motions, **kwargs):
-    """Display an inline animation of a motion, or of several side by side; returns the display
-    object. Keyword arguments: see `animation_display` and `Renderer.frames`."""
-    obj = animation_display(motions, **kwargs)
-    display(obj)
-    return obj
+def show(motions, **kwargs) -> None:
+    """Display an inline animation of a motion, or of several side by side. Returns nothing,
+    so a trailing `show(...)` does not store the animation a second time as the cell result;
+    use `animation_display` for the object. Keyword arguments: see `animation_display` and
+    `Renderer.frames`."""
+    display(animation_display(motions, **kwargs))
