@@ -250,12 +250,13 @@ def test_edit_panel_headless(panel_parts, pipe):
         panel.groups[name].value = False
     panel.prompt.value = "a person waves"
     panel.steps.value = STEPS
+    panel.splice.value = True
     panel.button.click()
     assert panel.last_error is None, panel.status.value
     assert "mogeflow-success" in panel.status.value
     edited = panel.edited
     assert edited.meta["edit"]["frames"] == [20, 40]
-    assert edited.meta["edit"]["groups"] == names[:2]
+    assert edited.meta["edit"]["groups"] == names[:2] and edited.meta["edit"]["splice"]
     src = source_codes(pipe, source)
     np.testing.assert_array_equal(edited.codes[:, 2:], src[:, 2:])
     np.testing.assert_array_equal(edited.codes[:5], src[:5])
