@@ -5,7 +5,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
-import socket
 
 import pytest
 import torch
@@ -56,16 +55,20 @@ def test_resume_is_bit_identical(folder, tmp_path):
                         progress=False)
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+def _join_group(rank: int, world: int, rendezvous: str) -> None:
+    """torchrun's environment plus a file rendezvous (no TCP port that another test could
+    take between choosing and binding it); init_distributed then finds the group joined."""
+
+    import torch.distributed as dist
+
+    os.environ.update(RANK=str(rank), WORLD_SIZE=str(world), LOCAL_RANK=str(rank))
+    dist.init_process_group("gloo", init_method=f"file://{rendezvous}", rank=rank,
+                            world_size=world)
 
 
-def _ddp_worker(rank: int, world: int, port: int, folder: str, cache: str, out: str,
+def _ddp_worker(rank: int, world: int, rendezvous: str, folder: str, cache: str, out: str,
                 cfg) -> None:
-    os.environ.update(RANK=str(rank), WORLD_SIZE=str(world), LOCAL_RANK=str(rank),
-                      MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port))
+    _join_group(rank, world, rendezvous)
     torch.set_num_threads(1)
     train_tokenizer(load_dataset(folder, cache_dir=cache, progress=False), cfg, out,
                     device="cpu", progress=False)
@@ -77,7 +80,7 @@ def test_ddp_two_processes_match_one(folder, tmp_path):
     one = train_tokenizer(_dataset(folder, tmp_path / "cache"), cfg, tmp_path / "one",
                           device="cpu", progress=False)
     mp.spawn(_ddp_worker, nprocs=2, join=True,
-             args=(2, _free_port(), str(folder), str(tmp_path / "cache"),
+             args=(2, str(tmp_path / "rendezvous"), str(folder), str(tmp_path / "cache"),
                    str(tmp_path / "two"), cfg))
     two = FrozenTokenizer.load(tmp_path / "two" / "tokenizer")
     a, b = one.tokenizer.model.state_dict(), two.model.state_dict()

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import random
-import socket
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -139,17 +138,20 @@ def test_load_checkpoint_errors(tmp_path):
                           optimizer=torch.optim.SGD(model.parameters(), lr=1.0))
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _ddp_worker(rank: int, world: int, port: int, out) -> None:
+def _join_group(rank: int, world: int, rendezvous: str) -> None:
+    """torchrun's environment plus a file rendezvous (no TCP port that another test could
+    take between choosing and binding it); init_distributed then finds the group joined."""
     import os
 
-    os.environ.update(RANK=str(rank), WORLD_SIZE=str(world), LOCAL_RANK=str(rank),
-                      MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port))
+    import torch.distributed as dist
+
+    os.environ.update(RANK=str(rank), WORLD_SIZE=str(world), LOCAL_RANK=str(rank))
+    dist.init_process_group("gloo", init_method=f"file://{rendezvous}", rank=rank,
+                            world_size=world)
+
+
+def _ddp_worker(rank: int, world: int, rendezvous: str, out) -> None:
+    _join_group(rank, world, rendezvous)
     torch.set_num_threads(1)
     ctx = T.init_distributed("cpu")
     torch.manual_seed(0)
@@ -184,7 +186,8 @@ def test_ddp_two_processes_match_one(tmp_path):
         loss.backward()
         opt.step()
     out = tmp_path / "ddp.pt"
-    mp.spawn(_ddp_worker, args=(2, _free_port(), str(out)), nprocs=2, join=True)
+    mp.spawn(_ddp_worker, args=(2, str(tmp_path / "rendezvous"), str(out)), nprocs=2,
+             join=True)
     got = torch.load(out, weights_only=True)
     assert torch.allclose(got["w"], model.weight.detach(), atol=1e-6)
     assert torch.equal(got["gathered"], torch.tensor([0.0, 1.0]))
