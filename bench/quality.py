@@ -13,6 +13,7 @@ quality_<preset>.md (test split; real subset for the reconstruction rows).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import sys
 from pathlib import Path
@@ -22,7 +23,11 @@ os.environ.setdefault("HF_HUB_OFFLINE", "1")
 os.environ.setdefault("TRANSFORMERS_OFFLINE", "1")
 
 from bench.common import RESULTS, write_result  # noqa: E402
-from mogeflow.baselines.comparison import comparison_table, run_comparison  # noqa: E402
+from mogeflow.baselines.comparison import (  # noqa: E402
+    comparison_table,
+    get_preset,
+    run_comparison,
+)
 
 WORK = Path(__file__).resolve().parents[1] / "runs" / "bench_quality"
 
@@ -58,12 +63,20 @@ def main(argv: list[str] | None = None) -> None:
         parser.add_argument(f"--{kind}", help=f"a frozen {kind} tokenizer folder to use "
                                              "instead of training one (e.g. runs/bench_"
                                              f"tokenizer/{kind}/tokenizer)")
+    parser.add_argument("--flow-steps", type=int, help="override the preset's prior steps")
+    parser.add_argument("--repeats", type=int, help="override the preset's repeats")
     args = parser.parse_args(argv if argv is not None else [])
+    preset = get_preset(args.preset)
+    changed = {k: v for k, v in (("flow_steps", args.flow_steps), ("repeats", args.repeats))
+               if v is not None}
+    if changed:  # a variant gets its own name, so it never overwrites the preset's results
+        suffix = "_".join(f"{k.split('_')[0]}{v}" for k, v in changed.items())
+        preset = dataclasses.replace(preset, name=f"{preset.name}_{suffix}", **changed)
     given = {k: getattr(args, k) for k in ("partvq", "rvq") if getattr(args, k)}
-    result = run_comparison(args.preset, work_dir=args.work_dir, tokenizer_dirs=given)
+    result = run_comparison(preset, work_dir=args.work_dir, tokenizer_dirs=given)
     result["table"] = comparison_table(result)
-    write_result(f"quality_{args.preset}", result)
-    (RESULTS / f"quality_{args.preset}.md").write_text(markdown(result))
+    write_result(f"quality_{preset.name}", result)
+    (RESULTS / f"quality_{preset.name}.md").write_text(markdown(result))
 
 
 if __name__ == "__main__":

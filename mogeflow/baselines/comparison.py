@@ -284,7 +284,7 @@ def run_comparison(preset: str | ComparisonPreset = "tiny", *, dataset=None,
         batch = min(32, n_real)
         real = evaluate({ROWS[k]: v[0] for k, v in reconstructions.items()}, dataset,
                         split="real", repeats=p.repeats, seed=seed, evaluator=evaluator,
-                        batch_size=batch, progress=progress)
+                        batch_size=batch, mm_prompts=0, progress=progress)
         if batch < 32:
             real.notes.append(f"R-Precision over batches of {batch} (the real subset has "
                               f"{n_real} samples), not 32: not comparable to the test rows")
