@@ -17,6 +17,7 @@ from mogeflow.viz import (
     RenderStyle,
     camera_views,
     get_renderer,
+    load_motion,
     pyvista_status,
     skeleton_colours,
 )
@@ -218,3 +219,16 @@ def test_auto_backend_falls_back_to_matplotlib_with_one_warning(monkeypatch):
     assert len(caught) == 1 and "no EGL display" in str(caught[0].message)
     with pytest.raises(RuntimeError, match="libegl-mesa0"):
         backend.get_renderer("pyvista")
+
+
+def test_load_motion_reads_joint_and_feature_files(tmp_path):
+    joints = load_motion(fixture_path("humanml3d_sample/new_joints/012314.npy"))
+    assert joints.joints.shape == (170, 22, 3) and joints.text is None
+    assert joints.meta["source"].endswith("012314.npy")
+    features = load_motion(fixture_path("momask_example/000612.npy"))
+    assert features.joints.shape == (199, 22, 3) and features.features.shape == (199, 263)
+    np.save(tmp_path / "bad.npy", np.zeros((5, 7)))
+    with pytest.raises(ValueError, match=r"bad.npy: cannot draw an array of shape \(5, 7\)"):
+        load_motion(tmp_path / "bad.npy")
+    with pytest.raises(FileNotFoundError, match="no motion file"):
+        load_motion(tmp_path / "missing.npy")

@@ -12,7 +12,8 @@ from mogeflow.viz.scene import as_motion
 
 def load_motion(path: str | Path, *, skeleton: str = "humanml3d") -> Motion:
     """Read a motion file: a mogeflow `.npz` (Motion.save), or a `.npy` of (T, J, 3) joints
-    (MoMask's and HumanML3D's new_joints) or (T, D) features (new_joint_vecs)."""
+    (MoMask's and HumanML3D's new_joints) or (T, D) features (new_joint_vecs). A .npy carries
+    no caption: `text` is None and `meta["source"]` names the file."""
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"no motion file at {path}")
@@ -22,9 +23,11 @@ def load_motion(path: str | Path, *, skeleton: str = "humanml3d") -> Motion:
         raise ValueError(f"{path}: expected a .npy (joints or features) or .npz (Motion) file")
     array = np.load(path, allow_pickle=False)
     try:
-        return as_motion(array, skeleton=skeleton, text=path.stem)
+        motion = as_motion(array, skeleton=skeleton)
     except ValueError as error:
         raise ValueError(f"{path}: {error}") from None
+    motion.meta["source"] = str(path)
+    return motion
 
 
 def dataset_motions(dataset, split: str = "test", count: int = 3) -> list[Motion]:
