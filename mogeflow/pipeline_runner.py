@@ -1,7 +1,7 @@
 """The notebook chain: run the papermill-parameterised notebooks in order, under one run folder.
 
     00_data -> 01_tokenizer_freezing -> 02_geometry_diagnostics -> 03_flow_training ->
-    04_sampling -> 05_skeleton_visualization -> 06_evaluation -> 07_ablations
+    04_sampling -> 05_skeleton_visualization -> 06_evaluation -> 07_ablations -> 08_editing
 
 A preset fixes the parameters of every notebook at once. Each notebook writes into
 `RUN/NN_name/` and receives the folders of earlier notebooks as parameters. A notebook whose
@@ -21,7 +21,8 @@ from pathlib import Path
 
 from mogeflow.fingerprint import fingerprint_bytes, fingerprint_json
 
-NOTEBOOK_DIR = Path(__file__).resolve().parents[1] / "notebooks"
+REPO = Path(__file__).resolve().parents[1]
+NOTEBOOK_DIR = REPO / "notebooks"
 NOTEBOOKS = (
     "00_data",
     "01_tokenizer_freezing",
@@ -31,6 +32,7 @@ NOTEBOOKS = (
     "05_skeleton_visualization",
     "06_evaluation",
     "07_ablations",
+    "08_editing",
 )
 STAMP = ".chain_stamp.json"
 
@@ -50,6 +52,11 @@ class Preset:
     n_perm: int
     sample_steps: int
     guidance: float
+    n_min: int
+    n_replacements: int
+    mm_prompts: int
+    ablation_preset: str
+    ablation_results: str | None = None
     prompts: tuple[str, ...] = (
         "a person walks forward and waves the right hand",
         "a person jumps in place two times",
@@ -62,21 +69,26 @@ class Preset:
 PRESETS: dict[str, Preset] = {
     # CI: every notebook once, minimal sizes; checks plumbing, not quality.
     "tiny": Preset("tiny", dataset_size="tiny", tokenizer_preset="tiny", tokenizer_steps=30,
-                   flow_preset="tiny", flow_steps=30, evaluator_steps=30, repeats=2, n_perm=20,
-                   sample_steps=4, guidance=2.5),
+                   flow_preset="tiny", flow_steps=30, evaluator_steps=60, repeats=2, n_perm=20,
+                   sample_steps=4, guidance=2.5, n_min=3, n_replacements=20, mm_prompts=2,
+                   ablation_preset="tiny"),
     # `make demo`: the whole method on the small built-in corpus within ~20 minutes on 2 cores.
     "demo": Preset("demo", dataset_size="small", tokenizer_preset="cpu", tokenizer_steps=1500,
                    flow_preset="cpu", flow_steps=1500, evaluator_steps=1500, repeats=3,
-                   n_perm=200, sample_steps=25, guidance=4.0),
+                   n_perm=200, sample_steps=25, guidance=4.0, n_min=20, n_replacements=100,
+                   mm_prompts=8, ablation_preset="tiny",
+                   ablation_results="bench/results/quality_cpu.json"),
     # Benchmark-quality numbers on CPU (hours).
     "bench": Preset("bench", dataset_size="small", tokenizer_preset="cpu", tokenizer_steps=6000,
                     flow_preset="cpu", flow_steps=8000, evaluator_steps=4000, repeats=20,
-                    n_perm=1000, sample_steps=50, guidance=4.0),
+                    n_perm=1000, sample_steps=50, guidance=4.0, n_min=20, n_replacements=400,
+                    mm_prompts=96, ablation_preset="cpu"),
     # The paper's sizes; for GPUs and a full HumanML3D-layout folder, never run in CI.
     "paper": Preset("paper", dataset_size="full", tokenizer_preset="paper",
                     tokenizer_steps=300_000, flow_preset="L", flow_steps=500_000,
                     evaluator_steps=100_000, repeats=20, n_perm=1000, sample_steps=96,
-                    guidance=6.0),
+                    guidance=6.0, n_min=20, n_replacements=1000, mm_prompts=96,
+                    ablation_preset="cpu"),
 }
 
 
@@ -95,12 +107,13 @@ def notebook_parameters(preset: Preset, run_dir: Path, dataset: str = "builtin"
     common = {"dataset": dataset, "size": preset.dataset_size, "seed": preset.seed}
     return {
         "00_data": {**common, "out_dir": out["00_data"]},
-        "01_tokenizer_freezing": {**common, "preset": preset.tokenizer_preset,
+        "01_tokenizer_freezing": {**common, "preset": preset.tokenizer_preset, "kind": "partvq",
                                   "steps": preset.tokenizer_steps,
                                   "out_dir": out["01_tokenizer_freezing"]},
         "02_geometry_diagnostics": {**common, "tokenizer_dir": tokenizer_dir, "split": "test",
-                                    "n_min": 20 if preset.dataset_size != "tiny" else 3,
-                                    "n_perm": preset.n_perm,
+                                    "n_min": preset.n_min, "n_perm": preset.n_perm,
+                                    "n_boot": preset.n_perm,
+                                    "n_replacements": preset.n_replacements,
                                     "out_dir": out["02_geometry_diagnostics"]},
         "03_flow_training": {**common, "tokenizer_dir": tokenizer_dir,
                              "preset": preset.flow_preset, "steps": preset.flow_steps,
@@ -110,14 +123,38 @@ def notebook_parameters(preset: Preset, run_dir: Path, dataset: str = "builtin"
                         "solver": "euler", "terminal": "nearest", "seed": preset.seed,
                         "out_dir": out["04_sampling"]},
         "05_skeleton_visualization": {**common, "prior_dir": prior_dir,
-                                      "prompts": list(preset.prompts),
+                                      "tokenizer_dir": tokenizer_dir,
+                                      "prompts": list(preset.prompts[:2]),
+                                      "steps": preset.sample_steps, "guidance": preset.guidance,
                                       "out_dir": out["05_skeleton_visualization"],
                                       "interactive": False},
-        "06_evaluation": {**common, "prior_dir": prior_dir, "repeats": preset.repeats,
-                          "evaluator_steps": preset.evaluator_steps,
-                          "out_dir": out["06_evaluation"]},
-        "07_ablations": {**common, "preset": preset.name, "out_dir": out["07_ablations"]},
+        "06_evaluation": {**common, "prior_dir": prior_dir, "tokenizer_dir": tokenizer_dir,
+                          "repeats": preset.repeats, "evaluator_steps": preset.evaluator_steps,
+                          "mm_prompts": preset.mm_prompts, "out_dir": out["06_evaluation"]},
+        "07_ablations": _ablation_parameters(preset, common, tokenizer_dir,
+                                             out["07_ablations"]),
+        "08_editing": {**common, "prior_dir": prior_dir, "steps": preset.sample_steps,
+                       "guidance": preset.guidance, "out_dir": out["08_editing"]},
     }
+
+
+def _ablation_parameters(preset: Preset, common: dict, tokenizer_dir: str, out_dir: str
+                         ) -> dict:
+    """07 shows committed benchmark results when the preset names them and they exist;
+    otherwise it runs the comparison at `ablation_preset` scale, reusing this run's PartVQ
+    when the comparison uses the same corpus."""
+    from mogeflow.baselines.comparison import get_preset as comparison_preset
+
+    params = {**common, "preset": preset.ablation_preset, "results_path": None,
+              "tokenizer_dir": None, "out_dir": out_dir}
+    results = REPO / preset.ablation_results if preset.ablation_results else None
+    if results is not None and results.exists():
+        params["results_path"] = str(results)
+        return params
+    params["size"] = comparison_preset(preset.ablation_preset).size
+    if params["size"] == preset.dataset_size:
+        params["tokenizer_dir"] = tokenizer_dir
+    return params
 
 
 @dataclass
@@ -218,6 +255,11 @@ def run_chain(
             result.notebooks.append(NotebookRun(name, "reused", 0.0, str(executed)))
             continue
         log(f"[{i}/{len(names)}] {name}: running")
+        declared = papermill.inspect_notebook(str(notebook_dir / f"{name}.ipynb"))
+        unknown = sorted(set(params[name]) - set(declared))
+        if unknown:
+            raise ValueError(f"the chain passes {unknown} to {name}, whose parameters cell "
+                             f"declares only {sorted(declared)}")
         out_dir.mkdir(parents=True, exist_ok=True)
         stamp_file.unlink(missing_ok=True)
         start = time.perf_counter()

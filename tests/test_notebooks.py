@@ -1,0 +1,103 @@
+"""The notebooks: committed clean, thin, and runnable as one papermill chain (preset tiny).
+
+The chain test runs last (see conftest.py): it executes every notebook once, in order, with
+the tiny preset, through the same `run_chain` that `mogeflow run` and `make demo` use.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import nbformat
+import pytest
+
+from mogeflow.pipeline_runner import (
+    NOTEBOOK_DIR,
+    NOTEBOOKS,
+    PRESETS,
+    NotebookFailed,
+    notebook_parameters,
+    run_chain,
+)
+
+MAX_CODE_LINES = 15
+
+
+def _notebooks():
+    return [NOTEBOOK_DIR / f"{name}.ipynb" for name in NOTEBOOKS]
+
+
+def test_every_chain_notebook_exists():
+    missing = [p.name for p in _notebooks() if not p.exists()]
+    assert not missing, f"chain notebooks missing: {missing}"
+
+
+@pytest.mark.parametrize("path", _notebooks(), ids=lambda p: p.stem)
+def test_notebook_is_clean_and_thin(path):
+    nb = nbformat.read(path, as_version=4)
+    nbformat.validate(nb)
+    spec = nb.metadata.get("kernelspec", {})
+    assert spec.get("name") == "python3" and spec.get("language") == "python", spec
+    code = [c for c in nb.cells if c.cell_type == "code"]
+    tagged = [c for c in code if "parameters" in c.metadata.get("tags", [])]
+    assert len(tagged) == 1, "exactly one cell must be tagged 'parameters'"
+    for i, cell in enumerate(code):
+        assert not cell.get("outputs") and cell.get("execution_count") is None, \
+            f"code cell {i} is committed with outputs; clear them"
+        lines = [ln for ln in cell.source.splitlines() if ln.strip() and
+                 not ln.strip().startswith("#")]
+        assert len(lines) <= MAX_CODE_LINES, \
+            f"code cell {i} has {len(lines)} lines: move the logic into the library"
+        assert not any(ln.lstrip().startswith(("def ", "class ")) for ln in lines), \
+            f"code cell {i} defines functions or classes: they belong in mogeflow/"
+    assert any(c.cell_type == "markdown" for c in nb.cells), "explain the steps in markdown"
+
+
+def test_failing_cell_stops_the_chain_with_its_name(tmp_path):
+    nb = nbformat.v4.new_notebook(metadata={"kernelspec": {
+        "name": "python3", "display_name": "Python 3", "language": "python"}})
+    declared = notebook_parameters(PRESETS["tiny"], tmp_path / "run")["00_data"]
+    params = nbformat.v4.new_code_cell("\n".join(f"{key} = None" for key in declared))
+    params.metadata["tags"] = ["parameters"]
+    nb.cells = [params, nbformat.v4.new_code_cell("x = 1"),
+                nbformat.v4.new_code_cell("raise RuntimeError('broken on purpose')")]
+    nbdir = tmp_path / "nbs"
+    nbdir.mkdir()
+    for name in ("00_data", "01_tokenizer_freezing"):
+        nbformat.write(nb, nbdir / f"{name}.ipynb")
+    preset = replace(PRESETS["tiny"], notebooks=("00_data", "01_tokenizer_freezing"))
+    with pytest.raises(NotebookFailed, match=r"00_data failed in cell 3.*RuntimeError: broken"):
+        run_chain(preset, tmp_path / "run", notebook_dir=nbdir, progress=False,
+                  log=lambda _: None)
+    assert (tmp_path / "run" / "00_data" / "00_data.ipynb").exists()
+    assert not (tmp_path / "run" / "01_tokenizer_freezing").exists()
+    assert "broken on purpose" in (tmp_path / "run" / "report.md").read_text()
+
+
+@pytest.fixture(scope="module")
+def tiny_chain(tmp_path_factory):
+    run_dir = tmp_path_factory.mktemp("chain")
+    return run_chain("tiny", run_dir, progress=False)
+
+
+@pytest.mark.notebooks
+def test_tiny_chain_runs_every_notebook(tiny_chain):
+    assert tiny_chain.ok
+    assert [n.name for n in tiny_chain.notebooks] == list(NOTEBOOKS)
+    for run in tiny_chain.notebooks:
+        executed = nbformat.read(run.executed, as_version=4)
+        errors = [o for c in executed.cells if c.cell_type == "code"
+                  for o in c.get("outputs", []) if o.get("output_type") == "error"]
+        assert not errors, f"{run.name}: {errors}"
+    report = Path(tiny_chain.report).read_text()
+    assert all(f"## {name}" in report for name in NOTEBOOKS)
+
+
+@pytest.mark.notebooks
+def test_tiny_chain_reuses_up_to_date_notebooks(tiny_chain):
+    again = run_chain("tiny", tiny_chain.run_dir, progress=False, log=lambda _: None)
+    assert {n.status for n in again.notebooks} == {"reused"}
+    chain = json.loads((Path(tiny_chain.run_dir) / "chain.json").read_text())
+    assert chain["preset"] == "tiny"
