@@ -232,3 +232,13 @@ def test_load_motion_reads_joint_and_feature_files(tmp_path):
         load_motion(tmp_path / "bad.npy")
     with pytest.raises(FileNotFoundError, match="no motion file"):
         load_motion(tmp_path / "missing.npy")
+
+
+def test_overlay_draws_earlier_poses_faded_behind_the_last(renderer, walk):
+    overlay = renderer.overlay(walk, num=5, caption=False)
+    static = type(renderer)(renderer.style, follow=False)
+    last = static.still(walk, frame=walk.num_frames - 1, caption=False)
+    assert overlay.shape == last.shape
+    hs_overlay, hs_last = _hue_sat(overlay), _hue_sat(last)
+    coloured = (hs_overlay[:, 1] > 0.15).sum()
+    assert coloured > 1.5 * (hs_last[:, 1] > 0.15).sum()

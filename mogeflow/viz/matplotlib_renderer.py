@@ -50,6 +50,16 @@ class _Scene:
                                c=job.colours.joint, s=(7 * scale) ** 2, depthshade=False,
                                zorder=4)
         (self.trail,) = ax.plot([], [], [], color=s.trail_colour, lw=1.5 * scale, zorder=2)
+        background = np.array(hex_to_rgb(s.background))
+        for k, g in enumerate(job.ghosts):
+            # Earlier poses fade out the further back in time they are.
+            fade = 0.75 - 0.55 * k / max(1, len(job.ghosts))
+            for child, parent in enumerate(job.parents):
+                if parent >= 0:
+                    seg = joints[g, [parent, child]]
+                    ax.plot(seg[:, 0], seg[:, 1], seg[:, 2], lw=4.5 * scale, zorder=2.5,
+                            color=job.colours.bone[child] * (1 - fade) + background * fade,
+                            solid_capstyle="round")
         size = max(7, s.height // 34)
         if job.overlay:
             self.fig.text(0.035, 0.965, wrap_caption(job.overlay, max(24, s.width // 10)),
@@ -93,7 +103,9 @@ class _Scene:
                                    path[:, 2])
         self.stamp.set_text(f"{f / job.fps:.2f} s" if s.frame_label else "")
         view = job.views[f]
-        half = 0.5 * s.view_extent
+        # The half-height the pyvista camera frames at the focal point (static views frame more).
+        half = float(np.linalg.norm(view.position - view.focal_point)
+                     * np.tan(np.radians(view.view_angle) / 2))
         for setter, axis in ((self.ax.set_xlim, 0), (self.ax.set_ylim, 1), (self.ax.set_zlim, 2)):
             setter(view.focal_point[axis] - half, view.focal_point[axis] + half)
 

@@ -89,6 +89,10 @@ class PyVistaRenderer(Renderer):
             pl.set_background(s.background)
             pl.enable_anti_aliasing("msaa", multi_samples=4)
             self._add_floor(pl, joints, floor_y)
+            for k, g in enumerate(job.ghosts):
+                # Earlier poses fade out the further back in time they are.
+                ghost = self._add_body(pl, job, fade=0.75 - 0.55 * k / max(1, len(job.ghosts)))
+                self._pose(job, g, floor_y, *ghost)
             spheres, bones, shadows = self._add_body(pl, job)
             trail = pv.PolyData(np.zeros((2, 3)), lines=np.array([2, 0, 1]))
             if s.trail:
@@ -140,8 +144,13 @@ class PyVistaRenderer(Renderer):
         texture.interpolate = True
         pl.add_mesh(floor, texture=texture, lighting=False)
 
-    def _add_body(self, pl: pv.Plotter, job: DrawJob):
+    def _add_body(self, pl: pv.Plotter, job: DrawJob, fade: float = 0.0):
+        """Sphere, tube and shadow actors of one skeleton; `fade` in [0, 1) blends its colours
+        toward the background (the earlier poses of an overlay)."""
         s = self.style
+        background = np.array(hex_to_rgb(s.background))
+        joint_colours = job.colours.joint * (1 - fade) + background * fade
+        bone_colours = job.colours.bone * (1 - fade) + background * fade
         sphere = pv.Sphere(radius=1.0, theta_resolution=24, phi_resolution=24)
         tube = pv.Cylinder(center=(0, 0.5, 0), direction=(0, 1, 0), radius=1.0, height=1.0,
                            resolution=24, capping=True)
@@ -149,14 +158,14 @@ class PyVistaRenderer(Renderer):
         head = _head_joint(job)
         for j in range(job.joints.shape[1]):
             radius = s.joint_radius * (2.4 if j == head else 1.0)
-            actor = pl.add_mesh(sphere.scale(radius, inplace=False), color=job.colours.joint[j],
+            actor = pl.add_mesh(sphere.scale(radius, inplace=False), color=joint_colours[j],
                                 smooth_shading=True, specular=0.35, specular_power=20,
                                 ambient=0.25, diffuse=0.8)
             spheres.append(actor)
         for child, parent in enumerate(job.parents):
             if parent < 0:
                 continue
-            bones[child] = pl.add_mesh(tube, color=job.colours.bone[child], smooth_shading=True,
+            bones[child] = pl.add_mesh(tube, color=bone_colours[child], smooth_shading=True,
                                        specular=0.35, specular_power=20, ambient=0.25,
                                        diffuse=0.8)
             if s.shadow:

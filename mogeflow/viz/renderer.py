@@ -39,6 +39,7 @@ class DrawJob:
         views: one camera per frame of the clip.
         overlay: text in the upper-left corner, or None.
         fps: frame rate, for time stamps.
+        ghosts: earlier frames drawn faded behind every drawn frame (pose overlays).
     """
 
     joints: np.ndarray
@@ -48,6 +49,7 @@ class DrawJob:
     views: list[CameraView]
     overlay: str | None
     fps: float
+    ghosts: tuple[int, ...] = ()
 
 
 class Renderer(ABC):
@@ -116,6 +118,22 @@ class Renderer(ABC):
         media.animation_format(path)
         m = as_motion(motion)
         return media.write_animation(self.frames(m, step=step, **kwargs), path, m.fps / step)
+
+    def overlay(self, motion, *, num: int = 6, path: str | Path | None = None,
+                caption: str | bool | None = None, label: str | None = None,
+                partition=None) -> np.ndarray:
+        """One still with `num` evenly spaced poses of the clip in one scene, earlier poses
+        fainter, seen by a static camera framing the whole path (the classic figure of a
+        motion's progress). Returns (H, W, 3); PNG when `path` is given."""
+        m = as_motion(motion)
+        picks = np.unique(np.linspace(0, m.num_frames - 1, max(1, num)).round().astype(int))
+        static = type(self)(replace(self.style, follow=False, trail=True),
+                            partition=self.partition)
+        job, _ = static._job(m, [int(picks[-1])], caption, partition, label)
+        image = static._draw(replace(job, ghosts=tuple(int(p) for p in picks[:-1])))[0]
+        if path is not None:
+            media.write_png(image, path)
+        return image
 
     def strip(self, motions, *, num: int = 6, labels: list[str] | None = None,
               path: str | Path | None = None, caption: str | bool | None = None,
