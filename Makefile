@@ -9,7 +9,7 @@ export TRANSFORMERS_OFFLINE := 1
 export MPLBACKEND := Agg
 export VTK_DEFAULT_OPENGL_WINDOW := vtkEGLRenderWindow
 
-.PHONY: venv demo test lab bench lint clean
+.PHONY: venv demo test test-browser lab bench lint clean
 
 venv: $(STAMP)
 
@@ -27,6 +27,10 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(PY) -m pytest
+
+# JupyterLab on 127.0.0.1 driven by Debian's chromium (apt-get install chromium chromium-driver).
+test-browser: $(STAMP)
+	MOGEFLOW_BROWSER_TESTS=1 $(PY) -m pytest tests/browser -q
 
 lab: $(STAMP)
 	$(VENV)/bin/jupyter lab --ip=127.0.0.1 --no-browser notebooks/

@@ -27,4 +27,5 @@ dependencies:
       - hypothesis>=6.100
       - ruff>=0.4
       - bvhio>=1.5
+      - selenium>=4.20
       - -e .

@@ -11,8 +11,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import torch
-
 from bench.common import write_result
 from bench.tokenizer import RUNS
 from mogeflow.data import load_dataset
@@ -30,7 +28,6 @@ def targets(report) -> dict:
 
 
 def main() -> None:
-    torch.set_num_threads(2)
     dataset = load_dataset("builtin", size="small")
     result = {"dataset": dataset.name, "n_min": 20, "n_perm": 1000, "n_boot": 1000,
               "n_replacements": 400}
