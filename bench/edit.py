@@ -34,7 +34,7 @@ from mogeflow.tokenizer.train import train_tokenizer
 
 RUNS = Path(__file__).resolve().parents[1] / "runs" / "bench_edit"
 TOKENIZER_STEPS = 800
-PRIOR_STEPS = 1500
+PRIOR_STEPS = 4000
 SETTINGS = dict(steps=32, guidance=4.0, solver="euler", terminal="nearest")
 ARM_CHECKS = ("wave hand", "raise arms hand", "punch hand", "clap", "throw hand")
 
@@ -44,7 +44,7 @@ def prior_config() -> FlowTrainConfig:
     return FlowTrainConfig.for_preset(
         "tiny", field_config=preset_config("cpu", hidden=96, depth=3, heads=4),
         steps=PRIOR_STEPS, batch_size=32, lr=1e-3, warmup_steps=100, ema_decay=0.995,
-        val_every=500, checkpoint_every=250)
+        val_every=1000, checkpoint_every=500)
 
 
 def artifacts(dataset) -> tuple[Path, Path, dict]:
