@@ -19,13 +19,13 @@ from pathlib import Path
 import torch
 
 from bench.common import write_result
+from mogeflow.baselines.comparison import matched_rvq_width
 from mogeflow.data import load_dataset
 from mogeflow.tokenizer.config import train_preset
 from mogeflow.tokenizer.frozen import FrozenTokenizer
 from mogeflow.tokenizer.metrics import reconstruction_report
 from mogeflow.tokenizer.partition import Partition
 from mogeflow.tokenizer.partvq import PartVQ
-from mogeflow.tokenizer.residual_vq import ResidualVQ
 from mogeflow.tokenizer.train import train_tokenizer
 from mogeflow.training import config_to_dict
 
@@ -34,13 +34,6 @@ RUNS = Path(__file__).resolve().parents[1] / "runs" / "bench_tokenizer"
 
 def param_count(model: torch.nn.Module) -> int:
     return sum(p.numel() for p in model.parameters())
-
-
-def matched_rvq_width(partvq_params: int, config) -> int:
-    """The RVQ width whose parameter count is closest to the PartVQ's."""
-    def count(width):
-        return param_count(ResidualVQ(dataclasses.replace(config, kind="rvq", width=width)))
-    return min(range(8, 4 * config.width + 1, 4), key=lambda w: abs(count(w) - partvq_params))
 
 
 def train_or_reuse(dataset, config, name: str) -> tuple[FrozenTokenizer, dict]:
@@ -88,7 +81,7 @@ def main() -> None:
     config = train_preset("cpu")
     partvq = run(dataset, config, "partvq")
     part = Partition.load(RUNS / "partvq" / "partition.json")
-    width = matched_rvq_width(param_count(PartVQ(config.tokenizer, part.dims)), config.tokenizer)
+    width = matched_rvq_width(param_count(PartVQ(config.tokenizer, part.dims)), config)
     rvq_config = dataclasses.replace(
         config, tokenizer=dataclasses.replace(config.tokenizer, kind="rvq", width=width))
     rvq = run(dataset, rvq_config, "rvq")

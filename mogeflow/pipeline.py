@@ -51,7 +51,7 @@ class SamplingSettings:
     batch_size: int = 32
 
 
-def _check_prompts(prompts) -> list[str]:
+def check_prompts(prompts) -> list[str]:
     if isinstance(prompts, str):
         return [prompts]
     if prompts is None or not isinstance(prompts, (list, tuple)):
@@ -66,7 +66,7 @@ def _check_prompts(prompts) -> list[str]:
     return list(prompts)
 
 
-def _check_lengths(lengths, count: int) -> list[int] | None:
+def check_lengths(lengths, count: int) -> list[int] | None:
     if lengths is None:
         return None
     if isinstance(lengths, Integral):
@@ -224,8 +224,8 @@ class MoGeFlowPipeline:
             steps=steps, guidance=guidance, solver=solver, terminal=terminal,
             batch_size=batch_size).items() if v is not None})
         _check_settings(settings)
-        prompts = _check_prompts(prompts)
-        frames = _check_lengths(lengths, len(prompts))
+        prompts = check_prompts(prompts)
+        frames = check_lengths(lengths, len(prompts))
         if isinstance(seed, bool) or not isinstance(seed, Integral):
             raise ValueError(f"seed must be an integer, got {seed!r}")
         dev = self.device

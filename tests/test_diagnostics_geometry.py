@@ -59,7 +59,7 @@ def test_prototypes_count_only_windows_inside_the_clip_and_respect_n_min():
     iface = CodeInterface("g0", column=0, codebook=rng.normal(size=(8, 4)), dims=np.arange(6))
     proto = code_prototypes(features, codes, iface, n_min=1)
     expected = np.zeros(8, int)
-    for x, z in zip(features, codes):
+    for x, z in zip(features, codes, strict=True):
         inside = len(x) // 4
         expected += np.bincount(z[:inside, 0], minlength=8)
     np.testing.assert_array_equal(proto.counts, expected)

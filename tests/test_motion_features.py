@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
+from conftest import fixture_path
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from conftest import fixture_path
 from mogeflow.motion import (
     HUMANML3D,
     KIT,

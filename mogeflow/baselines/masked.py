@@ -42,7 +42,7 @@ from mogeflow.fingerprint import check_fingerprint, fingerprint_files
 from mogeflow.flow.length import MAX_FRAMES, UNIT_FRAMES
 from mogeflow.flow.sample import frame_mask
 from mogeflow.flow.train import CodeCaptionSet, FlowTrainConfig
-from mogeflow.pipeline import _check_lengths, _check_prompts
+from mogeflow.pipeline import check_lengths, check_prompts
 from mogeflow.text.cache import CaptionEmbeddingCache
 from mogeflow.text.encoders import UNCONDITIONAL, TextEncoder, TextEncoderConfig, build_text_encoder
 from mogeflow.training import (
@@ -385,8 +385,8 @@ class MaskedPriorPipeline:
         """
         s = replace(self.defaults, **settings)
         s.check()
-        prompts = _check_prompts(prompts)
-        frames = _check_lengths(lengths, len(prompts))
+        prompts = check_prompts(prompts)
+        frames = check_lengths(lengths, len(prompts))
         if frames is None:
             raise ValueError("the masked prior needs lengths (it has no length predictor)")
         if isinstance(seed, bool) or not isinstance(seed, Integral):

@@ -19,7 +19,8 @@ switching both off moves root/ric/velocity dims by a median of 8e-4/2e-3/2e-4 (m
 0.54/0.18) and rotation dims by up to 1.7. Turning them off therefore makes features that
 existing HumanML3D statistics and checkpoints do not expect.
 
-All functions take numpy arrays or torch tensors (batched over leading axes, any device, differentiable in torch).
+All functions take numpy arrays or torch tensors (batched over leading axes, any device,
+differentiable in torch).
 """
 
 from __future__ import annotations

@@ -22,7 +22,7 @@ from mogeflow.viz import media
 from mogeflow.viz.backend import get_renderer
 from mogeflow.viz.loading import dataset_motions
 from mogeflow.viz.renderer import Renderer
-from mogeflow.viz.widgets import SamplerApp, _explain, _status
+from mogeflow.viz.widgets import SamplerApp, explain_error, status_html
 
 LAST_GENERATED = "last generated motion (sampler)"
 
@@ -83,7 +83,7 @@ class EditPanel:
                                        indent=False, tooltip="take the kept body parts' "
                                        "features from the source after decoding")
         self.button = widgets.Button(description="Edit", button_style="primary", icon="pencil")
-        self.status = widgets.HTML(value=_status("ready: choose a span and groups", "info"))
+        self.status = widgets.HTML(value=status_html("ready: choose a span and groups", "info"))
         self.output = widgets.Output(layout=widgets.Layout(min_height="40px"))
         self.source.observe(lambda _: self._source_changed(), names="value")
         self.button.on_click(lambda _: self.run())
@@ -152,7 +152,7 @@ class EditPanel:
             groups = [name for name, box in self.groups.items() if box.value]
             if not groups:
                 raise ValueError("no group is ticked: tick the body parts to regenerate")
-            self.status.value = _status("editing...", "info")
+            self.status.value = status_html("editing...", "info")
             edited = self.pipeline.edit(source, prompt, seconds=tuple(self.span.value),
                                         groups=groups, strength=float(self.strength.value),
                                         steps=int(self.steps.value),
@@ -162,13 +162,13 @@ class EditPanel:
             self.source_motion, self.edited = source, edited
             self._show(source, edited)
             info = edited.meta["edit"]
-            self.status.value = _status(
+            self.status.value = status_html(
                 f"done in {time.perf_counter() - started:.1f} s: frames {info['frames'][0]}-"
                 f"{info['frames'][1]}, groups {', '.join(info['groups'])}", "success")
             return edited
         except Exception as error:  # noqa: BLE001 - any failure must reach the user as text
             self.last_error = error
-            self.status.value = _status(_explain(error), "error")
+            self.status.value = status_html(explain_error(error), "error")
             return None
         finally:
             self.button.disabled = False

@@ -90,7 +90,7 @@ class SamplerApp:
         self.progress = widgets.IntProgress(value=0, min=0, max=1, description="",
                                             layout=widgets.Layout(width="240px"))
         note = f" ({self.source.note})" if self.source.note else ""
-        self.status = widgets.HTML(value=_status(f"ready: {self.source.name}{note}", "info"))
+        self.status = widgets.HTML(value=status_html(f"ready: {self.source.name}{note}", "info"))
         self.output = widgets.Output(layout=widgets.Layout(min_height="40px"))
         self.downloads = widgets.HTML(value="")
         self.button.on_click(lambda _: self.sample())
@@ -129,7 +129,7 @@ class SamplerApp:
         try:
             request = self.request()
             self.progress.max, self.progress.value = 2 + 2 * request.num_samples, 0
-            self.status.value = _status(f"sampling {request.num_samples} motion(s)...", "info")
+            self.status.value = status_html(f"sampling {request.num_samples} motion(s)...", "info")
             motions = [self._as_motion(x, request) for x in self.source.sample(request)]
             if not motions:
                 raise ValueError("the generator returned no motions")
@@ -138,14 +138,14 @@ class SamplerApp:
             frames = self._show(motions)
             self._export(motions, frames)
             self.progress.value = self.progress.max
-            self.status.value = _status(
+            self.status.value = status_html(
                 f"done: {len(motions)} motion(s) in {time.perf_counter() - started:.1f} s",
                 "success")
             return motions
         except Exception as error:  # noqa: BLE001 - any failure must reach the user as text
             self.last_error = error
             self.progress.value = 0
-            self.status.value = _status(_explain(error), "error")
+            self.status.value = status_html(explain_error(error), "error")
             return []
         finally:
             self.button.disabled = False
@@ -209,12 +209,12 @@ def _download_link(path: Path) -> str:
 _COLOURS = {"info": "#555555", "success": "#1B7F3B", "error": "#B00020"}
 
 
-def _status(text: str, kind: str) -> str:
+def status_html(text: str, kind: str) -> str:
     return (f'<span class="mogeflow-status mogeflow-{kind}" '
             f'style="color:{_COLOURS[kind]}">{html.escape(text)}</span>')
 
 
-def _explain(error: Exception) -> str:
+def explain_error(error: Exception) -> str:
     """One readable line for the status: what failed and what to do."""
     if isinstance(error, FileNotFoundError):
         return f"file not found: {error}"
