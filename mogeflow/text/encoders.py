@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import functools
 import os
+from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -91,7 +92,7 @@ def check_captions(captions) -> list[str]:
     return list(captions)
 
 
-class TextEncoder:
+class TextEncoder(ABC):
     """Common behaviour of the frozen encoders; subclasses implement `_encode`."""
 
     dim: int
@@ -118,11 +119,13 @@ class TextEncoder:
                  for i in range(0, len(captions), batch_size)]
         return TextEmbedding.cat(parts) if len(parts) > 1 else parts[0]
 
+    @abstractmethod
     def _module(self) -> torch.nn.Module:
-        raise NotImplementedError
+        """The underlying torch module (moved by `to`)."""
 
+    @abstractmethod
     def _encode(self, captions: list[str]) -> TextEmbedding:
-        raise NotImplementedError
+        """One batch of captions -> `TextEmbedding` on `self.device`."""
 
 
 @functools.lru_cache(maxsize=4)
