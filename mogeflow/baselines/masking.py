@@ -15,6 +15,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from mogeflow.flow.guidance import broadcast_unconditional
 from mogeflow.flow.sample import frame_mask
 from mogeflow.text.encoders import TextEmbedding
 
@@ -79,13 +80,7 @@ class GuidedLogits:
 
     def __init__(self, model: nn.Module, cond: TextEmbedding, uncond: TextEmbedding,
                  scale: float, frame_mask: torch.Tensor) -> None:
-        if scale < 0:
-            raise ValueError(f"guidance scale must be >= 0, got {scale}")
-        b = len(cond)
-        if len(uncond) == 1:
-            uncond = uncond.select(torch.zeros(b, dtype=torch.long, device=uncond.mask.device))
-        if len(uncond) != b:
-            raise ValueError(f"uncond has {len(uncond)} rows; need 1 or {b}")
+        uncond = broadcast_unconditional(cond, uncond, scale)
         self.model, self.scale = model, float(scale)
         pair = TextEmbedding.cat([cond, uncond]) if self.scale != 1.0 else cond
         self.conditions = {**pair.as_conditions(),

@@ -14,6 +14,19 @@ from torch import nn
 from mogeflow.text.encoders import TextEmbedding
 
 
+def broadcast_unconditional(cond: TextEmbedding, uncond: TextEmbedding, scale: float
+                            ) -> TextEmbedding:
+    """Check a guidance call's inputs; return `uncond` with one row per `cond` row."""
+    if scale < 0:
+        raise ValueError(f"guidance scale must be >= 0, got {scale}")
+    b = len(cond)
+    if len(uncond) == 1:
+        uncond = uncond.select(torch.zeros(b, dtype=torch.long, device=uncond.mask.device))
+    if len(uncond) != b:
+        raise ValueError(f"uncond has {len(uncond)} rows; need 1 or {b}")
+    return uncond
+
+
 class GuidedVelocity:
     """`velocity(x, t)` for the solvers: the guided field for fixed text and frame mask.
 
@@ -27,13 +40,7 @@ class GuidedVelocity:
 
     def __init__(self, model: nn.Module, cond: TextEmbedding, uncond: TextEmbedding,
                  scale: float, frame_mask: torch.Tensor) -> None:
-        if scale < 0:
-            raise ValueError(f"guidance scale must be >= 0, got {scale}")
-        b = len(cond)
-        if len(uncond) == 1:
-            uncond = uncond.select(torch.zeros(b, dtype=torch.long, device=uncond.mask.device))
-        if len(uncond) != b:
-            raise ValueError(f"uncond has {len(uncond)} rows; need 1 or {b}")
+        uncond = broadcast_unconditional(cond, uncond, scale)
         self.model = model
         self.scale = float(scale)
         self.conditions = TextEmbedding.cat([cond, uncond]).as_conditions()
