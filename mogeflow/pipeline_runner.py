@@ -57,6 +57,7 @@ class Preset:
     mm_prompts: int
     ablation_preset: str
     ablation_results: str | None = None
+    eval_steps: int = 10
     prompts: tuple[str, ...] = (
         "a person walks forward and waves the right hand",
         "a person jumps in place two times",
@@ -71,25 +72,25 @@ PRESETS: dict[str, Preset] = {
     "tiny": Preset("tiny", dataset_size="tiny", tokenizer_preset="tiny", tokenizer_steps=30,
                    flow_preset="tiny", flow_steps=30, evaluator_steps=60, repeats=2, n_perm=20,
                    sample_steps=4, guidance=2.5, n_min=3, n_replacements=20, mm_prompts=2,
-                   ablation_preset="tiny"),
+                   ablation_preset="tiny", eval_steps=4),
     # `make demo`: the whole method on the small built-in corpus within ~20 minutes on 2 cores.
     "demo": Preset("demo", dataset_size="small", tokenizer_preset="cpu", tokenizer_steps=500,
                    flow_preset="cpu", flow_steps=400, evaluator_steps=400, repeats=3,
                    n_perm=200, sample_steps=25, guidance=4.0, n_min=20, n_replacements=100,
-                   mm_prompts=8, ablation_preset="tiny",
+                   mm_prompts=4, ablation_preset="tiny",
                    ablation_results="bench/results/"
                                     "quality_small_tiny_prior_flow3000_repeats5.json"),
     # Benchmark-quality numbers on CPU (hours).
     "bench": Preset("bench", dataset_size="small", tokenizer_preset="cpu", tokenizer_steps=6000,
                     flow_preset="cpu", flow_steps=8000, evaluator_steps=4000, repeats=20,
                     n_perm=1000, sample_steps=50, guidance=4.0, n_min=20, n_replacements=400,
-                    mm_prompts=96, ablation_preset="cpu"),
+                    mm_prompts=96, ablation_preset="cpu", eval_steps=50),
     # The paper's sizes; for GPUs and a full HumanML3D-layout folder, never run in CI.
     "paper": Preset("paper", dataset_size="full", tokenizer_preset="paper",
                     tokenizer_steps=300_000, flow_preset="L", flow_steps=500_000,
                     evaluator_steps=100_000, repeats=20, n_perm=1000, sample_steps=96,
                     guidance=6.0, n_min=20, n_replacements=1000, mm_prompts=96,
-                    ablation_preset="cpu"),
+                    ablation_preset="cpu", eval_steps=96),
 }
 
 
@@ -131,6 +132,7 @@ def notebook_parameters(preset: Preset, run_dir: Path, dataset: str = "builtin"
                                       "interactive": False},
         "06_evaluation": {**common, "prior_dir": prior_dir, "tokenizer_dir": tokenizer_dir,
                           "repeats": preset.repeats, "evaluator_steps": preset.evaluator_steps,
+                          "steps": preset.eval_steps, "guidance": preset.guidance,
                           "mm_prompts": preset.mm_prompts, "out_dir": out["06_evaluation"]},
         "07_ablations": _ablation_parameters(preset, common, tokenizer_dir,
                                              out["07_ablations"]),
