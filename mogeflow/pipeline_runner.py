@@ -74,8 +74,8 @@ PRESETS: dict[str, Preset] = {
                    sample_steps=4, guidance=2.5, n_min=3, n_replacements=20, mm_prompts=2,
                    ablation_preset="tiny", eval_steps=4),
     # `make demo`: the whole method on the small built-in corpus within ~20 minutes on 2 cores.
-    "demo": Preset("demo", dataset_size="small", tokenizer_preset="cpu", tokenizer_steps=500,
-                   flow_preset="cpu", flow_steps=400, evaluator_steps=400, repeats=3,
+    "demo": Preset("demo", dataset_size="small", tokenizer_preset="cpu", tokenizer_steps=1000,
+                   flow_preset="cpu", flow_steps=800, evaluator_steps=800, repeats=3,
                    n_perm=200, sample_steps=25, guidance=4.0, n_min=20, n_replacements=100,
                    mm_prompts=4, ablation_preset="tiny",
                    ablation_results="bench/results/"
