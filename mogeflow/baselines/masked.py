@@ -40,6 +40,7 @@ from mogeflow.baselines.masking import (
 )
 from mogeflow.fingerprint import check_fingerprint, fingerprint_files
 from mogeflow.flow.length import MAX_FRAMES, UNIT_FRAMES
+from mogeflow.flow.prior import check_partners, read_prior_folder
 from mogeflow.flow.sample import frame_mask
 from mogeflow.flow.train import CodeCaptionSet, FlowTrainConfig
 from mogeflow.pipeline import check_lengths, check_prompts
@@ -291,27 +292,16 @@ def load_masked_prior(directory: str | Path, *, tokenizer_fingerprint: str | Non
     """Read a masked-prior folder; refuse it (`FingerprintMismatch`) for another tokenizer or
     text encoder than it was trained with."""
     directory = Path(directory)
-    config_path, weights = directory / "config.json", directory / "model.safetensors"
-    for path in (config_path, weights):
-        if not path.is_file():
-            raise FileNotFoundError(f"{path} is missing: {directory} is not a masked-prior "
-                                    "folder written by train_masked / save_masked_prior")
-    config = json.loads(config_path.read_text())
-    if config.get("format") != MASKED_FORMAT:
-        raise ValueError(f"{config_path} is not a {MASKED_FORMAT} config")
+    config, weights, config_path = read_prior_folder(
+        directory, MASKED_FORMAT, "train_masked / save_masked_prior", kind="masked-prior")
     info = MaskedPriorInfo(model=config_from_dict(MaskedTransformerConfig, config["model"]),
                            text=config_from_dict(TextEncoderConfig, config["text"]),
                            tokenizer_fingerprint=config["tokenizer_fingerprint"],
                            text_fingerprint=config["text_fingerprint"],
                            fingerprint=fingerprint_files([weights, config_path]),
                            train=config["train"])
-    for expected, actual, what in ((info.tokenizer_fingerprint, tokenizer_fingerprint,
-                                    "tokenizer"),
-                                   (info.text_fingerprint, text_fingerprint, "text encoder")):
-        if actual is not None:
-            check_fingerprint(expected, actual, what=what,
-                              expected_from=f"the masked prior in {directory}",
-                              actual_from=f"the {what} it was loaded with")
+    check_partners(info, tokenizer_fingerprint, text_fingerprint,
+                   f"the masked prior in {directory}")
     model = MaskedCodeTransformer(info.model)
     model.load_state_dict(load_file(str(weights)))
     return model.eval().requires_grad_(False).to(device), info

@@ -80,33 +80,49 @@ def save_prior(directory: str | Path, prior: FlowPrior, space: CodeSpace, *,
     return directory
 
 
+def read_prior_folder(directory: Path, fmt: str, writer: str, kind: str = "prior"
+                      ) -> tuple[dict, Path, Path]:
+    """(config dict, weights path, config path) of a prior folder of format `fmt`.
+
+    Shared by every prior kept as config.json + model.safetensors (the flow prior, the masked
+    baseline); `kind` and `writer` name the folder and what writes it, for the error message.
+    """
+    config_path, weights = directory / "config.json", directory / "model.safetensors"
+    for path in (config_path, weights):
+        if not path.is_file():
+            raise FileNotFoundError(f"{path} is missing: {directory} is not a {kind} folder "
+                                    f"written by {writer}")
+    config = json.loads(config_path.read_text())
+    if config.get("format") != fmt:
+        raise ValueError(f"{config_path} is not a {fmt} config")
+    return config, weights, config_path
+
+
+def check_partners(info, tokenizer_fingerprint: str | None, text_fingerprint: str | None,
+                   owner: str) -> None:
+    """Refuse a prior (`info` with tokenizer/text fingerprints) for other partners."""
+    for expected, actual, what in ((info.tokenizer_fingerprint, tokenizer_fingerprint,
+                                    "tokenizer"),
+                                   (info.text_fingerprint, text_fingerprint, "text encoder")):
+        if actual is not None:
+            check_fingerprint(expected, actual, what=what, expected_from=owner,
+                              actual_from=f"the {what} it was loaded with")
+
+
 def load_prior(directory: str | Path, *, tokenizer_fingerprint: str | None = None,
                text_fingerprint: str | None = None, device: torch.device | str = "cpu"
                ) -> tuple[FlowPrior, CodeSpace, PriorInfo]:
     """Read a prior folder; check it against the tokenizer and text encoder it will run with."""
     directory = Path(directory)
-    config_path, weights = directory / "config.json", directory / "model.safetensors"
-    for path in (config_path, weights):
-        if not path.is_file():
-            raise FileNotFoundError(f"{path} is missing: {directory} is not a prior folder "
-                                    "written by save_prior / train_flow")
-    config = json.loads(config_path.read_text())
-    if config.get("format") != PRIOR_FORMAT:
-        raise ValueError(f"{config_path} is not a {PRIOR_FORMAT} config")
+    config, weights, config_path = read_prior_folder(directory, PRIOR_FORMAT,
+                                                     "save_prior / train_flow")
     info = PriorInfo(field=config_from_dict(FlowFieldConfig, config["field"]),
                      text=config_from_dict(TextEncoderConfig, config["text"]),
                      tokenizer_fingerprint=config["tokenizer_fingerprint"],
                      text_fingerprint=config["text_fingerprint"],
                      fingerprint=fingerprint_files([weights, config_path]),
                      train=config["train"], tokenizer_dir=config.get("tokenizer_dir"))
-    if tokenizer_fingerprint is not None:
-        check_fingerprint(info.tokenizer_fingerprint, tokenizer_fingerprint, what="tokenizer",
-                          expected_from=f"the prior in {directory}",
-                          actual_from="the tokenizer it was loaded with")
-    if text_fingerprint is not None:
-        check_fingerprint(info.text_fingerprint, text_fingerprint, what="text encoder",
-                          expected_from=f"the prior in {directory}",
-                          actual_from="the text encoder it was loaded with")
+    check_partners(info, tokenizer_fingerprint, text_fingerprint, f"the prior in {directory}")
     tensors = load_file(str(weights))
     space_state = {k.split(".", 1)[1]: tensors.pop(k) for k in list(tensors)
                    if k.startswith("code_space.")}
