@@ -28,6 +28,7 @@ import torch
 
 from mogeflow.fingerprint import check_fingerprint
 from mogeflow.flow.codespace import CodeSpace
+from mogeflow.flow.edit import continue_motion as continue_source
 from mogeflow.flow.edit import edit as edit_motion
 from mogeflow.flow.length import MAX_FRAMES, MIN_FRAMES, UNIT_FRAMES
 from mogeflow.flow.prior import FlowPrior, PriorInfo, load_prior, save_prior
@@ -267,6 +268,12 @@ class MoGeFlowPipeline:
         """Regenerate a time span (frames= or seconds=) and/or body-part groups (groups=) of
         `motion`, keeping the rest on the source's path; see `mogeflow.flow.edit.edit`."""
         return edit_motion(self, motion, prompt, **options)
+
+    def continue_motion(self, motion: Motion, prompt: str, extra_seconds: float,
+                        **options) -> Motion:
+        """Extend `motion` by about `extra_seconds` after it (`at="end"`) or before it
+        (`at="start"`), generating only the new frames; see `mogeflow.flow.edit.continue_motion`."""
+        return continue_source(self, motion, prompt, extra_seconds, **options)
 
     def _decode(self, decoder_input: torch.Tensor, latent: torch.Tensor) -> list[np.ndarray]:
         """Decode each sample at its own length (no padding enters the decoder)."""

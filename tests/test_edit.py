@@ -143,6 +143,9 @@ def test_continuation_adds_frames_and_keeps_the_source(pipe, source, at):
     out = continue_motion(pipe, source, "then the person turns left", 1.1, at=at, steps=STEPS,
                           seed=0)
     assert out.num_frames == 4 * (n + 6)  # 22 frames -> 6 latent frames
+    via_pipeline = pipe.continue_motion(source, "then the person turns left", 1.1, at=at,
+                                        steps=STEPS, seed=0)
+    np.testing.assert_array_equal(via_pipeline.codes, out.codes)
     kept = slice(0, n) if at == "end" else slice(6, 6 + n)
     np.testing.assert_array_equal(out.codes[kept], src)
     assert out.meta["edit"]["boundaries"] == [4 * n if at == "end" else 24]
@@ -282,6 +285,36 @@ def test_edit_panel_reports_errors_and_uses_the_sampler(panel_parts, source):
     tabs = type(panel).with_sampler(sampler, panel.pipeline, renderer=panel.renderer)
     assert tabs.children[0] is sampler.widget and tabs.children[1] is tabs.panel.widget
     assert tabs.get_title(1) == "Edit" and tabs.panel.source.options == (last,)
+
+
+def test_edit_panel_continues_a_motion(panel_parts, pipe):
+    panel, _, _ = panel_parts
+    source = panel.chosen()
+    n = len(source_codes(pipe, source))
+    assert panel.extra.max == pytest.approx((196 - 4 * n) / 20) and panel.extra.disabled
+    panel.mode.value = "prefix before"
+    assert not panel.extra.disabled and panel.span.disabled and panel.strength.disabled
+    assert all(box.disabled for box in panel.groups.values())
+    for box in panel.groups.values():
+        box.value = False  # ignored: continuation generates every group of the new frames
+    panel.extra.value = 1.0
+    panel.prompt.value = "a person steps forward, then stands"
+    panel.steps.value = STEPS
+    panel.splice.value = False
+    panel.button.click()
+    assert panel.last_error is None, panel.status.value
+    edited = panel.edited
+    assert edited.meta["edit"]["kind"] == "continue_start"
+    assert edited.num_frames == 4 * (n + 5)
+    np.testing.assert_array_equal(edited.codes[5:], source_codes(pipe, source))
+    gif, = panel.output.outputs
+    assert _gif_frame_count(gif) == -(-edited.num_frames // 8)
+    panel.extra.value = panel.extra.max
+    panel.mode.value = "continue after"
+    panel.steps.value = STEPS
+    assert panel.run() is not None and panel.edited.num_frames == 196
+    panel.mode.value = "regenerate"
+    assert panel.extra.disabled and not panel.span.disabled
 
 
 def test_span_of_an_uncropped_clip(pipe, source):

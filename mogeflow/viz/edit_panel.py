@@ -1,10 +1,12 @@
 """The edit mode of the prompt sampler: an ipywidgets panel that regenerates part of a motion.
 
 Choose a source motion (a dataset split's clips, given motions, or the sampler app's last
-generated motion), a time span in seconds, the body-part groups to regenerate (the tokenizer's
-partition), a prompt, a strength and whether to splice the kept parts' features from the
-source (exact kept parts); Edit shows the source and the edited motion side by side
-(`mogeflow.flow.edit` does the work, through `MoGeFlowPipeline.edit`). Shown on its own or as
+generated motion) and a mode. "regenerate": a time span in seconds, the body-part groups to
+regenerate (the tokenizer's partition), a strength; "continue after" / "prefix before": how many
+seconds to add (all groups of the new frames are generated). Then a prompt and whether to splice
+the kept parts' features from the source (exact kept parts); Edit shows the source and the
+edited motion side by side (`mogeflow.flow.edit` does the work, through
+`MoGeFlowPipeline.edit` and `MoGeFlowPipeline.continue_motion`). Shown on its own or as
 a tab beside the sampler (`EditPanel.with_sampler`). Every failure ends as a readable status
 message, never as a traceback inside the widget.
 """
@@ -16,7 +18,7 @@ import time
 import ipywidgets as widgets
 from IPython.display import Image, display
 
-from mogeflow.flow.length import UNIT_FRAMES
+from mogeflow.flow.length import MAX_FRAMES, UNIT_FRAMES
 from mogeflow.motion.motion import Motion
 from mogeflow.viz import media
 from mogeflow.viz.backend import get_renderer
@@ -25,6 +27,8 @@ from mogeflow.viz.renderer import Renderer
 from mogeflow.viz.widgets import SamplerApp, explain_error, status_html
 
 LAST_GENERATED = "last generated motion (sampler)"
+# panel mode -> where continue_motion adds frames (None: regenerate inside the source)
+MODES = {"regenerate": None, "continue after": "end", "prefix before": "start"}
 
 
 class EditPanel:
@@ -63,6 +67,11 @@ class EditPanel:
         options = list(self.sources) + ([LAST_GENERATED] if self.sampler is not None else [])
         self.source = widgets.Dropdown(options=options, description="Source", layout=wide,
                                        style=style)
+        self.mode = widgets.ToggleButtons(options=list(MODES), value="regenerate",
+                                          description="Mode", style=style)
+        self.extra = widgets.FloatSlider(value=2.0, min=UNIT_FRAMES / self._fps, max=2.0,
+                                         step=UNIT_FRAMES / self._fps, description="Add (s)",
+                                         style=style, readout_format=".1f", disabled=True)
         self.span = widgets.FloatRangeSlider(value=(0.0, 1.0), min=0.0, max=1.0,
                                              step=UNIT_FRAMES / self._fps, description="Span (s)",
                                              layout=wide, style=style, readout_format=".1f")
@@ -86,9 +95,10 @@ class EditPanel:
         self.status = widgets.HTML(value=status_html("ready: choose a span and groups", "info"))
         self.output = widgets.Output(layout=widgets.Layout(min_height="40px"))
         self.source.observe(lambda _: self._source_changed(), names="value")
+        self.mode.observe(lambda _: self._mode_changed(), names="value")
         self.button.on_click(lambda _: self.run())
         self.widget = widgets.VBox([
-            self.source, self.span,
+            self.source, self.mode, self.span, self.extra,
             widgets.HBox([widgets.Label("Regenerate"), *self.groups.values()]),
             self.prompt, widgets.HBox([self.strength, self.guidance]),
             widgets.HBox([self.steps, self.seed, self.splice]),
@@ -125,7 +135,8 @@ class EditPanel:
         return self.sources[self.source.value]
 
     def _source_changed(self) -> None:
-        """Fit the span slider to the chosen motion (its middle third by default)."""
+        """Fit the span slider to the chosen motion (its middle third by default) and the
+        added seconds to the room left under the prior's 196 frames."""
         try:
             m = self.chosen()
         except ValueError:
@@ -135,6 +146,17 @@ class EditPanel:
         self.span.max = max(duration, self.span.step)
         third = round(duration / 3 / self.span.step) * self.span.step
         self.span.value = (third, duration - third)
+        room = max(MAX_FRAMES - frames // UNIT_FRAMES * UNIT_FRAMES, UNIT_FRAMES) / self._fps
+        self.extra.max = max(room, self.extra.min)
+        self.extra.value = min(self.extra.value, self.extra.max)
+
+    def _mode_changed(self) -> None:
+        """Span, groups and strength belong to regeneration; the added seconds to the two
+        continuation modes."""
+        regenerate = MODES[self.mode.value] is None
+        for control in (self.span, self.strength, *self.groups.values()):
+            control.disabled = not regenerate
+        self.extra.disabled = regenerate
 
     def run(self) -> Motion | None:
         """Edit with the current values and show before/after; None on failure (the status
@@ -149,16 +171,21 @@ class EditPanel:
             if not prompt:
                 raise ValueError("the prompt is empty: describe the edited motion, e.g. 'a "
                                  "person walks forward while waving'")
-            groups = [name for name, box in self.groups.items() if box.value]
-            if not groups:
-                raise ValueError("no group is ticked: tick the body parts to regenerate")
-            self.status.value = status_html("editing...", "info")
-            edited = self.pipeline.edit(source, prompt, seconds=tuple(self.span.value),
-                                        groups=groups, strength=float(self.strength.value),
-                                        steps=int(self.steps.value),
-                                        guidance=float(self.guidance.value),
-                                        seed=int(self.seed.value),
-                                        splice=bool(self.splice.value))
+            settings = dict(steps=int(self.steps.value), guidance=float(self.guidance.value),
+                            seed=int(self.seed.value), splice=bool(self.splice.value))
+            side = MODES[self.mode.value]
+            if side is None:
+                groups = [name for name, box in self.groups.items() if box.value]
+                if not groups:
+                    raise ValueError("no group is ticked: tick the body parts to regenerate")
+                self.status.value = status_html("editing...", "info")
+                edited = self.pipeline.edit(source, prompt, seconds=tuple(self.span.value),
+                                            groups=groups, strength=float(self.strength.value),
+                                            **settings)
+            else:
+                self.status.value = status_html("continuing...", "info")
+                edited = self.pipeline.continue_motion(source, prompt, float(self.extra.value),
+                                                       at=side, **settings)
             self.source_motion, self.edited = source, edited
             self._show(source, edited)
             info = edited.meta["edit"]
