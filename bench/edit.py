@@ -6,16 +6,23 @@ source's decoding, (b) the attribute checks of the new arm action, (c) the seam 
 temporal arm edit; beside it, the whole motion regenerated from the same combined caption.
 
 Artifacts (a briefly trained tokenizer and prior on the built-in `small` corpus) are cached
-in runs/bench_edit/ and reused. Run: `nice -n 10 python -m bench edit`.
+in runs/bench_edit/ and reused. Run: `nice -n 10 python -m bench edit`. Or edit with a prior
+trained elsewhere (its folder names its tokenizer), written to edit_NAME.json:
+
+    python bench/edit.py --prior runs/bench_quality/cpu/flow-partvq-.../prior --name cpu_prior
 """
 
 from __future__ import annotations
 
+import argparse
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench.common import write_result
 from data_prep.builtin.phrases import clip_captions
@@ -209,21 +216,35 @@ def evaluate(pipe: MoGeFlowPipeline, dataset, clips: list[tuple]) -> dict:
     return results
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(prog="python bench/edit.py")
+    parser.add_argument("--prior", help="a prior or pipeline folder to edit with (default: "
+                                        "train or reuse the bench's own in runs/bench_edit/)")
+    parser.add_argument("--name", help="results file bench/results/edit_NAME.json (with --prior)")
+    args = parser.parse_args(argv if argv is not None else [])
+    if bool(args.prior) != bool(args.name):
+        parser.error("--prior and --name go together (the bench's own prior writes edit.json)")
     # One thread: on a shared machine two OpenMP threads spin-wait and cost ~10x the CPU.
     torch.set_num_threads(1)
     dataset = load_dataset("builtin", size="small")
-    tok_dir, prior_dir, spent = artifacts(dataset)
-    pipe = MoGeFlowPipeline.from_pretrained(prior_dir, tokenizer_dir=tok_dir)
+    if args.prior:
+        pipe, spent = MoGeFlowPipeline.from_pretrained(args.prior), {}
+        train = pipe.info.train
+        prior = {"steps": train.get("steps"), "preset": train.get("preset"),
+                 "field": pipe.info.field.__dict__, "folder": str(args.prior)}
+        tokenizer = {"folder": pipe.info.tokenizer_dir}
+    else:
+        tok_dir, prior_dir, spent = artifacts(dataset)
+        pipe = MoGeFlowPipeline.from_pretrained(prior_dir, tokenizer_dir=tok_dir)
+        prior = {"steps": PRIOR_STEPS, "field": "cpu preset at hidden 96, depth 3"}
+        tokenizer = {"preset": "cpu", "steps": TOKENIZER_STEPS}
     clips = layered_clips(dataset)
     start = time.perf_counter()
     results = evaluate(pipe, dataset, clips)
-    write_result("edit", {
+    write_result(f"edit_{args.name}" if args.name else "edit", {
         "dataset": dataset.name, "dataset_fingerprint": dataset.fingerprint,
-        "tokenizer": {"preset": "cpu", "steps": TOKENIZER_STEPS,
-                      "fingerprint": pipe.tokenizer.fingerprint},
-        "prior": {"steps": PRIOR_STEPS, "field": "cpu preset at hidden 96, depth 3",
-                  "fingerprint": pipe.info.fingerprint},
+        "tokenizer": {**tokenizer, "fingerprint": pipe.tokenizer.fingerprint},
+        "prior": {**prior, "fingerprint": pipe.info.fingerprint},
         "artifact_seconds": spent, "evaluation_seconds": time.perf_counter() - start,
         **results,
         "note": "arm groups regenerated over the layered segment's span (legs, pelvis and "
@@ -237,10 +258,10 @@ def main() -> None:
                 "source codes) and against the source; global = world positions, relative = "
                 "pelvis-relative. Seam spike: largest joint step within 1 frame of each span "
                 "boundary over the source's median step ('source_itself': the "
-                "reconstruction's own ratio at the same frames). A briefly trained tokenizer "
-                "and prior on a shared CPU: weak numbers, reported as measured.",
+                "reconstruction's own ratio at the same frames). The tokenizer and prior "
+                "are the ones named above, trained briefly on CPU: numbers as measured.",
     })
 
 
 if __name__ == "__main__":
-    main()
+    main(sys.argv[1:])

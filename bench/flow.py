@@ -1,7 +1,7 @@
 """Flow prior benchmark: sampling speed and FLOP/s on this machine; quality when given artifacts.
 
     python -m bench flow                      # speed only (builds cpu-sized artifacts itself)
-    python bench/flow.py --pipeline DIR --dataset builtin --size small --repeats 5
+    python bench/flow.py --pipeline DIR --quality --skip-speed --repeats 5
                                               # + R@3 / FID / sweep with the frozen evaluator
 
 Speed: 32 prompts x 196 frames, 10 Euler steps with guidance (one batched cond+uncond forward
@@ -27,7 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 os.environ.setdefault("TRANSFORMERS_OFFLINE", "1")
 
-from bench.common import best_of, write_result  # noqa: E402
+from bench.common import RESULTS, best_of, write_result  # noqa: E402
 
 PROMPTS = ["a person walks forward", "a person jumps in place", "someone turns left slowly",
            "a man kicks with his right leg"]
@@ -83,21 +83,49 @@ def speed(pipe, batch: int = 32, frames: int = 196, steps: int = 10, guidance: f
             "field_parameters": sum(p.numel() for p in field.parameters())}
 
 
+def sweep_settings(steps_grid, guidance_grid, base_steps: int = 10, base_guidance: float = 4.0
+                   ) -> list[tuple[int, float, str]]:
+    """(steps, guidance, terminal) rows, one factor at a time around (10, 4.0): every steps
+    count at the base guidance with both terminals, every guidance at the base steps (nearest).
+    The full cross product costs 24 protocol rows; this is 10 with the same grids."""
+    rows = [(n, base_guidance, mode) for n in steps_grid for mode in ("nearest", "continuous")]
+    rows += [(base_steps, s, "nearest") for s in guidance_grid if s != base_guidance]
+    return rows
+
+
 def quality(pipe, dataset, repeats: int, steps_grid, guidance_grid) -> dict:
-    """The evaluator table for each steps x guidance x terminal, beside the real-motion row and
-    the tokenizer's reconstruction (the FID floor any prior on this tokenizer faces)."""
+    """The evaluator table for each setting of `sweep_settings`, beside the real-motion row and
+    the tokenizer's reconstruction (the FID floor any prior on this tokenizer faces), plus each
+    row's attribute accuracy on the split's whole clips."""
+    from mogeflow.eval.attributes import attribute_accuracy
     from mogeflow.eval.protocol import evaluate, tokenizer_reconstruction
 
     rows = {"tokenizer reconstruction": tokenizer_reconstruction(pipe.tokenizer)}
-    for n in steps_grid:
-        for s in guidance_grid:
-            for mode in ("nearest", "continuous"):
-                rows[f"euler{n} s={s} {mode}"] = (
-                    lambda c, lengths, seed, n=n, s=s, mode=mode:
-                    pipe.generate_fn(c, lengths, seed, steps=n, guidance=s, terminal=mode))
+    for n, s, mode in sweep_settings(steps_grid, guidance_grid):
+        rows[f"euler{n} s={s:g} {mode}"] = (
+            lambda c, lengths, seed, n=n, s=s, mode=mode:
+            pipe.generate_fn(c, lengths, seed, steps=n, guidance=s, terminal=mode))
     result = evaluate(rows, dataset, split="test", repeats=repeats, mm_prompts=0)
     print(result.table())
-    return result.to_dict()
+    attributes = {"real motion": attribute_accuracy(dataset, "test")}
+    attributes.update({name: attribute_accuracy(dataset, "test", fn)
+                       for name, fn in rows.items()})
+    return {**result.to_dict(), "attributes": attributes}
+
+
+def quality_markdown(table: dict) -> str:
+    """| row | R@1 | R@2 | R@3 | FID | MM-Dist | Diversity | attribute acc. | with R@3 / real."""
+    metrics = ("R@1", "R@2", "R@3", "FID", "MM-Dist", "Diversity")
+    real = table["summary"]["real motion"]["R@3"]["mean"]
+    lines = ["| row | " + " | ".join(metrics) + " | R@3 / real | attribute acc. |",
+             "|---" * (len(metrics) + 3) + "|"]
+    for row, summary in table["summary"].items():
+        cells = [f"{summary[m]['mean']:.3f} ± {summary[m]['half_width']:.3f}" for m in metrics]
+        attr = table["attributes"].get(row)
+        lines.append(f"| {row} | " + " | ".join(cells) +
+                     f" | {summary['R@3']['mean'] / real:.3f} | " +
+                     (f"{attr['mean']:.3f} ± {attr['half_width']:.3f}" if attr else "-") + " |")
+    return "\n".join(lines) + "\n"
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -108,7 +136,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--quality", action="store_true", help="also run the evaluator table")
     parser.add_argument("--steps-grid", type=int, nargs="+", default=[10, 25, 50])
-    parser.add_argument("--guidance-grid", type=float, nargs="+", default=[1.0, 2.0, 4.0, 8.0])
+    parser.add_argument("--guidance-grid", type=float, nargs="+",
+                        default=[1.0, 2.0, 4.0, 6.0, 8.0])
     parser.add_argument("--skip-speed", action="store_true")
     args = parser.parse_args(argv if argv is not None else [])
     from mogeflow.pipeline import MoGeFlowPipeline
@@ -122,9 +151,12 @@ def main(argv: list[str] | None = None) -> None:
             from mogeflow.data import load_dataset
 
             ds = load_dataset(args.dataset, size=args.size, progress=False)
+            table = quality(pipe, ds, args.repeats, args.steps_grid, args.guidance_grid)
             write_result("flow_quality", {"pipeline": str(args.pipeline), "repeats": args.repeats,
-                                          "table": quality(pipe, ds, args.repeats,
-                                                           args.steps_grid, args.guidance_grid)})
+                                          "prior": pipe.info.train, "table": table})
+            (RESULTS / "flow_quality.md").write_text(
+                f"# MoGeFlow prior sweep ({args.repeats} repeats, test split of "
+                f"{ds.name}; prior {args.pipeline})\n\n" + quality_markdown(table))
 
 
 def run_speed(pipe, args) -> None:

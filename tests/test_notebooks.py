@@ -101,3 +101,20 @@ def test_tiny_chain_reuses_up_to_date_notebooks(tiny_chain):
     assert {n.status for n in again.notebooks} == {"reused"}
     chain = json.loads((Path(tiny_chain.run_dir) / "chain.json").read_text())
     assert chain["preset"] == "tiny"
+
+
+@pytest.mark.notebooks
+def test_editing_notebook_builds_the_interactive_tabs(tiny_chain, tmp_path):
+    import papermill
+
+    params = notebook_parameters(PRESETS["tiny"], Path(tiny_chain.run_dir))["08_editing"]
+    out = tmp_path / "08_interactive.ipynb"
+    papermill.execute_notebook(str(NOTEBOOK_DIR / "08_editing.ipynb"), str(out),
+                               parameters={**params, "out_dir": str(tmp_path / "08"),
+                                           "interactive": True},
+                               kernel_name="python3", progress_bar=False,
+                               cwd=str(NOTEBOOK_DIR.parent))
+    last = nbformat.read(out, as_version=4).cells[-1]
+    views = [o for o in last.outputs if "application/vnd.jupyter.widget-view+json"
+             in o.get("data", {})]
+    assert len(views) == 1, last.outputs

@@ -16,7 +16,6 @@ and, on the `real` subset (motion capture, never trained on), the reconstruction
 from __future__ import annotations
 
 import dataclasses
-import math
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -26,7 +25,7 @@ import torch
 
 from mogeflow.baselines.masked import MaskedPriorPipeline, MaskedTrainConfig, train_masked
 from mogeflow.baselines.rvq_flow import rvq_flow_pipeline
-from mogeflow.eval.attributes import dataset_attribute_report
+from mogeflow.eval.attributes import attribute_accuracy
 from mogeflow.eval.protocol import REAL_ROW, Reconstruction, evaluate, tokenizer_reconstruction
 from mogeflow.eval.train_evaluator import EvaluatorTrainConfig, load_evaluator
 from mogeflow.fingerprint import fingerprint_json, short
@@ -167,13 +166,6 @@ def timed_reconstruction(tokenizer) -> tuple[Reconstruction, TimedGenerator]:
     return Reconstruction(lambda motions: timer(motions, None, 0)), timer
 
 
-def _attribute_row(dataset, split: str, fn, seed: int) -> dict:
-    report = dataset_attribute_report(dataset, split, fn, seed=seed)
-    n, p = len(report.checks), report.overall
-    half = 1.96 * math.sqrt(p * (1 - p) / n) if n else float("nan")
-    return {"mean": p, "half_width": half, "checks": n}
-
-
 def run_comparison(preset: str | ComparisonPreset = "tiny", *, dataset=None,
                    work_dir: str | Path = "runs/comparison", seed: int = 0,
                    tokenizer_dirs: dict[str, str | Path] | None = None,
@@ -275,9 +267,9 @@ def run_comparison(preset: str | ComparisonPreset = "tiny", *, dataset=None,
                     evaluator=evaluator, mm_prompts=p.mm_prompts, mm_samples=p.mm_samples,
                     progress=progress)
     ms = {ROWS[k]: t.ms_per_motion for k, t in timers.items()}
-    attributes = {REAL_ROW: _attribute_row(dataset, "test", None, seed)}
+    attributes = {REAL_ROW: attribute_accuracy(dataset, "test", None, seed)}
     for key, fn in fns.items():
-        attributes[key] = _attribute_row(dataset, "test", fn, seed)
+        attributes[key] = attribute_accuracy(dataset, "test", fn, seed)
     splits = {"test": {**test.to_dict(), "attributes": attributes, "ms_per_motion": ms}}
     if "real" in dataset.splits:
         n_real = len(dataset.split("real"))

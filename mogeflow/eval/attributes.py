@@ -28,6 +28,7 @@ Shapes: T frames, J = 22 joints, metres, Y up.
 
 from __future__ import annotations
 
+import math
 from collections import defaultdict
 from dataclasses import dataclass, field
 
@@ -440,3 +441,12 @@ def dataset_attribute_report(dataset, split: str = "test", generate_fn=None, see
             motions += generate_fn([s.captions[0].text for s in batch],
                                    np.array([s.length for s in batch]), seed + b // 32)
     return attribute_report(motions, attrs)
+
+
+def attribute_accuracy(dataset, split: str = "test", generate_fn=None, seed: int = 0) -> dict:
+    """`dataset_attribute_report`'s overall pass rate with its 95% binomial half-width:
+    {"mean", "half_width", "checks"} (the table cell of the comparison and flow benches)."""
+    report = dataset_attribute_report(dataset, split, generate_fn, seed=seed)
+    n, p = len(report.checks), report.overall
+    half = 1.96 * math.sqrt(p * (1 - p) / n) if n else float("nan")
+    return {"mean": p, "half_width": half, "checks": n}
