@@ -90,9 +90,10 @@ class FlowTrainConfig:
         """Settings for short CPU runs of the small presets; the paper's for S/B/M/L."""
         short = {"tiny": dict(lr=1e-3, warmup_steps=20, ema_decay=0.99, batch_size=16,
                               steps=200, val_every=50, checkpoint_every=100),
-                 # 3000 steps: 23 min on one idle core (0.45 s/step measured); at 1200 the
-                 # validation loss was still falling
-                 "cpu": dict(lr=4e-4, warmup_steps=200, ema_decay=0.999, batch_size=64,
+                 # 3000 steps: 23 min on one idle core (0.45 s/step measured). lr 1e-3: the
+                 # validation loss at 750 steps is 0.594 against 0.674 with 4e-4, which needs
+                 # 1750 steps to get there
+                 "cpu": dict(lr=1e-3, warmup_steps=200, ema_decay=0.999, batch_size=64,
                              steps=3000)}
         return cls(preset=preset, **{**short.get(preset, {}), **overrides})
 
