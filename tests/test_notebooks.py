@@ -118,3 +118,14 @@ def test_editing_notebook_builds_the_interactive_tabs(tiny_chain, tmp_path):
     views = [o for o in last.outputs if "application/vnd.jupyter.widget-view+json"
              in o.get("data", {})]
     assert len(views) == 1, last.outputs
+
+
+@pytest.mark.notebooks
+def test_ablation_priors_open_as_pipelines(tiny_chain):
+    from mogeflow.pipeline import MoGeFlowPipeline
+
+    result = json.loads((Path(tiny_chain.run_dir) / "07_ablations" / "quality.json").read_text())
+    for key in ("flow_partvq", "flow_rvq"):
+        pipe = MoGeFlowPipeline.from_pretrained(result["artifacts"][key])
+        motion, = pipe(["a person walks forward"], [40], steps=2, seed=0)
+        assert motion.joints.shape == (40, 22, 3)

@@ -111,14 +111,15 @@ def matched_rvq_width(partvq_params: int, config: TrainConfig) -> int:
 
 
 def cached_tokenizer(dataset, config: TrainConfig, root: Path, *, progress: bool = True
-                     ) -> FrozenTokenizer:
-    """The tokenizer of `config` on `dataset`: loaded from `root/<kind>-<key>/` or trained."""
+                     ) -> Path:
+    """The frozen folder of `config`'s tokenizer on `dataset`, `root/tokenizer-<kind>-<key>/
+    tokenizer`: trained there first when missing."""
     key = short(fingerprint_json({"dataset": dataset.fingerprint,
                                   "config": config_to_dict(config)}))
     out = root / f"tokenizer-{config.tokenizer.kind}-{key}"
-    if (out / FROZEN_DIR / FINGERPRINT_FILE).is_file():
-        return FrozenTokenizer.load(out / FROZEN_DIR)
-    return train_tokenizer(dataset, config, out, progress=progress).tokenizer
+    if not (out / FROZEN_DIR / FINGERPRINT_FILE).is_file():
+        train_tokenizer(dataset, config, out, progress=progress)
+    return out / FROZEN_DIR
 
 
 def code_sets(tokenizer: FrozenTokenizer, dataset, root: Path, progress: bool
@@ -193,10 +194,12 @@ def run_comparison(preset: str | ComparisonPreset = "tiny", *, dataset=None,
     seconds = {}
     dataset = dataset or load_dataset("builtin", size=p.size, seed=seed, progress=progress)
 
+    folders: dict[str, Path] = {}
+
     def tokenizer(kind: str, config: TrainConfig) -> FrozenTokenizer:
-        if kind in given:
-            return FrozenTokenizer.load(given[kind])
-        return cached_tokenizer(dataset, config, root, progress=progress)
+        folders[kind] = given.get(kind) or cached_tokenizer(dataset, config, root,
+                                                            progress=progress)
+        return FrozenTokenizer.load(folders[kind])
 
     def lap(name: str) -> None:
         seconds[name] = time.perf_counter() - started - sum(seconds.values())
@@ -223,8 +226,10 @@ def run_comparison(preset: str | ComparisonPreset = "tiny", *, dataset=None,
         run = _run_dir(root, f"flow-{kind}", tok, flow_config)
         if (run / "prior" / "config.json").is_file():
             return run / "prior"
+        # the folder records its tokenizer: MoGeFlowPipeline.from_pretrained(prior) opens it
         return train_flow(tok, *code_sets(tok, dataset, root, progress), flow_config, run,
-                          cache_dir=text_cache, device=device, progress=progress)
+                          cache_dir=text_cache, device=device, progress=progress,
+                          tokenizer_dir=folders[kind])
 
     priors = {"partvq": flow_prior("partvq", partvq)}
     run = _run_dir(root, "masked", partvq, masked_config)
