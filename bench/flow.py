@@ -131,6 +131,8 @@ def quality_markdown(table: dict) -> str:
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--pipeline", help="pipeline or prior folder (default: build cpu-size)")
+    parser.add_argument("--tokenizer", help="the prior's tokenizer folder, for a prior folder "
+                                            "that records none")
     parser.add_argument("--dataset", default="builtin")
     parser.add_argument("--size", default="small")
     parser.add_argument("--repeats", type=int, default=5)
@@ -144,7 +146,7 @@ def main(argv: list[str] | None = None) -> None:
 
     with tempfile.TemporaryDirectory() as tmp:
         source = args.pipeline or cpu_artifacts(Path(tmp))
-        pipe = MoGeFlowPipeline.from_pretrained(source)
+        pipe = MoGeFlowPipeline.from_pretrained(source, tokenizer_dir=args.tokenizer)
         if not args.skip_speed:
             run_speed(pipe, args)
         if args.quality:
