@@ -9,7 +9,8 @@ Artifacts (a briefly trained tokenizer and prior on the built-in `small` corpus)
 in runs/bench_edit/ and reused. Run: `nice -n 10 python -m bench edit`. Or edit with a prior
 trained elsewhere (its folder names its tokenizer), written to edit_NAME.json:
 
-    python bench/edit.py --prior runs/bench_quality/cpu/flow-partvq-.../prior --name cpu_prior
+    python bench/edit.py --prior runs/bench_quality/cpu/flow-partvq-.../prior --name cpu_prior \
+        [--tokenizer runs/bench_tokenizer/partvq/tokenizer]
 """
 
 from __future__ import annotations
@@ -220,6 +221,8 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(prog="python bench/edit.py")
     parser.add_argument("--prior", help="a prior or pipeline folder to edit with (default: "
                                         "train or reuse the bench's own in runs/bench_edit/)")
+    parser.add_argument("--tokenizer", help="the prior's tokenizer folder, for a prior folder "
+                                            "that records none")
     parser.add_argument("--name", help="results file bench/results/edit_NAME.json (with --prior)")
     args = parser.parse_args(argv if argv is not None else [])
     if bool(args.prior) != bool(args.name):
@@ -228,11 +231,12 @@ def main(argv: list[str] | None = None) -> None:
     torch.set_num_threads(1)
     dataset = load_dataset("builtin", size="small")
     if args.prior:
-        pipe, spent = MoGeFlowPipeline.from_pretrained(args.prior), {}
+        pipe = MoGeFlowPipeline.from_pretrained(args.prior, tokenizer_dir=args.tokenizer)
+        spent = {}
         train = pipe.info.train
         prior = {"steps": train.get("steps"), "preset": train.get("preset"),
                  "field": pipe.info.field.__dict__, "folder": str(args.prior)}
-        tokenizer = {"folder": pipe.info.tokenizer_dir}
+        tokenizer = {"folder": str(args.tokenizer or pipe.info.tokenizer_dir)}
     else:
         tok_dir, prior_dir, spent = artifacts(dataset)
         pipe = MoGeFlowPipeline.from_pretrained(prior_dir, tokenizer_dir=tok_dir)
