@@ -39,6 +39,7 @@ from mogeflow.pipeline import MoGeFlowPipeline
 from mogeflow.tokenizer.config import train_preset
 from mogeflow.tokenizer.frozen import FrozenTokenizer
 from mogeflow.tokenizer.train import train_tokenizer
+from mogeflow.training import config_to_dict
 
 RUNS = Path(__file__).resolve().parents[1] / "runs" / "bench_edit"
 TOKENIZER_STEPS = 800
@@ -235,7 +236,7 @@ def main(argv: list[str] | None = None) -> None:
         spent = {}
         train = pipe.info.train
         prior = {"steps": train.get("steps"), "preset": train.get("preset"),
-                 "field": pipe.info.field.__dict__, "folder": str(args.prior)}
+                 "field": config_to_dict(pipe.info.field), "folder": str(args.prior)}
         tokenizer = {"folder": str(args.tokenizer or pipe.info.tokenizer_dir)}
     else:
         tok_dir, prior_dir, spent = artifacts(dataset)

@@ -114,17 +114,18 @@ def quality(pipe, dataset, repeats: int, steps_grid, guidance_grid) -> dict:
 
 
 def quality_markdown(table: dict) -> str:
-    """| row | R@1 | R@2 | R@3 | FID | MM-Dist | Diversity | attribute acc. | with R@3 / real."""
+    """| row | R@1 | R@2 | R@3 | FID | MM-Dist | Diversity | R@3 / real | attribute acc. |"""
+    from mogeflow.baselines.comparison import interval_cell
+
     metrics = ("R@1", "R@2", "R@3", "FID", "MM-Dist", "Diversity")
     real = table["summary"]["real motion"]["R@3"]["mean"]
     lines = ["| row | " + " | ".join(metrics) + " | R@3 / real | attribute acc. |",
              "|---" * (len(metrics) + 3) + "|"]
     for row, summary in table["summary"].items():
-        cells = [f"{summary[m]['mean']:.3f} ± {summary[m]['half_width']:.3f}" for m in metrics]
-        attr = table["attributes"].get(row)
+        cells = [interval_cell(summary[m]) for m in metrics]
         lines.append(f"| {row} | " + " | ".join(cells) +
                      f" | {summary['R@3']['mean'] / real:.3f} | " +
-                     (f"{attr['mean']:.3f} ± {attr['half_width']:.3f}" if attr else "-") + " |")
+                     interval_cell(table["attributes"].get(row)) + " |")
     return "\n".join(lines) + "\n"
 
 

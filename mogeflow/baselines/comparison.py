@@ -316,7 +316,8 @@ def run_comparison(preset: str | ComparisonPreset = "tiny", *, dataset=None,
     }
 
 
-def _cell(entry: dict | None, digits: int = 3) -> str:
+def interval_cell(entry: dict | None, digits: int = 3) -> str:
+    """The "mean ± half-width" cell of a summary entry; "-" when missing or not finite."""
     if entry is None or entry.get("mean") is None or not np.isfinite(entry["mean"]):
         return "-"
     return f"{entry['mean']:.{digits}f} ± {entry['half_width']:.{digits}f}"
@@ -330,8 +331,8 @@ def comparison_table(result: dict, split: str = "test") -> str:
     head = ["row", *[label for label, _ in TABLE_METRICS], "attribute acc.", "ms/motion"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for row, values in part["summary"].items():
-        cells = [_cell(values.get(metric)) for _, metric in TABLE_METRICS]
-        cells.append(_cell(part.get("attributes", {}).get(row)))
+        cells = [interval_cell(values.get(metric)) for _, metric in TABLE_METRICS]
+        cells.append(interval_cell(part.get("attributes", {}).get(row)))
         ms = part.get("ms_per_motion", {}).get(row)
         cells.append(f"{ms:.1f}" if ms is not None else "-")
         lines.append(f"| {row} | " + " | ".join(cells) + " |")
