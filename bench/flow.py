@@ -8,7 +8,8 @@ Speed: 32 prompts x 196 frames, 10 Euler steps with guidance (one batched cond+u
 per step), `cpu` presets, end to end through the pipeline (text encoding, ODE, projection,
 decoding, joint recovery): ms per motion (target <= 100 ms on 2 cores). Achieved FLOP/s of the
 prior's forward (counted by torch's FlopCounterMode) is set against a large matmul measured in
-the same run. Results: bench/results/flow.json (speed) and flow_quality.json.
+the same run. Results: bench/results/flow.json (speed) and flow_quality.{json,md} (`--name`
+for another stem; flow_quality_linear_head.md is the paper's linear head, same budget).
 """
 
 from __future__ import annotations
@@ -142,6 +143,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--guidance-grid", type=float, nargs="+",
                         default=[1.0, 2.0, 4.0, 6.0, 8.0])
     parser.add_argument("--skip-speed", action="store_true")
+    parser.add_argument("--name", default="flow_quality",
+                        help="results file stem under bench/results (default flow_quality)")
     args = parser.parse_args(argv if argv is not None else [])
     from mogeflow.pipeline import MoGeFlowPipeline
 
@@ -155,9 +158,9 @@ def main(argv: list[str] | None = None) -> None:
 
             ds = load_dataset(args.dataset, size=args.size, progress=False)
             table = quality(pipe, ds, args.repeats, args.steps_grid, args.guidance_grid)
-            write_result("flow_quality", {"pipeline": str(args.pipeline), "repeats": args.repeats,
+            write_result(args.name, {"pipeline": str(args.pipeline), "repeats": args.repeats,
                                           "prior": pipe.info.train, "table": table})
-            (RESULTS / "flow_quality.md").write_text(
+            (RESULTS / f"{args.name}.md").write_text(
                 f"# MoGeFlow prior sweep ({args.repeats} repeats, test split of "
                 f"{ds.name}; prior {args.pipeline})\n\n" + quality_markdown(table))
 

@@ -165,7 +165,7 @@ def test_body_and_parameter_count_match_the_flow_preset(preset):
     k, d = (128, 32) if preset == "cpu" else (32, 8)
     masked = MaskedCodeTransformer(MaskedTransformerConfig.for_flow_preset(
         preset, num_groups=6, num_codes=k, text_dim=384, pooled_dim=384))
-    flow = FlowField(preset_config(preset, num_groups=6, group_dim=d))
+    flow = FlowField(preset_config(preset, num_groups=6, group_dim=d, num_codes=k))
     assert len(masked.blocks) == len(flow.blocks)
     assert count_parameters(masked.blocks) == count_parameters(flow.blocks)
     assert abs(count_parameters(masked) / count_parameters(flow) - 1) < 0.10

@@ -10,7 +10,7 @@ P, D = 6, 32
 
 def _inputs(b=3, n=12, length=5, seed=0):
     g = torch.Generator().manual_seed(seed)
-    cfg = preset_config("tiny", group_dim=D, text_dim=16, pooled_dim=16)
+    cfg = preset_config("tiny", group_dim=D, text_dim=16, pooled_dim=16, velocity_head="linear")
     x = torch.randn(b, n, P, D, generator=g)
     t = torch.rand(b, generator=g)
     cond = dict(text_tokens=torch.randn(b, length, 16, generator=g),
@@ -119,3 +119,44 @@ def test_small_presets_are_small():
             sizes[name] = count_parameters(FlowField(preset_config(name)))
     assert sizes["tiny"] < 1e6 < sizes["cpu"] < 2e7
     assert set(PRESETS) == {"tiny", "cpu", "S", "B", "M", "L"}
+
+
+def _codebook_field(seed=2):
+    cfg, x, t, cond = _inputs()
+    cfg = preset_config("tiny", group_dim=D, text_dim=16, pooled_dim=16, num_codes=16,
+                        velocity_head="codebook")
+    books = torch.randn(P, 16, D, generator=torch.Generator().manual_seed(seed))
+    return FlowField(cfg, books), books, x, t, cond
+
+
+def test_codebook_head_starts_as_the_pull_to_the_codebook_mean():
+    model, books, x, t, cond = _codebook_field()
+    v = model(x, t, **cond)
+    expected = (books.mean(1) - x) / (1 - t).clamp_min(0.05)[:, None, None, None]
+    torch.testing.assert_close(v, expected)
+
+
+def test_codebook_head_points_into_the_codebooks_convex_hull():
+    model, books, x, t, cond = _codebook_field()
+    model = _randomise(model).eval()
+    with torch.no_grad():
+        model.codebooks.copy_(books)  # _randomise touched parameters only; keep the books
+    logits = []
+    model.group_out[0].register_forward_hook(lambda m, i, o: logits.append(o))
+    t = torch.tensor([0.0, 0.5, 0.99])
+    v = model(x, t, **cond)
+    # x + (1 - t) v is the softmax mixture of group 0's entries (up to the 0.05 floor)
+    remaining = (1 - t).clamp_min(0.05)[:, None, None]
+    x1_hat = x[:, :, 0] + remaining * v[:, :, 0]
+    torch.testing.assert_close(x1_hat, logits[0].softmax(-1) @ books[0], atol=1e-5, rtol=1e-5)
+    assert not torch.allclose(x1_hat, x[:, :, 0])  # the check is not vacuous
+
+
+def test_codebook_head_config_and_shape_errors():
+    with pytest.raises(ValueError, match="velocity_head"):
+        preset_config("tiny", velocity_head="softmax")
+    with pytest.raises(ValueError, match="min_remaining_time"):
+        preset_config("tiny", velocity_head="codebook", min_remaining_time=0.0)
+    cfg = preset_config("tiny", group_dim=D, num_codes=16, velocity_head="codebook")
+    with pytest.raises(ValueError, match="codebooks must be"):
+        FlowField(cfg, torch.zeros(P, 8, D))

@@ -6,6 +6,7 @@ import torch
 from flow_fakes import FakeTokenizer, code_caption_set
 
 from mogeflow.fingerprint import FingerprintMismatch
+from mogeflow.flow.model import preset_config
 from mogeflow.flow.train import FlowTrainConfig, train_flow
 from mogeflow.motion.motion import Motion
 from mogeflow.pipeline import MoGeFlowPipeline
@@ -105,6 +106,11 @@ def test_save_and_load_round_trip(trained, tmp_path):
     a, = pipe(["a person jumps up"], [72], steps=3, seed=2)
     b, = again(["a person jumps up"], [72], steps=3, seed=2)
     np.testing.assert_array_equal(a.features, b.features)
+    # the tiny preset's codebook head: its codebooks travel with the weights (the loaded
+    # buffer is the frozen codebooks in the flow's space, not the zeros it is built with)
+    assert again.prior.field.config.velocity_head == "codebook"
+    torch.testing.assert_close(again.prior.field.codebooks, again.space.flow_codebooks(tok))
+    assert again.prior.field.codebooks.abs().sum() > 0
     with pytest.raises(FingerprintMismatch, match="tokenizer"):
         MoGeFlowPipeline.from_pretrained(tmp_path / "pipe", tokenizer=FakeTokenizer(seed=9))
 
@@ -148,3 +154,19 @@ def test_bad_input_fails_before_compute(trained, kwargs, match):
         assert counting.calls == 0
     finally:
         pipe.text_encoder = original
+
+
+def test_the_papers_linear_head_learns_the_text_too(tmp_path):
+    tok = FakeTokenizer()
+    field = preset_config("tiny", velocity_head="linear")
+    config = FlowTrainConfig.for_preset("tiny", field_config=field, steps=200, batch_size=16,
+                                        lr=3e-3, val_every=200, checkpoint_every=200)
+    prior_dir = train_flow(tok, code_caption_set(tok, 32, max_frames=24),
+                           code_caption_set(tok, 8, seed=1, max_frames=24), config,
+                           tmp_path / "run", text_encoder=MiniLMTextEncoder(), progress=False)
+    pipe = MoGeFlowPipeline.from_pretrained(prior_dir, tokenizer=tok)
+    assert pipe.prior.field.config.velocity_head == "linear"
+    assert not hasattr(pipe.prior.field, "codebooks")
+    jump, walk = pipe(["a person jumps up", "a person walks forward"], [80, 80], steps=10,
+                      guidance=2.0, seed=0)
+    assert (jump.codes >= 64).mean() > 0.8 and (walk.codes < 64).mean() > 0.8

@@ -50,6 +50,13 @@ class CodeSpace(nn.Module):
         """(..., P, D) flow states -> raw code-embedding space (what the decoder reads)."""
         return states * self.std + self.mean
 
+    def flow_codebooks(self, tokenizer) -> torch.Tensor:
+        """(P, K, D) every group's codebook entries in the flow's normalised space."""
+        with torch.no_grad():
+            books = torch.stack([tokenizer.codebook(p).detach().float().to(self.mean.device)
+                                 for p in range(self.num_groups)])
+            return self.normalize(books.transpose(0, 1)).transpose(0, 1)
+
     def endpoints(self, tokenizer, codes: torch.Tensor) -> torch.Tensor:
         """x_1 (B, T, P, D): normalised frozen embeddings of codes (B, T, P)."""
         with torch.no_grad():

@@ -17,8 +17,19 @@ O(T*L) per layer instead of O((T+L)^2), projects the text once, and keeps the tw
 apart (frame mask on self-attention keys, text mask on cross-attention keys). On 2 CPU cores
 with T <= 49 and L <= 64 that is most of the sampling budget.
 
+Output heads, selectable (`velocity_head`):
+- `linear` (the paper): per-group linear heads regress the velocity directly.
+- `codebook`: per-group heads give logits over that group's K codebook entries; their softmax
+  mixes the (normalised) frozen codebook into an estimate x1_hat of the endpoint, and the
+  velocity is the rectified path's (x1_hat - x_t) / (1 - t). The loss is unchanged (velocity
+  MSE, flow only, no categorical loss); what changes is that the field can only point at the
+  convex hull of real codes, and the Bayes-optimal velocity of the path (the posterior mean of
+  the code embedding) is exactly of this form. 1 - t is clamped at `min_remaining_time` so the
+  division stays bounded near t = 1.
+
 AdaLN-Zero: every block's gates, the final modulation and the output heads start at zero, so
-at initialisation every block is the identity on its input and the field's velocity is zero.
+at initialisation every block is the identity on its input and the linear head's velocity is
+zero (the codebook head's starts as the pull towards the codebook mean).
 """
 
 from __future__ import annotations
@@ -29,6 +40,8 @@ from dataclasses import dataclass, replace
 import torch
 import torch.nn.functional as F
 from torch import nn
+
+VELOCITY_HEADS = ("linear", "codebook")
 
 
 @dataclass
@@ -45,6 +58,10 @@ class FlowFieldConfig:
         text_dim: C, size of the text token states.
         pooled_dim: size of the pooled text vector.
         time_freq_dim: size of the sinusoidal flow-time features.
+        velocity_head: "linear" (the paper's regression head) or "codebook" (velocity through
+            a softmax mixture of the frozen codebook entries; see the module docstring).
+        num_codes: K, entries per codebook (read by the codebook head only).
+        min_remaining_time: the codebook head's floor on 1 - t.
     """
 
     num_groups: int = 6
@@ -56,8 +73,17 @@ class FlowFieldConfig:
     text_dim: int = 384
     pooled_dim: int = 384
     time_freq_dim: int = 256
+    velocity_head: str = "linear"
+    num_codes: int = 128
+    min_remaining_time: float = 0.05
 
     def __post_init__(self) -> None:
+        if self.velocity_head not in VELOCITY_HEADS:
+            raise ValueError(f"unknown velocity_head {self.velocity_head!r}; choose one of "
+                             f"{list(VELOCITY_HEADS)}")
+        if not 0 < self.min_remaining_time <= 1:
+            raise ValueError(f"min_remaining_time must be in (0, 1], got "
+                             f"{self.min_remaining_time}")
         if self.hidden % self.num_groups:
             raise ValueError(f"hidden={self.hidden} must be divisible by num_groups="
                              f"{self.num_groups} (each group projects to hidden/num_groups)")
@@ -67,15 +93,20 @@ class FlowFieldConfig:
 
 
 PRESETS: dict[str, dict] = {
-    "tiny": dict(hidden=48, depth=2, heads=2, mlp_ratio=2.0, time_freq_dim=32),
-    "cpu": dict(hidden=144, depth=4, heads=4, mlp_ratio=4.0, time_freq_dim=64),
+    "tiny": dict(hidden=48, depth=2, heads=2, mlp_ratio=2.0, time_freq_dim=32,
+                 velocity_head="codebook"),
+    "cpu": dict(hidden=144, depth=4, heads=4, mlp_ratio=4.0, time_freq_dim=64,
+                velocity_head="codebook"),
     "S": dict(hidden=756, depth=12, heads=14),
     "B": dict(hidden=1008, depth=12, heads=12),
     "M": dict(hidden=1152, depth=14, heads=16),
     "L": dict(hidden=1296, depth=16, heads=18),
 }
 """Named sizes. S/B/M/L match the paper's 173M/308M/480M/690M parameters (within 5%, counted
-with P=6, D=128 and the 384-d MiniLM text states); `cpu` trains on 2 cores; `tiny` is for tests."""
+with P=6, D=128 and the 384-d MiniLM text states) and keep its linear head; `cpu` trains on 2
+cores; `tiny` is for tests. The small presets use the codebook head: on the small corpus with
+the cpu PartVQ and the same 3000-step budget it reached R@3 0.93 against the linear head's 0.78
+(bench/results/flow_quality*.md). At D = K = 128 both heads have the same parameter count."""
 
 
 def preset_config(name: str, **overrides) -> FlowFieldConfig:
@@ -162,9 +193,16 @@ class FlowBlock(nn.Module):
 
 
 class FlowField(nn.Module):
-    """v_theta: `model(x, t, **conditions) -> velocity`, with x and velocity (B, T, P, D)."""
+    """v_theta: `model(x, t, **conditions) -> velocity`, with x and velocity (B, T, P, D).
 
-    def __init__(self, config: FlowFieldConfig) -> None:
+    Args:
+        config: the architecture.
+        codebooks: (P, K, D) codebook entries in the flow's normalised space
+            (`CodeSpace.flow_codebooks`), needed to train a `codebook` head; when loading saved
+            weights leave it None (the buffer comes with the state dict).
+    """
+
+    def __init__(self, config: FlowFieldConfig, codebooks: torch.Tensor | None = None) -> None:
         super().__init__()
         self.config = config
         c, h = config, config.hidden
@@ -177,7 +215,15 @@ class FlowField(nn.Module):
         self.blocks = nn.ModuleList(FlowBlock(c) for _ in range(c.depth))
         self.norm_out = nn.LayerNorm(h, elementwise_affine=False, eps=1e-6)
         self.modulation_out = nn.Sequential(nn.SiLU(), nn.Linear(h, 2 * h))
-        self.group_out = nn.ModuleList(nn.Linear(h, c.group_dim) for _ in range(c.num_groups))
+        out = c.num_codes if c.velocity_head == "codebook" else c.group_dim
+        self.group_out = nn.ModuleList(nn.Linear(h, out) for _ in range(c.num_groups))
+        if c.velocity_head == "codebook":
+            shape = (c.num_groups, c.num_codes, c.group_dim)
+            if codebooks is not None and tuple(codebooks.shape) != shape:
+                raise ValueError(f"codebooks must be (P, K, D) = {shape}, got "
+                                 f"{tuple(codebooks.shape)}")
+            self.register_buffer("codebooks", torch.zeros(shape) if codebooks is None
+                                 else codebooks.detach().float().clone())
         self.reset_parameters()
 
     def reset_parameters(self) -> None:
@@ -232,8 +278,12 @@ class FlowField(nn.Module):
 
         shift, scale = self.modulation_out(cond).chunk(2, dim=-1)
         h = modulate(self.norm_out(h), shift, scale)
-        v = torch.stack([head(h) for head in self.group_out], dim=2)
-        return v * frame_mask[..., None, None]
+        out = torch.stack([head(h) for head in self.group_out], dim=2)
+        if self.config.velocity_head == "codebook":
+            x1_hat = torch.einsum("btpk,pkd->btpd", out.softmax(-1), self.codebooks.to(out.dtype))
+            remaining = (1 - t).clamp_min(self.config.min_remaining_time)
+            out = (x1_hat - x) / remaining[:, None, None, None]
+        return out * frame_mask[..., None, None]
 
 
 def count_parameters(module: nn.Module) -> int:

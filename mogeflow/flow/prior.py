@@ -29,9 +29,10 @@ PRIOR_FORMAT = "mogeflow-prior-1"
 class FlowPrior(nn.Module):
     """The trainable part: `field` (v_theta) and `length` (frames from the pooled text)."""
 
-    def __init__(self, field_config: FlowFieldConfig) -> None:
+    def __init__(self, field_config: FlowFieldConfig, codebooks: torch.Tensor | None = None
+                 ) -> None:
         super().__init__()
-        self.field = FlowField(field_config)
+        self.field = FlowField(field_config, codebooks)
         self.length = LengthPredictor(field_config.pooled_dim)
 
     def forward(self, x_t: torch.Tensor, t: torch.Tensor, *, text_tokens: torch.Tensor,

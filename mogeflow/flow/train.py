@@ -31,7 +31,7 @@ import torch.nn.functional as F
 from mogeflow.fingerprint import check_fingerprint
 from mogeflow.flow.codespace import CodeSpace
 from mogeflow.flow.length import length_to_class
-from mogeflow.flow.model import FlowFieldConfig, preset_config
+from mogeflow.flow.model import VELOCITY_HEADS, FlowFieldConfig, preset_config
 from mogeflow.flow.path import RectifiedPath
 from mogeflow.flow.prior import FlowPrior, save_prior
 from mogeflow.text.cache import CaptionEmbeddingCache
@@ -95,6 +95,9 @@ class FlowTrainConfig:
                  # 1750 steps to get there
                  "cpu": dict(lr=1e-3, warmup_steps=200, ema_decay=0.999, batch_size=64,
                              steps=3000)}
+        # the field's architecture is resolved here, not at training time, so that a config
+        # (and every cache keyed by it) says which head and sizes it trains
+        overrides.setdefault("field_config", preset_config(preset))
         return cls(preset=preset, **{**short.get(preset, {}), **overrides})
 
 
@@ -277,7 +280,8 @@ def train_flow(tokenizer, train: CodeCaptionSet, val: CodeCaptionSet, config: Fl
                                           "num_groups": space.num_groups,
                                           "group_dim": space.group_dim})
     field_config = FlowFieldConfig(**{**config_to_dict(field_config), "text_dim": encoder.dim,
-                                      "pooled_dim": encoder.pooled_dim})
+                                      "pooled_dim": encoder.pooled_dim,
+                                      "num_codes": int(tokenizer.codebook(0).shape[0])})
     config = FlowTrainConfig(**{**vars(config), "field_config": field_config})
 
     cache = CaptionEmbeddingCache(cache_dir or out_dir / "text_cache", encoder)
@@ -288,7 +292,9 @@ def train_flow(tokenizer, train: CodeCaptionSet, val: CodeCaptionSet, config: Fl
         cache = CaptionEmbeddingCache(cache.root, encoder)
 
     torch.manual_seed(config.seed)
-    model = wrap_ddp(FlowPrior(field_config), ctx)
+    codebooks = (space.flow_codebooks(tokenizer) if field_config.velocity_head == "codebook"
+                 else None)
+    model = wrap_ddp(FlowPrior(field_config, codebooks), ctx)
     optimizer = torch.optim.AdamW(model.parameters(), lr=config.lr, betas=config.betas,
                                   weight_decay=config.weight_decay)
     ema = EMA(model, decay=config.ema_decay)
@@ -380,6 +386,8 @@ def _parse(argv=None) -> argparse.Namespace:
     p.add_argument("--steps", type=int, help="optimiser steps (default: the preset's)")
     p.add_argument("--batch-size", type=int, help="global batch (default: the preset's)")
     p.add_argument("--lr", type=float, help="peak learning rate (default: the preset's)")
+    p.add_argument("--velocity-head", choices=VELOCITY_HEADS,
+                   help="the field's output head (default: the preset's)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--text", default="minilm", choices=("minilm", "clip"))
     p.add_argument("--clip-path", default="", help="local CLIP weights for --text clip")
@@ -399,6 +407,8 @@ def main(argv=None) -> None:
     init_distributed(args.device)  # before rank 0 exports the codes the others wait for
     overrides = {k: v for k, v in {"steps": args.steps, "batch_size": args.batch_size,
                                    "lr": args.lr}.items() if v is not None}
+    if args.velocity_head:
+        overrides["field_config"] = preset_config(args.preset, velocity_head=args.velocity_head)
     config = FlowTrainConfig.for_preset(
         args.preset, seed=args.seed,
         text=TextEncoderConfig(kind=args.text, clip_path=args.clip_path), **overrides)
