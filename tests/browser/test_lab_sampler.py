@@ -196,19 +196,26 @@ def _sample_in_lab(browser, base: str, token: str):
 
 
 def _run_all_cells(driver, attempts: int = 4) -> None:
-    """Run > Run All Cells until a cell shows it ran: JupyterLab drops a run requested while
-    the kernel it is starting for a fresh notebook is not yet connected."""
+    """Run > Run All Cells until every cell shows a finished run: JupyterLab drops runs
+    requested while the kernel it is starting for a fresh notebook is not yet connected,
+    sometimes only the first cell's (a later cell then fails on the missing imports)."""
+    def prompts(d):
+        return [e.text for e in d.find_elements(By.CSS_SELECTOR, ".jp-Cell .jp-InputPrompt")]
+
+    def idle(d):
+        return "| Idle" in d.find_element(By.ID, "jp-main-statusbar").text
+
     for _ in range(attempts):
         _click_menu(driver, "Run", "Run All Cells")
         try:
-            _until(driver, lambda d: any(
-                re.search(r"\[(\*|\d+)\]", e.text)
-                for e in d.find_elements(By.CSS_SELECTOR, ".jp-Cell .jp-InputPrompt")),
-                "a cell to run", timeout=45)
-            return
+            _until(driver, lambda d: idle(d) and not any("[*]" in t for t in prompts(d)) and any(
+                re.search(r"\[\d+\]", t) for t in prompts(d)), "a run to finish", timeout=90)
         except TimeoutException:
             continue
-    raise TimeoutException(f"no cell ran after {attempts} tries of Run All Cells")
+        if all(re.search(r"\[\d+\]", t) for t in prompts(driver)):
+            return
+    raise TimeoutException(f"some cell did not run after {attempts} tries of Run All Cells: "
+                           f"{prompts(driver)}")
 
 
 def _visible(driver, selector: str):
