@@ -20,7 +20,7 @@ from __future__ import annotations
 import argparse
 import copy
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -275,13 +275,10 @@ def train_flow(tokenizer, train: CodeCaptionSet, val: CodeCaptionSet, config: Fl
     space = CodeSpace.from_tokenizer(tokenizer).to(dev)
     if hasattr(tokenizer, "to"):
         tokenizer.to(dev)  # code lookups on the training device
-    if field_config.num_groups != space.num_groups or field_config.group_dim != space.group_dim:
-        field_config = FlowFieldConfig(**{**config_to_dict(field_config),
-                                          "num_groups": space.num_groups,
-                                          "group_dim": space.group_dim})
-    field_config = FlowFieldConfig(**{**config_to_dict(field_config), "text_dim": encoder.dim,
-                                      "pooled_dim": encoder.pooled_dim,
-                                      "num_codes": int(tokenizer.codebook(0).shape[0])})
+    codebooks = space.flow_codebooks(tokenizer)  # (P, K, D): the sizes the field must match
+    p, k, d = codebooks.shape
+    field_config = replace(field_config, num_groups=p, group_dim=d, num_codes=k,
+                           text_dim=encoder.dim, pooled_dim=encoder.pooled_dim)
     config = FlowTrainConfig(**{**vars(config), "field_config": field_config})
 
     cache = CaptionEmbeddingCache(cache_dir or out_dir / "text_cache", encoder)
@@ -292,9 +289,8 @@ def train_flow(tokenizer, train: CodeCaptionSet, val: CodeCaptionSet, config: Fl
         cache = CaptionEmbeddingCache(cache.root, encoder)
 
     torch.manual_seed(config.seed)
-    codebooks = (space.flow_codebooks(tokenizer) if field_config.velocity_head == "codebook"
-                 else None)
-    model = wrap_ddp(FlowPrior(field_config, codebooks), ctx)
+    model = wrap_ddp(FlowPrior(field_config, codebooks if field_config.velocity_head ==
+                               "codebook" else None), ctx)
     optimizer = torch.optim.AdamW(model.parameters(), lr=config.lr, betas=config.betas,
                                   weight_decay=config.weight_decay)
     ema = EMA(model, decay=config.ema_decay)
