@@ -28,6 +28,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from bench.common import write_result
 from data_prep.builtin.phrases import clip_captions
 from data_prep.builtin.program import LAYERS, sample_params
+from mogeflow.configs import config_to_dict
 from mogeflow.data import load_dataset
 from mogeflow.eval.attributes import check_clip
 from mogeflow.flow.edit import seam_spike, source_codes
@@ -39,7 +40,6 @@ from mogeflow.pipeline import MoGeFlowPipeline
 from mogeflow.tokenizer.config import train_preset
 from mogeflow.tokenizer.frozen import FrozenTokenizer
 from mogeflow.tokenizer.train import train_tokenizer
-from mogeflow.training import config_to_dict
 
 RUNS = Path(__file__).resolve().parents[1] / "runs" / "bench_edit"
 TOKENIZER_STEPS = 800

@@ -20,6 +20,7 @@ import torch
 
 from bench.common import write_result
 from mogeflow.baselines.comparison import matched_rvq_width
+from mogeflow.configs import config_to_dict
 from mogeflow.data import load_dataset
 from mogeflow.tokenizer.config import train_preset
 from mogeflow.tokenizer.frozen import FrozenTokenizer
@@ -27,7 +28,6 @@ from mogeflow.tokenizer.metrics import reconstruction_report
 from mogeflow.tokenizer.partition import Partition
 from mogeflow.tokenizer.partvq import PartVQ
 from mogeflow.tokenizer.train import train_tokenizer
-from mogeflow.training import config_to_dict
 
 RUNS = Path(__file__).resolve().parents[1] / "runs" / "bench_tokenizer"
 

@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from mogeflow.configs import config_to_dict
 from mogeflow.fingerprint import check_fingerprint
 from mogeflow.flow.codespace import CodeSpace
 from mogeflow.flow.edit import continue_motion as continue_source
@@ -36,7 +37,6 @@ from mogeflow.flow.sample import check_terminal, sample_states, seeded_noise, te
 from mogeflow.flow.solvers import check_solver
 from mogeflow.motion.motion import Motion
 from mogeflow.text.encoders import UNCONDITIONAL, TextEncoder, build_text_encoder
-from mogeflow.training import config_to_dict
 
 PIPELINE_FORMAT = "mogeflow-pipeline-1"
 

@@ -3,8 +3,6 @@
 The tokenizer, the evaluator and the flow prior all train through these pieces, so every
 trainer resumes the same way and runs the same way under `torchrun`.
 
-- Configs: `config_to_dict`, `config_from_dict`, `save_config`, `load_config` (dataclass <->
-  JSON, nested dataclasses included; unknown keys are an error, missing keys take defaults).
 - Checkpoints: `save_checkpoint` writes model / optimizer / scheduler / EMA state, the step,
   the config and every RNG state (python, numpy, torch CPU and CUDA, and named
   `torch.Generator`s) atomically (temp file + `os.replace`); `load_checkpoint` reads it back
@@ -27,8 +25,6 @@ import math
 import os
 import random
 import sys
-import types
-import typing
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -38,69 +34,7 @@ import torch
 import torch.distributed as dist
 from tqdm.auto import tqdm
 
-# ---------------------------------------------------------------------------------------------
-# Config dataclasses <-> JSON
-
-
-def config_to_dict(config) -> dict:
-    """A config dataclass (nested dataclasses, tuples and lists allowed) as a JSON-ready dict."""
-    if not dataclasses.is_dataclass(config):
-        raise TypeError(f"config_to_dict expects a dataclass instance, got {type(config).__name__}")
-    return json.loads(json.dumps(dataclasses.asdict(config)))
-
-
-def _convert(value, annotation):
-    """Turn a JSON value back into the annotated field type (nested dataclass, tuple, list)."""
-    if typing.get_origin(annotation) in (typing.Union, types.UnionType):
-        if value is None:
-            return None
-        annotation = next(a for a in typing.get_args(annotation) if a is not type(None))
-    if dataclasses.is_dataclass(annotation) and isinstance(value, Mapping):
-        return config_from_dict(annotation, value)
-    origin, args = typing.get_origin(annotation), typing.get_args(annotation)
-    if origin is tuple and isinstance(value, list):
-        if len(args) == 2 and args[1] is Ellipsis:
-            return tuple(_convert(v, args[0]) for v in value)
-        if len(args) == len(value):
-            return tuple(_convert(v, a) for v, a in zip(value, args, strict=True))
-        return tuple(value)
-    if origin is list and isinstance(value, list) and args:
-        return [_convert(v, args[0]) for v in value]
-    return value
-
-
-def config_from_dict(cls, data: Mapping):
-    """Build dataclass `cls` from a dict written by `config_to_dict`.
-
-    Missing keys take the field defaults (older files keep loading); unknown keys raise
-    `ValueError`, since a silently ignored setting would change what the run means.
-    """
-    if not dataclasses.is_dataclass(cls):
-        raise TypeError(f"config_from_dict expects a dataclass type, got {cls!r}")
-    hints = typing.get_type_hints(cls)
-    names = {f.name for f in dataclasses.fields(cls) if f.init}
-    unknown = sorted(set(data) - names)
-    if unknown:
-        raise ValueError(f"unknown {cls.__name__} settings {unknown}; known: {sorted(names)}")
-    return cls(**{k: _convert(v, hints[k]) for k, v in data.items()})
-
-
-def save_config(config, path: str | Path) -> None:
-    """Write a config dataclass as indented JSON (atomically)."""
-    _atomic_write_bytes(Path(path), (json.dumps(config_to_dict(config), indent=2) + "\n").encode())
-
-
-def load_config(cls, path: str | Path):
-    """Read a config dataclass of type `cls` from a JSON file written by `save_config`."""
-    path = Path(path)
-    try:
-        data = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise FileNotFoundError(f"config file {path} does not exist") from None
-    except json.JSONDecodeError as e:
-        raise ValueError(f"config file {path} is not valid JSON: {e}") from None
-    return config_from_dict(cls, data)
-
+from mogeflow.configs import atomic_torch_save, config_to_dict
 
 # ---------------------------------------------------------------------------------------------
 # RNG state as weights_only-loadable values
@@ -398,32 +332,6 @@ class GlobalBatchSampler:
 
 # ---------------------------------------------------------------------------------------------
 # Checkpoints
-
-
-def _atomic_write_bytes(path: Path, data: bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    with open(tmp, "wb") as f:
-        f.write(data)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
-
-
-def atomic_torch_save(obj, path: str | Path) -> None:
-    """torch.save to a temp file beside `path`, then os.replace (never half a file)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    try:
-        with open(tmp, "wb") as f:
-            torch.save(obj, f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
 
 
 @dataclass

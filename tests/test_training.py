@@ -11,6 +11,7 @@ import torch
 import torch.multiprocessing as mp
 
 from mogeflow import training as T
+from mogeflow.configs import config_from_dict, load_config, save_config
 
 
 @dataclass
@@ -30,14 +31,14 @@ class _Config:
 
 def test_config_json_round_trip(tmp_path):
     cfg = _Config(name="y", inner=_Inner(width=16, kernels=(5,)), note="n")
-    T.save_config(cfg, tmp_path / "c.json")
-    back = T.load_config(_Config, tmp_path / "c.json")
+    save_config(cfg, tmp_path / "c.json")
+    back = load_config(_Config, tmp_path / "c.json")
     assert back == cfg and isinstance(back.inner, _Inner) and back.inner.kernels == (5,)
 
 
 def test_config_unknown_key_is_an_error():
     with pytest.raises(ValueError, match="unknown _Config settings \\['typo'\\]"):
-        T.config_from_dict(_Config, {"typo": 1})
+        config_from_dict(_Config, {"typo": 1})
 
 
 def test_lr_warmup_then_cosine():

@@ -25,6 +25,7 @@ import torch
 
 from mogeflow.baselines.masked import MaskedPriorPipeline, MaskedTrainConfig, train_masked
 from mogeflow.baselines.rvq_flow import rvq_flow_pipeline
+from mogeflow.configs import config_to_dict
 from mogeflow.eval.attributes import attribute_accuracy
 from mogeflow.eval.protocol import REAL_ROW, Reconstruction, evaluate, tokenizer_reconstruction
 from mogeflow.eval.train_evaluator import EvaluatorTrainConfig, load_evaluator
@@ -36,7 +37,6 @@ from mogeflow.tokenizer.config import TrainConfig, train_preset
 from mogeflow.tokenizer.frozen import FINGERPRINT_FILE, FrozenTokenizer
 from mogeflow.tokenizer.residual_vq import ResidualVQ
 from mogeflow.tokenizer.train import FROZEN_DIR, train_tokenizer
-from mogeflow.training import config_to_dict
 
 ROWS = {"partvq_reconstruction": "PartVQ reconstruction",
         "rvq_reconstruction": "RVQ reconstruction",

@@ -38,6 +38,7 @@ from mogeflow.baselines.masking import (
     sample_seed,
     training_mask,
 )
+from mogeflow.configs import config_from_dict, config_to_dict
 from mogeflow.fingerprint import check_fingerprint, fingerprint_files
 from mogeflow.flow.length import MAX_FRAMES, UNIT_FRAMES
 from mogeflow.flow.prior import check_partners, read_prior_folder
@@ -51,8 +52,6 @@ from mogeflow.training import (
     GlobalBatchSampler,
     Progress,
     append_jsonl,
-    config_from_dict,
-    config_to_dict,
     load_checkpoint,
     lr_at,
     save_checkpoint,

@@ -39,6 +39,7 @@ from safetensors.torch import load_file, save_file
 from torch import nn
 from torch.nn.utils.rnn import pack_padded_sequence
 
+from mogeflow.configs import config_from_dict, config_to_dict
 from mogeflow.eval.words import MAX_TEXT_TOKENS, POS_CLASSES, WordVectors
 from mogeflow.fingerprint import (
     FingerprintMismatch,
@@ -46,7 +47,6 @@ from mogeflow.fingerprint import (
     fingerprint_arrays,
     fingerprint_json,
 )
-from mogeflow.training import config_from_dict, config_to_dict
 
 CONTACT_DIMS = 4
 OFFICIAL_DATASETS = {"t2m": ("humanml3d", 263), "kit": ("kit", 251)}

@@ -29,6 +29,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from mogeflow.configs import config_to_dict
 from mogeflow.data.split_cache import cache_root
 from mogeflow.eval.evaluator import EvaluatorConfig, TextMotionEvaluator, random_unit_crop
 from mogeflow.eval.metrics import R_PRECISION_BATCH, retrieval_scores
@@ -37,7 +38,6 @@ from mogeflow.fingerprint import fingerprint_json, short
 from mogeflow.training import (
     Progress,
     append_jsonl,
-    config_to_dict,
     load_checkpoint,
     lr_at,
     save_checkpoint,

@@ -16,12 +16,12 @@ import torch
 from safetensors.torch import load_file, save_file
 from torch import nn
 
+from mogeflow.configs import config_from_dict, config_to_dict
 from mogeflow.fingerprint import check_fingerprint, fingerprint_files
 from mogeflow.flow.codespace import CodeSpace
 from mogeflow.flow.length import LengthPredictor
 from mogeflow.flow.model import FlowField, FlowFieldConfig
 from mogeflow.text.encoders import TextEncoderConfig
-from mogeflow.training import config_from_dict, config_to_dict
 
 PRIOR_FORMAT = "mogeflow-prior-1"
 

@@ -28,6 +28,7 @@ import torch
 import torch.distributed as dist
 import torch.nn.functional as F
 
+from mogeflow.configs import config_to_dict
 from mogeflow.fingerprint import check_fingerprint
 from mogeflow.flow.codespace import CodeSpace
 from mogeflow.flow.length import length_to_class
@@ -41,7 +42,6 @@ from mogeflow.training import (
     GlobalBatchSampler,
     Progress,
     append_jsonl,
-    config_to_dict,
     init_distributed,
     is_main,
     load_checkpoint,

@@ -30,6 +30,7 @@ from safetensors.torch import load as load_safetensors
 from safetensors.torch import save as save_safetensors
 from tqdm.auto import tqdm
 
+from mogeflow.configs import config_from_dict, config_to_dict
 from mogeflow.data.normalization import Normalizer
 from mogeflow.fingerprint import (
     FingerprintMismatch,
@@ -44,7 +45,6 @@ from mogeflow.tokenizer.config import TokenizerConfig
 from mogeflow.tokenizer.partition import PARTITION_FILE, Partition
 from mogeflow.tokenizer.partvq import PartVQ
 from mogeflow.tokenizer.residual_vq import ResidualVQ
-from mogeflow.training import config_from_dict, config_to_dict
 
 PAD_CODE = -1
 FINGERPRINT_FILE = "fingerprint.json"

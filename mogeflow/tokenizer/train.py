@@ -22,6 +22,7 @@ import torch
 import torch.nn.functional as F
 
 from mogeflow import training as T
+from mogeflow.configs import config_from_dict, config_to_dict
 from mogeflow.data import WindowDataset, load_dataset
 from mogeflow.data.dataset import MotionDataset
 from mogeflow.data.normalization import Normalizer
@@ -149,7 +150,7 @@ def train_tokenizer(dataset: MotionDataset, config: TrainConfig, out_dir: str | 
     start, history = 0, []
     if resume:
         ck = T.load_checkpoint(ckpt_path, model=model, optimizer=opt, map_location=ctx.device)
-        if ck.config != T.config_to_dict(config):
+        if ck.config != config_to_dict(config):
             raise ValueError(f"{ckpt_path} was written with a different TrainConfig; resume "
                              f"with the same settings (its config: {ck.config})")
         start, history = ck.step, list(ck.extra.get("history", []))
@@ -231,7 +232,7 @@ def main(argv=None) -> None:
     config = train_preset(args.preset, **overrides)
     if args.resume and (Path(args.out) / CHECKPOINT).exists():
         stored = torch.load(Path(args.out) / CHECKPOINT, weights_only=True)["config"]
-        config = T.config_from_dict(TrainConfig, stored)
+        config = config_from_dict(TrainConfig, stored)
     dataset = load_dataset(args.dataset, size=args.size)
     result = train_tokenizer(dataset, config, args.out, resume=args.resume, device=args.device,
                              stop_after=args.stop_after)
