@@ -31,9 +31,10 @@ from data_prep.builtin.program import LAYERS, sample_params
 from mogeflow.configs import config_to_dict
 from mogeflow.data import load_dataset
 from mogeflow.eval.attributes import check_clip
+from mogeflow.flow.code_captions import code_caption_sets
 from mogeflow.flow.edit import seam_spike, source_codes
 from mogeflow.flow.model import preset_config
-from mogeflow.flow.train import CodeCaptionSet, FlowTrainConfig, train_flow
+from mogeflow.flow.train import FlowTrainConfig, train_flow
 from mogeflow.motion.motion import Motion
 from mogeflow.motion.physics import bone_length_drift
 from mogeflow.pipeline import MoGeFlowPipeline
@@ -62,21 +63,15 @@ def artifacts(dataset) -> tuple[Path, Path, dict]:
     tok_dir = RUNS / "tokenizer" / "tokenizer"
     if not (tok_dir / "fingerprint.json").is_file():
         start = time.perf_counter()
-        config = train_preset("cpu", steps=TOKENIZER_STEPS, val_every=400, ckpt_every=200)
-        resume = (RUNS / "tokenizer" / "checkpoint.pt").exists()
-        train_tokenizer(dataset, config, RUNS / "tokenizer", resume=resume)
+        config = train_preset("cpu", steps=TOKENIZER_STEPS, val_every=400, checkpoint_every=200)
+        train_tokenizer(dataset, config, RUNS / "tokenizer")
         spent["tokenizer_seconds"] = time.perf_counter() - start
     tokenizer = FrozenTokenizer.load(tok_dir)
     prior_run = RUNS / f"prior_{PRIOR_STEPS}"
     prior_dir = prior_run / "prior"
     if not (prior_dir / "model.safetensors").is_file():
         start = time.perf_counter()
-        codes = RUNS / "codes"
-        for split in ("train", "val"):
-            if not (codes / f"{split}.npz").exists():
-                tokenizer.export_codes(dataset, split, codes / f"{split}.npz")
-        sets = [CodeCaptionSet.from_export(codes / f"{s}.npz", dataset, tokenizer)
-                for s in ("train", "val")]
+        sets = code_caption_sets(tokenizer, dataset, RUNS / "codes")
         train_flow(tokenizer, *sets, prior_config(), prior_run, tokenizer_dir=tok_dir)
         spent["prior_seconds"] = time.perf_counter() - start
     return tok_dir, prior_dir, spent

@@ -43,16 +43,15 @@ def cpu_artifacts(root: Path):
     """A cpu-preset tokenizer (1 step) and prior (1 step) on the tiny corpus: right sizes for
     timing, no quality implied."""
     from mogeflow.data import load_dataset
-    from mogeflow.flow.train import CodeCaptionSet, FlowTrainConfig, train_flow
+    from mogeflow.flow.code_captions import code_caption_sets
+    from mogeflow.flow.train import FlowTrainConfig, train_flow
     from mogeflow.tokenizer.config import train_preset
     from mogeflow.tokenizer.train import train_tokenizer
 
     ds = load_dataset("builtin", size="tiny", progress=False)
     tok = train_tokenizer(ds, train_preset("cpu", steps=1), root / "tok", device="cpu",
                           progress=False).tokenizer
-    sets = [CodeCaptionSet.from_export(tok.export_codes(ds, s, root / f"{s}.npz",
-                                                        progress=False), ds, tok)
-            for s in ("train", "val")]
+    sets = code_caption_sets(tok, ds, root / "codes", progress=False)
     return train_flow(tok, *sets, FlowTrainConfig.for_preset("cpu", steps=1, val_batches=1),
                       root / "flow", tokenizer_dir=root / "tok" / "tokenizer", progress=False)
 
@@ -100,13 +99,15 @@ def quality(pipe, dataset, repeats: int, steps_grid, guidance_grid) -> dict:
     row's attribute accuracy on the split's whole clips."""
     from mogeflow.eval.attributes import attribute_accuracy
     from mogeflow.eval.protocol import evaluate, tokenizer_reconstruction
+    from mogeflow.eval.train_evaluator import load_evaluator
 
     rows = {"tokenizer reconstruction": tokenizer_reconstruction(pipe.tokenizer)}
     for n, s, mode in sweep_settings(steps_grid, guidance_grid):
         rows[f"euler{n} s={s:g} {mode}"] = (
             lambda c, lengths, seed, n=n, s=s, mode=mode:
             pipe.generate_fn(c, lengths, seed, steps=n, guidance=s, terminal=mode))
-    result = evaluate(rows, dataset, split="test", repeats=repeats, mm_prompts=0)
+    result = evaluate(rows, dataset, split="test", repeats=repeats, mm_prompts=0,
+                      evaluator=load_evaluator(dataset))
     print(result.table())
     attributes = {"real motion": attribute_accuracy(dataset, "test")}
     attributes.update({name: attribute_accuracy(dataset, "test", fn)

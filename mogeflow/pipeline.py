@@ -340,8 +340,8 @@ def sampling_sweep(pipe: MoGeFlowPipeline, prompts: list[str], lengths=None, *,
     return rows
 
 
-def evaluation_hook(tokenizer, text_encoder: TextEncoder, dataset, *, split: str = "val",
-                    evaluator=None, steps: int = 10, guidance: float = 4.0, seed: int = 0):
+def evaluation_hook(tokenizer, text_encoder: TextEncoder, dataset, evaluator, *,
+                    split: str = "val", steps: int = 10, guidance: float = 4.0, seed: int = 0):
     """A `train_flow(evaluate=...)` hook: quick R@3 and FID of the EMA prior on `split` with the
     frozen evaluator (one repeat, no MultiModality), reported as `val_R@3` / `val_FID`."""
     from mogeflow.eval.protocol import evaluate
@@ -356,6 +356,6 @@ def evaluation_hook(tokenizer, text_encoder: TextEncoder, dataset, *, split: str
                           dataset, split=split, repeats=1, seed=seed, evaluator=evaluator,
                           name="prior", mm_prompts=0, include_real=False, progress=False)
         summary = result.summary()["prior"]
-        return {"val_R@3": summary["R@3"].mean, "val_FID": summary["FID"].mean}
+        return {"R@3": summary["R@3"].mean, "FID": summary["FID"].mean}
 
     return hook

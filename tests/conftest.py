@@ -56,7 +56,7 @@ def tiny_tokenizer(builtin_tiny, tmp_path_factory):
     from mogeflow.tokenizer.train import train_tokenizer
 
     out = tmp_path_factory.mktemp("tiny_tokenizer")
-    config = train_preset("tiny", steps=80, val_every=80, ckpt_every=80)
+    config = train_preset("tiny", steps=80, val_every=80, checkpoint_every=80)
     return train_tokenizer(builtin_tiny, config, out, progress=False).tokenizer
 
 

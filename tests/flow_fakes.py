@@ -10,7 +10,7 @@ import numpy as np
 import torch
 
 from mogeflow.fingerprint import fingerprint_arrays
-from mogeflow.flow.train import CodeCaptionSet
+from mogeflow.flow.code_captions import CodeCaptionSet
 from mogeflow.motion.skeleton import HUMANML3D
 from mogeflow.text.encoders import TextEmbedding, TextEncoder, TextEncoderConfig
 

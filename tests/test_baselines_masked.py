@@ -23,8 +23,9 @@ from mogeflow.baselines.masking import (
     training_mask,
 )
 from mogeflow.fingerprint import FingerprintMismatch
+from mogeflow.flow.code_captions import CodeCaptionSet
 from mogeflow.flow.model import FlowField, count_parameters, preset_config
-from mogeflow.flow.train import CodeCaptionSet, FlowTrainConfig
+from mogeflow.flow.train import FlowTrainConfig
 from tests.flow_fakes import FakeTextEncoder
 
 

@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 import torch
 
+from mogeflow.flow.code_captions import CodeCaptionSet
 from mogeflow.flow.prior import load_prior
 from mogeflow.flow.residual import ResidualProjection, residual_project
-from mogeflow.flow.train import CodeCaptionSet, FlowTrainConfig, train_flow
+from mogeflow.flow.train import FlowTrainConfig, train_flow
 from mogeflow.pipeline import MoGeFlowPipeline
 from mogeflow.tokenizer.config import train_preset
 from mogeflow.tokenizer.train import train_tokenizer
@@ -19,7 +20,7 @@ from tests.flow_fakes import FakeTextEncoder
 def rvq(builtin_tiny, tmp_path_factory):
     """A ResidualVQ (3 layers) trained briefly on the tiny corpus."""
     out = tmp_path_factory.mktemp("rvq")
-    config = train_preset("tiny", kind="rvq", steps=30, val_every=30, ckpt_every=30)
+    config = train_preset("tiny", kind="rvq", steps=30, val_every=30, checkpoint_every=30)
     config.tokenizer.num_layers = 3
     return train_tokenizer(builtin_tiny, config, out, progress=False).tokenizer
 

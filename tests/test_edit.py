@@ -6,6 +6,7 @@ import pytest
 import torch
 from flow_fakes import FakeTextEncoder
 
+from mogeflow.flow.code_captions import CodeCaptionSet
 from mogeflow.flow.edit import (
     ReplacementField,
     continue_motion,
@@ -16,7 +17,7 @@ from mogeflow.flow.edit import (
 )
 from mogeflow.flow.model import preset_config
 from mogeflow.flow.prior import load_prior
-from mogeflow.flow.train import CodeCaptionSet, FlowTrainConfig, train_flow
+from mogeflow.flow.train import FlowTrainConfig, train_flow
 from mogeflow.motion.motion import Motion
 from mogeflow.pipeline import MoGeFlowPipeline
 from mogeflow.text.encoders import TextEmbedding

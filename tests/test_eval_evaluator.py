@@ -197,7 +197,7 @@ def test_contrastive_loss_prefers_matched_pairs_and_masks_duplicate_captions():
 TINY = EvaluatorTrainConfig(
     model=EvaluatorConfig(movement_hidden=32, movement_latent=32, text_hidden=32,
                           motion_hidden=32, embed_dim=32),
-    steps=40, batch_size=16, eval_every=20, checkpoint_every=20, warmup_steps=5, lr=3e-3)
+    steps=40, batch_size=16, val_every=20, checkpoint_every=20, warmup_steps=5, lr=3e-3)
 
 
 def test_train_save_load_roundtrip_and_dataset_refusal(fixture_corpus, tmp_path, one_thread):
@@ -245,7 +245,7 @@ def test_training_resumes_bit_identically(fixture_corpus, tmp_path, one_thread, 
         patch.setattr(Progress, "step", interrupt)
         with pytest.raises(KeyboardInterrupt):
             train_evaluator(fixture_corpus, cfg, out_dir=part, progress=False)
-    assert (part / "train_state.pt").is_file()
+    assert (part / "checkpoint.pt").is_file()
     resumed = train_evaluator(fixture_corpus, cfg, out_dir=part, progress=False)
     for (k, a), b in zip(full.state_dict().items(), resumed.state_dict().values(), strict=True):
         assert torch.equal(a, b), k
@@ -266,7 +266,7 @@ def test_training_script(fixture_corpus, tmp_path, one_thread, capsys):
     main(["--dataset", str(fixture_corpus.path), "--out", str(tmp_path / "ev"), "--steps", "3",
           "--batch-size", "16"])
     out = capsys.readouterr().out
-    assert out.startswith("step 3: val R@1")  # the validation line, then the JSON report
+    assert out.startswith("step 3: R@1")  # the validation line, then the JSON report
     printed = json.loads(out[out.index("{"):])
     assert printed["training"]["steps"] == 3
     assert TextMotionEvaluator.load(tmp_path / "ev").fingerprint == printed["fingerprint"]

@@ -9,7 +9,8 @@ import pytest
 import torch
 import torch.multiprocessing as mp
 
-from mogeflow.flow.train import CHECKPOINT, FlowTrainConfig, train_flow
+from mogeflow.flow.train import FlowTrainConfig, train_flow
+from mogeflow.training import CHECKPOINT
 
 HERE = Path(__file__).resolve().parent
 

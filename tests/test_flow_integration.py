@@ -9,7 +9,8 @@ from data_folders import write_folder
 
 from mogeflow.data import MotionDataset
 from mogeflow.fingerprint import FingerprintMismatch
-from mogeflow.flow.train import CodeCaptionSet, FlowTrainConfig, train_flow
+from mogeflow.flow.code_captions import CodeCaptionSet
+from mogeflow.flow.train import FlowTrainConfig, train_flow
 from mogeflow.pipeline import MoGeFlowPipeline
 from mogeflow.text import MiniLMTextEncoder
 from mogeflow.tokenizer.config import train_preset
@@ -74,7 +75,7 @@ def test_training_reports_quick_r3_and_fid_with_the_frozen_evaluator(tmp_path):
     evaluator = train_evaluator(dataset, EvaluatorTrainConfig(
         model=EvaluatorConfig(movement_hidden=16, movement_latent=16, text_hidden=16,
                               motion_hidden=16, embed_dim=16),
-        steps=2, batch_size=8, warmup_steps=1, eval_every=2, checkpoint_every=2),
+        steps=2, batch_size=8, warmup_steps=1, val_every=2, checkpoint_every=2),
         progress=False)
     tok = train_tokenizer(dataset, train_preset("tiny", steps=2), tmp_path / "tok",
                           device="cpu", progress=False).tokenizer

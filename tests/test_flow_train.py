@@ -6,8 +6,9 @@ from flow_fakes import FakeTokenizer, code_caption_set
 
 from mogeflow.fingerprint import FingerprintMismatch
 from mogeflow.flow.prior import load_prior
-from mogeflow.flow.train import CHECKPOINT, FlowTrainConfig, train_flow
+from mogeflow.flow.train import FlowTrainConfig, train_flow
 from mogeflow.text import MiniLMTextEncoder
+from mogeflow.training import CHECKPOINT
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -88,7 +89,7 @@ def test_checkpoint_and_prior_refuse_another_tokenizer(tmp_path, encoder, data):
 
 
 def test_bad_training_sets_are_rejected():
-    from mogeflow.flow.train import CodeCaptionSet
+    from mogeflow.flow.code_captions import CodeCaptionSet
     with pytest.raises(ValueError, match="without captions"):
         CodeCaptionSet(["a"], [torch.zeros(3, 6).long().numpy()], [[]])
     with pytest.raises(ValueError, match="equal"):

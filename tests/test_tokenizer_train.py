@@ -32,7 +32,8 @@ def test_resume_is_bit_identical(folder, tmp_path):
     ds = _dataset(folder, tmp_path / "cache")
     cfg = train_preset("tiny")
     straight = train_tokenizer(ds, cfg, tmp_path / "a", progress=False)
-    train_tokenizer(ds, cfg, tmp_path / "b", stop_after=10, progress=False)
+    stopped = train_tokenizer(ds, cfg, tmp_path / "b", stop_at=10, progress=False)
+    assert stopped.tokenizer is None and stopped.history[-1]["step"] == 10
     resumed = train_tokenizer(ds, cfg, tmp_path / "b", resume=True, progress=False)
     a, b = straight.tokenizer.model.state_dict(), resumed.tokenizer.model.state_dict()
     assert a.keys() == b.keys()
@@ -42,15 +43,18 @@ def test_resume_is_bit_identical(folder, tmp_path):
     losses = [r["loss"] for r in straight.history if "loss" in r]
     assert losses == [r["loss"] for r in resumed.history if "loss" in r]
     assert len(losses) == cfg.steps
-    val = [r for r in read_jsonl(tmp_path / "a" / "metrics.jsonl") if r.get("split") == "val"]
+    assert read_jsonl(tmp_path / "b" / "history.jsonl") == resumed.history
+    val = [r for r in read_jsonl(tmp_path / "a" / "history.jsonl") if "val_mpjpe_mm" in r]
     assert [r["step"] for r in val] == [10, 20]
-    assert val[-1]["mpjpe_mm"] > val[-1]["mpjpe_root_aligned_mm"] > 0
-    assert len(val[-1]["usage"]) == 6 and len(val[-1]["dead_codes"]) == 6
+    assert val[-1]["val_mpjpe_mm"] > val[-1]["val_mpjpe_root_aligned_mm"] > 0
+    assert len(val[-1]["val_usage"]) == 6 and len(val[-1]["val_dead_codes"]) == 6
     assert (tmp_path / "a" / "partition.json").exists()
     FrozenTokenizer.load(tmp_path / "a" / "tokenizer")
-    with pytest.raises(FileExistsError, match="pass --resume"):
-        train_tokenizer(ds, cfg, tmp_path / "a", progress=False)
-    with pytest.raises(ValueError, match="different TrainConfig"):
+    # a finished run called again trains nothing more and freezes the same tokenizer
+    again = train_tokenizer(ds, cfg, tmp_path / "a", progress=False)
+    assert again.tokenizer.fingerprint == straight.tokenizer.fingerprint
+    assert again.history == straight.history
+    with pytest.raises(ValueError, match=r"other TrainConfig settings \(differing: \['lr'\]"):
         train_tokenizer(ds, dataclasses.replace(cfg, lr=0.5), tmp_path / "b", resume=True,
                         progress=False)
 
@@ -76,7 +80,7 @@ def _ddp_worker(rank: int, world: int, rendezvous: str, folder: str, cache: str,
 
 
 def test_ddp_two_processes_match_one(folder, tmp_path):
-    cfg = dataclasses.replace(train_preset("tiny"), steps=6, val_every=6, ckpt_every=6)
+    cfg = dataclasses.replace(train_preset("tiny"), steps=6, val_every=6, checkpoint_every=6)
     one = train_tokenizer(_dataset(folder, tmp_path / "cache"), cfg, tmp_path / "one",
                           device="cpu", progress=False)
     mp.spawn(_ddp_worker, nprocs=2, join=True,
@@ -86,8 +90,8 @@ def test_ddp_two_processes_match_one(folder, tmp_path):
     a, b = one.tokenizer.model.state_dict(), two.model.state_dict()
     for k in a:
         assert torch.allclose(a[k].float(), b[k].float(), atol=1e-4, rtol=1e-4), k
-    la = [r["loss"] for r in read_jsonl(tmp_path / "one" / "metrics.jsonl") if "loss" in r]
-    lb = [r["loss"] for r in read_jsonl(tmp_path / "two" / "metrics.jsonl") if "loss" in r]
+    la = [r["loss"] for r in read_jsonl(tmp_path / "one" / "history.jsonl") if "loss" in r]
+    lb = [r["loss"] for r in read_jsonl(tmp_path / "two" / "history.jsonl") if "loss" in r]
     assert la == pytest.approx(lb, rel=1e-4)
 
 

@@ -30,8 +30,9 @@ from mogeflow.eval.attributes import attribute_accuracy
 from mogeflow.eval.protocol import REAL_ROW, Reconstruction, evaluate, tokenizer_reconstruction
 from mogeflow.eval.train_evaluator import EvaluatorTrainConfig, load_evaluator
 from mogeflow.fingerprint import fingerprint_json, short
+from mogeflow.flow.code_captions import code_caption_sets
 from mogeflow.flow.model import count_parameters
-from mogeflow.flow.train import CodeCaptionSet, FlowTrainConfig, train_flow
+from mogeflow.flow.train import FlowTrainConfig, train_flow
 from mogeflow.pipeline import MoGeFlowPipeline
 from mogeflow.tokenizer.config import TrainConfig, train_preset
 from mogeflow.tokenizer.frozen import FINGERPRINT_FILE, FrozenTokenizer
@@ -122,17 +123,10 @@ def cached_tokenizer(dataset, config: TrainConfig, root: Path, *, progress: bool
     return out / FROZEN_DIR
 
 
-def code_sets(tokenizer: FrozenTokenizer, dataset, root: Path, progress: bool
-              ) -> list[CodeCaptionSet]:
-    """Train and val code sets of `tokenizer` (exports cached under `root`)."""
-    folder = root / f"codes-{short(tokenizer.fingerprint)}"
-    sets = []
-    for split in ("train", "val"):
-        path = folder / f"{split}.npz"
-        if not path.is_file():
-            tokenizer.export_codes(dataset, split, path, progress=progress)
-        sets.append(CodeCaptionSet.from_export(path, dataset, tokenizer))
-    return sets
+def _code_sets(tokenizer: FrozenTokenizer, dataset, root: Path, progress: bool):
+    """Train and val code sets of `tokenizer`, exports cached per tokenizer under `root`."""
+    return code_caption_sets(tokenizer, dataset, root / f"codes-{short(tokenizer.fingerprint)}",
+                             progress=progress)
 
 
 def _run_dir(root: Path, what: str, tokenizer: FrozenTokenizer, config) -> Path:
@@ -227,14 +221,14 @@ def run_comparison(preset: str | ComparisonPreset = "tiny", *, dataset=None,
         if (run / "prior" / "config.json").is_file():
             return run / "prior"
         # the folder records its tokenizer: MoGeFlowPipeline.from_pretrained(prior) opens it
-        return train_flow(tok, *code_sets(tok, dataset, root, progress), flow_config, run,
+        return train_flow(tok, *_code_sets(tok, dataset, root, progress), flow_config, run,
                           cache_dir=text_cache, device=device, progress=progress,
                           tokenizer_dir=folders[kind])
 
     priors = {"partvq": flow_prior("partvq", partvq)}
     run = _run_dir(root, "masked", partvq, masked_config)
     masked_dir = (run / "prior" if (run / "prior" / "config.json").is_file() else
-                  train_masked(partvq, *code_sets(partvq, dataset, root, progress),
+                  train_masked(partvq, *_code_sets(partvq, dataset, root, progress),
                                masked_config, run, cache_dir=text_cache, device=device,
                                progress=progress))
     lap("priors_partvq")

@@ -5,8 +5,9 @@ unordered labels on the same frozen tokenizer (paper Table 5, "categorical prior
 with the flow prior: the text encoder and caption cache, the transformer body (`FlowBlock`s at
 the flow preset's size), the training data (`CodeCaptionSet`), the optimiser and schedule
 (`MaskedTrainConfig.matching(flow_config)` copies steps, batch, lr, warm-up, betas, weight
-decay, clipping, EMA and condition dropout), and `mogeflow.training` for checkpoints, resume,
-EMA and progress.
+decay, clipping, EMA and condition dropout), and the one training loop, `mogeflow.training.fit`
+(EMA warm-up, checkpoints, resume, DDP, progress), so the two priors differ only in what the
+comparison varies.
 
 Training step: per clip one caption ("" with p = cond_dropout); mask a cosine-scheduled
 fraction of its (frame, group) tokens; of those, `random_replace` get a random code instead
@@ -20,7 +21,6 @@ On disk (`save_masked_prior` / `load_masked_prior`):
 
 from __future__ import annotations
 
-import copy
 import json
 from dataclasses import dataclass, field, fields, replace
 from numbers import Integral, Real
@@ -28,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+import torch.distributed as dist
 import torch.nn.functional as F
 from safetensors.torch import load_file, save_file
 
@@ -40,28 +41,24 @@ from mogeflow.baselines.masking import (
 )
 from mogeflow.configs import config_from_dict, config_to_dict
 from mogeflow.fingerprint import check_fingerprint, fingerprint_files
+from mogeflow.flow.code_captions import CodeCaptionSet
 from mogeflow.flow.length import MAX_FRAMES, UNIT_FRAMES
 from mogeflow.flow.prior import check_partners, read_prior_folder
 from mogeflow.flow.sample import frame_mask
-from mogeflow.flow.train import CodeCaptionSet, FlowTrainConfig
+from mogeflow.flow.train import FlowTrainConfig
 from mogeflow.pipeline import check_lengths, check_prompts
-from mogeflow.text.cache import CaptionEmbeddingCache
+from mogeflow.text.cache import CaptionEmbeddingCache, caption_cache
 from mogeflow.text.encoders import UNCONDITIONAL, TextEncoder, TextEncoderConfig, build_text_encoder
-from mogeflow.training import (
-    EMA,
-    GlobalBatchSampler,
-    Progress,
-    append_jsonl,
-    load_checkpoint,
-    lr_at,
-    save_checkpoint,
-    set_lr,
-)
+from mogeflow.training import LoopConfig, StepOutput, TrainTask, fit, init_distributed, is_main
+from mogeflow.training.history import Panel
 
 MASKED_FORMAT = "mogeflow-masked-prior-1"
-CHECKPOINT = "checkpoint.pt"
-HISTORY = "history.jsonl"
 PRIOR_DIR = "prior"
+
+
+# the figure `mogeflow.training.plots.history_figure` draws of a masked-prior run
+HISTORY_PANELS = (Panel("masked cross-entropy", ("ce", "val_ce"), "cross-entropy", log=True),
+                  Panel("masked-token accuracy", ("acc", "val_acc"), "accuracy"))
 
 
 @dataclass
@@ -99,13 +96,15 @@ class MaskedTrainConfig:
 
 @dataclass
 class MaskedBatch:
-    """Inputs (B, T, P) with [MASK]/random ids, targets (B, T, P), loss mask (B, T, P)."""
+    """Inputs (B, T, P) with [MASK]/random ids, targets (B, T, P), loss mask (B, T, P), and the
+    number of masked tokens in the whole global batch (the loss's normaliser under DDP)."""
 
     inputs: torch.Tensor
     targets: torch.Tensor
     masked: torch.Tensor
     frame_mask: torch.Tensor
     text: dict[str, torch.Tensor]
+    masked_global: int
 
 
 class MaskedBatchMaker:
@@ -119,7 +118,8 @@ class MaskedBatchMaker:
         self.cond_dropout, self.random_replace = cond_dropout, random_replace
         self.lengths = torch.from_numpy(data.latent_lengths)
 
-    def make(self, indices: torch.Tensor, g: torch.Generator) -> MaskedBatch:
+    def make(self, indices: torch.Tensor, g: torch.Generator, shard=lambda v: v) -> MaskedBatch:
+        """Draw everything for the global batch `indices`, then keep this rank's `shard`."""
         b, p, k = len(indices), self.num_groups, self.num_codes
         lengths = self.lengths[indices]
         n = int(lengths.max())
@@ -128,34 +128,44 @@ class MaskedBatchMaker:
         masked = training_mask(lengths, n, p, g)
         replace_ = (torch.rand(b, n, p, generator=g) < self.random_replace) & masked
         random_codes = torch.randint(0, k, (b, n, p), generator=g)
-        targets = torch.zeros(b, n, p, dtype=torch.long)
+        masked_global = int(masked.sum())
+        local = shard(torch.arange(b))
+        targets = torch.zeros(len(local), n, p, dtype=torch.long)
         captions = []
-        for row, i in enumerate(indices.tolist()):
-            targets[row, :lengths[row]] = torch.from_numpy(self.data.codes[i])
+        for row, j in enumerate(local.tolist()):
+            i = int(indices[j])
+            targets[row, :lengths[j]] = torch.from_numpy(self.data.codes[i])
             caps = self.data.captions[i]
-            caption = caps[min(int(pick[row] * len(caps)), len(caps) - 1)]
-            captions.append(UNCONDITIONAL if drop[row] else caption)
+            caption = caps[min(int(pick[j] * len(caps)), len(caps) - 1)]
+            captions.append(UNCONDITIONAL if drop[j] else caption)
+        masked, replace_, random_codes = masked[local], replace_[local], random_codes[local]
         inputs = torch.where(masked, k, targets)
         inputs = torch.where(replace_, random_codes, inputs)
         dev = self.device
         text = {key: v.to(dev) for key, v in self.cache.lookup(captions).as_conditions().items()}
         return MaskedBatch(inputs.to(dev), targets.to(dev), masked.to(dev),
-                           frame_mask(lengths, n).to(dev), text)
+                           frame_mask(lengths[local], n).to(dev), text, masked_global)
 
 
-def masked_loss(model: torch.nn.Module, batch: MaskedBatch) -> tuple[torch.Tensor, torch.Tensor]:
-    """(cross-entropy over the masked tokens, accuracy of the argmax on them)."""
+def masked_loss(model: torch.nn.Module, batch: MaskedBatch, world: int = 1
+                ) -> tuple[torch.Tensor, torch.Tensor]:
+    """(cross-entropy over the masked tokens, accuracy of the argmax on them) of one shard.
+
+    Both are sums over the shard divided by the GLOBAL masked count (times the world size,
+    since DDP averages gradients), so a sharded step equals the single-process step.
+    """
     logits = model(batch.inputs, **batch.text, frame_mask=batch.frame_mask)
     chosen = logits[batch.masked]
     target = batch.targets[batch.masked]
-    loss = F.cross_entropy(chosen.float(), target)
-    return loss, (chosen.argmax(-1) == target).float().mean()
+    scale = world / batch.masked_global
+    loss = F.cross_entropy(chosen.float(), target, reduction="sum") * scale
+    return loss, (chosen.argmax(-1) == target).float().sum() * scale
 
 
 @torch.no_grad()
 def validation_losses(model: torch.nn.Module, maker: MaskedBatchMaker,
                       config: MaskedTrainConfig) -> dict[str, float]:
-    """Mean masked cross-entropy and accuracy on fixed validation draws."""
+    """Mean masked cross-entropy and accuracy on fixed validation draws (`val_ce`, `val_acc`)."""
     model.eval()
     g = torch.Generator().manual_seed(config.seed + 99_991)
     n = len(maker.data)
@@ -165,23 +175,50 @@ def validation_losses(model: torch.nn.Module, maker: MaskedBatchMaker,
                            g)
         lo, ac = masked_loss(model, batch)
         loss, acc = loss + float(lo), acc + float(ac)
-    return {"val_ce": loss / config.val_batches, "val_acc": acc / config.val_batches}
+    return {"ce": loss / config.val_batches, "acc": acc / config.val_batches}
+
+
+class MaskedTask(TrainTask):
+    """The masked prior's part of a training run: masked batches, cross-entropy, validation."""
+
+    name = "masked prior"
+
+    def __init__(self, model: MaskedCodeTransformer, config: MaskedTrainConfig,
+                 maker: MaskedBatchMaker, val_maker: MaskedBatchMaker,
+                 partners: dict[str, str]):
+        self.model, self.config, self.num_samples = model, config, len(maker.data)
+        self.maker, self.val_maker, self._partners = maker, val_maker, partners
+
+    def loss(self, model, step, sampler) -> StepOutput:
+        batch = self.maker.make(sampler.global_indices(step), sampler.step_generator(step),
+                                sampler.shard)
+        loss, acc = masked_loss(model, batch, sampler.world_size)
+        return StepOutput(loss, {"ce": loss.detach(), "acc": acc.detach()})
+
+    def validate(self, model, step) -> dict:
+        return validation_losses(model, self.val_maker, self.config)
+
+    def partners(self) -> dict[str, str]:
+        return self._partners
 
 
 def train_masked(tokenizer, train: CodeCaptionSet, val: CodeCaptionSet,
                  config: MaskedTrainConfig, out_dir: str | Path, *,
                  text_encoder: TextEncoder | None = None, cache_dir: str | Path | None = None,
-                 resume: bool = True, device: str | torch.device = "cpu",
-                 progress: bool = True) -> Path:
-    """Train (or resume) the masked prior; returns the exported folder `<out_dir>/prior`.
+                 resume: bool = True, device: str | torch.device | None = None,
+                 stop_at: int | None = None, progress: bool = True) -> Path | None:
+    """Train (or resume) the masked prior through `mogeflow.training.fit`, the flow prior's
+    loop; returns the exported folder `<out_dir>/prior` (None when stopped at `stop_at`).
 
     Args:
         tokenizer: the frozen tokenizer whose codes `train` / `val` hold.
         out_dir: gets `checkpoint.pt` (resumable), `history.jsonl` and `prior/` (EMA weights).
         cache_dir: caption-embedding cache (default `<out_dir>/text_cache`).
+        resume: continue from `<out_dir>/checkpoint.pt` when it exists; False starts over.
     """
     out_dir = Path(out_dir)
-    dev = torch.device(device)
+    ctx = init_distributed(device)
+    dev = ctx.device
     encoder = text_encoder or build_text_encoder(config.text)
     model_config = config.model or MaskedTransformerConfig.for_flow_preset(
         config.preset, num_groups=tokenizer.num_groups, num_codes=tokenizer.num_codes,
@@ -192,68 +229,28 @@ def train_masked(tokenizer, train: CodeCaptionSet, val: CodeCaptionSet,
                          f"{model_config.num_codes}; the tokenizer has P={tokenizer.num_groups},"
                          f" K={tokenizer.num_codes}")
     config = replace(config, model=model_config)
-    cache = CaptionEmbeddingCache(cache_dir or out_dir / "text_cache", encoder)
-    cache.add(train.all_captions() + val.all_captions() + [UNCONDITIONAL])
+    cache = caption_cache(cache_dir or out_dir / "text_cache", encoder,
+                          train.all_captions() + val.all_captions())
 
     torch.manual_seed(config.seed)
     model = MaskedCodeTransformer(model_config).to(dev)
-    optimizer = torch.optim.AdamW(model.parameters(), lr=config.lr, betas=config.betas,
-                                  weight_decay=config.weight_decay)
-    ema = EMA(model, decay=config.ema_decay)
-    sampler = GlobalBatchSampler(len(train), config.batch_size, seed=config.seed)
-    fingerprints = {"tokenizer_fingerprint": tokenizer.fingerprint,
-                    "text_fingerprint": encoder.fingerprint}
-    start, ckpt_path = 0, out_dir / CHECKPOINT
-    if resume and ckpt_path.exists():
-        ckpt = load_checkpoint(ckpt_path, model=model, optimizer=optimizer, ema=ema,
-                               map_location=dev)
-        for key, what in (("tokenizer_fingerprint", "tokenizer"),
-                          ("text_fingerprint", "text encoder")):
-            check_fingerprint(ckpt.extra[key], fingerprints[key], what=what,
-                              expected_from=f"the checkpoint {ckpt_path}",
-                              actual_from=f"the {what} passed to train_masked")
-        if ckpt.config != config_to_dict(config):
-            raise ValueError(f"{ckpt_path} was written with other MaskedTrainConfig settings; "
-                             f"resume with the same settings or use another out_dir")
-        start = ckpt.step
+    partners = {"tokenizer_fingerprint": tokenizer.fingerprint,
+                "text_fingerprint": encoder.fingerprint}
     common = dict(num_groups=model_config.num_groups, num_codes=model_config.num_codes,
                   random_replace=config.random_replace, device=dev)
-    maker = MaskedBatchMaker(train, cache, cond_dropout=config.cond_dropout, **common)
-    val_maker = MaskedBatchMaker(val, cache, cond_dropout=0.0, **common)
-    ema_model = copy.deepcopy(model)
-
-    bar = Progress(total=config.steps, initial=start, desc="masked prior", disable=not progress)
-    for step in range(start, config.steps):
-        model.train()
-        set_lr(optimizer, lr_at(step, base_lr=config.lr, warmup_steps=config.warmup_steps,
-                                total_steps=config.steps, min_lr_ratio=config.min_lr_ratio))
-        batch = maker.make(sampler.global_indices(step), sampler.step_generator(step))
-        loss, acc = masked_loss(model, batch)
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        grad_norm = torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
-        optimizer.step()
-        ema.update(model)
-        done = step + 1
-        bar.step(ce=float(loss.detach()), acc=float(acc))
-        record = {}
-        if done % config.log_every == 0 or done == config.steps:
-            record = {"step": done, "ce": float(loss.detach()), "acc": float(acc),
-                      "grad_norm": float(grad_norm), "lr": optimizer.param_groups[0]["lr"]}
-        if done % config.val_every == 0 or done == config.steps:
-            ema.copy_to(ema_model)
-            record = {"step": done, **record, **validation_losses(ema_model, val_maker, config)}
-            bar.write(" ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
-                               for k, v in record.items()))
-        if record:
-            append_jsonl(out_dir / HISTORY, record)
-        if done % config.checkpoint_every == 0 or done == config.steps:
-            save_checkpoint(ckpt_path, model=model, step=done, config=config,
-                            optimizer=optimizer, ema=ema, extra=fingerprints)
-    bar.close()
-    ema.copy_to(ema_model)
-    return save_masked_prior(out_dir / PRIOR_DIR, ema_model, text_config=config.text,
-                             train=config_to_dict(config), **fingerprints)
+    task = MaskedTask(model, config,
+                      MaskedBatchMaker(train, cache, cond_dropout=config.cond_dropout, **common),
+                      MaskedBatchMaker(val, cache, cond_dropout=0.0, **common), partners)
+    result = fit(task, LoopConfig.of(config), out_dir, ctx=ctx, resume=resume, stop_at=stop_at,
+                 progress=progress)
+    if not result.finished:
+        return None
+    if is_main():
+        save_masked_prior(out_dir / PRIOR_DIR, result.averaged, text_config=config.text,
+                          train=config_to_dict(config), **partners)
+    if ctx.distributed:
+        dist.barrier()
+    return out_dir / PRIOR_DIR
 
 
 @dataclass

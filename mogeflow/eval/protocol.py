@@ -37,7 +37,6 @@ from tqdm.auto import tqdm
 
 from mogeflow.eval import metrics
 from mogeflow.eval.evaluator import TextMotionEvaluator, random_unit_crop
-from mogeflow.eval.train_evaluator import load_evaluator
 
 GenerateFn = Callable[[list[str], np.ndarray, int], list[np.ndarray]]
 
@@ -227,7 +226,7 @@ def _generate(fn: GenerateFn, captions: list[str], lengths: np.ndarray, seed: in
 
 def evaluate(generate_fn: GenerateFn | Mapping[str, GenerateFn] | None, dataset,
              split: str = "test", repeats: int = 20, seed: int = 0, *,
-             evaluator: TextMotionEvaluator | None = None, name: str = "generated",
+             evaluator: TextMotionEvaluator, name: str = "generated",
              batch_size: int = metrics.R_PRECISION_BATCH,
              diversity_pairs: int = metrics.DIVERSITY_PAIRS, mm_prompts: int = 96,
              mm_samples: int = 30, mm_pairs: int = metrics.MULTIMODALITY_PAIRS,
@@ -238,8 +237,8 @@ def evaluate(generate_fn: GenerateFn | Mapping[str, GenerateFn] | None, dataset,
     Args:
         generate_fn: a `GenerateFn`, a mapping row name -> `GenerateFn`, or None (real row only).
         dataset: a `mogeflow.data.MotionDataset`.
-        evaluator: the frozen evaluator; default `load_evaluator(dataset)` (trained and cached
-            on first use).
+        evaluator: the frozen evaluator (`load_evaluator(dataset)` gives the dataset's own,
+            training and caching it on first use: an explicit step, never done here).
         name: row name when `generate_fn` is a single function.
         diversity_pairs: 300 in the standard protocol; a split with fewer samples uses all.
         mm_prompts: prompts for MultiModality (0 skips it); each gets `mm_samples` generations.
@@ -250,7 +249,8 @@ def evaluate(generate_fn: GenerateFn | Mapping[str, GenerateFn] | None, dataset,
     if repeats < 1:
         raise ValueError(f"repeats must be >= 1, got {repeats}")
     if evaluator is None:
-        evaluator = load_evaluator(dataset, progress=progress)
+        raise TypeError("evaluate needs a frozen evaluator (evaluator=None given); load the "
+                        "dataset's own with mogeflow.eval.train_evaluator.load_evaluator(dataset)")
     evaluator.check_dataset(dataset.fingerprint, source=f"dataset {dataset.path}",
                             allow_mismatch=allow_mismatch)
     generators = ({} if generate_fn is None else dict(generate_fn)

@@ -14,6 +14,10 @@ of the same evaluator, as with the published one.
 Inputs per step: a random caption of each sample, and the clip cropped to a multiple of 4
 frames at a random offset of 0..3 frames (as the standard loaders do).
 
+Training runs through the one loop, `mogeflow.training.fit` (resume, DDP, progress). Under DDP
+each process embeds its shard and the loss sees the whole global batch (embeddings gathered with
+their gradients), so the in-batch negatives, and the run, are those of one process.
+
 Script: ``python -m mogeflow.eval.train_evaluator --dataset builtin --size small --out DIR``.
 """
 
@@ -27,6 +31,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+import torch.distributed.nn as dist_nn
 import torch.nn.functional as F
 
 from mogeflow.configs import config_to_dict
@@ -36,17 +41,19 @@ from mogeflow.eval.metrics import R_PRECISION_BATCH, retrieval_scores
 from mogeflow.eval.words import WordVectors
 from mogeflow.fingerprint import fingerprint_json, short
 from mogeflow.training import (
-    Progress,
-    append_jsonl,
-    load_checkpoint,
-    lr_at,
-    save_checkpoint,
+    LoopConfig,
+    StepOutput,
+    TrainTask,
+    fit,
+    init_distributed,
+    is_main,
     seed_everything,
-    set_lr,
 )
+from mogeflow.training.history import Panel
 
-TRAIN_STATE = "train_state.pt"
-HISTORY = "history.jsonl"
+# the figure `mogeflow.training.plots.history_figure` draws of an evaluator run
+HISTORY_PANELS = (Panel("contrastive loss", ("loss",), "InfoNCE"),
+                  Panel("validation retrieval", ("val_R@1", "val_R@3"), "R-precision"))
 
 
 @dataclass
@@ -61,7 +68,7 @@ class EvaluatorTrainConfig:
     warmup_steps: int = 100
     temperature: float = 2.0
     grad_clip: float = 1.0
-    eval_every: int = 250
+    val_every: int = 250
     checkpoint_every: int = 250
     seed: int = 0
 
@@ -88,18 +95,73 @@ class _Pairs:
     def __len__(self) -> int:
         return len(self.motions)
 
-    def batch(self, idx: np.ndarray, rng: np.random.Generator, model: TextMotionEvaluator,
-              random_crop: bool = True):
+    def draw(self, idx: np.ndarray, rng: np.random.Generator, unit: int,
+             random_crop: bool = True) -> tuple[np.ndarray, list[np.ndarray]]:
+        """(caption row per sample, motion crop per sample) for samples `idx`."""
         rows = np.array([self.caption_rows[i][rng.integers(len(self.caption_rows[i]))]
                          for i in idx])
-        unit = model.config.unit_length
         crops = [random_unit_crop(self.motions[i], unit, rng) if random_crop
                  else self.motions[i] for i in idx]
-        motion, motion_len = model.motion_inputs(crops)
+        return rows, crops
+
+    def inputs(self, rows: np.ndarray, crops: list[np.ndarray], model: TextMotionEvaluator):
+        """Model inputs ((word_emb, pos, lengths), (motion, motion_len)) of drawn samples."""
         dev = model.device
         text = (torch.from_numpy(self.word_emb[rows]).to(dev),
                 torch.from_numpy(self.pos[rows]).to(dev), torch.from_numpy(self.lengths[rows]))
-        return text, (motion, motion_len), torch.from_numpy(self.text_ids[rows])
+        return text, model.motion_inputs(crops)
+
+    def batch(self, idx: np.ndarray, rng: np.random.Generator, model: TextMotionEvaluator,
+              random_crop: bool = True):
+        rows, crops = self.draw(idx, rng, model.config.unit_length, random_crop)
+        text, motion = self.inputs(rows, crops, model)
+        return text, motion, torch.from_numpy(self.text_ids[rows])
+
+
+class _Embeddings(torch.nn.Module):
+    """The evaluator's two encoders behind one `forward`, the call DDP synchronises."""
+
+    def __init__(self, evaluator: TextMotionEvaluator):
+        super().__init__()
+        self.evaluator = evaluator
+
+    def forward(self, text, motion) -> tuple[torch.Tensor, torch.Tensor]:
+        return self.evaluator.embed_text(*text), self.evaluator.embed_motion(*motion)
+
+
+class EvaluatorTask(TrainTask):
+    """The evaluator's part of a training run: caption/motion pairs, InfoNCE, retrieval."""
+
+    name = "evaluator"
+
+    def __init__(self, evaluator: TextMotionEvaluator, config: EvaluatorTrainConfig,
+                 train: _Pairs, val: _Pairs | None, dataset_fingerprint: str):
+        self.model, self.config, self.num_samples = _Embeddings(evaluator), config, len(train)
+        self.train, self.val = train, val
+        self._partners = {"dataset_fingerprint": dataset_fingerprint}
+
+    def loss(self, model, step, sampler) -> StepOutput:
+        evaluator = self.model.evaluator
+        idx = sampler.global_indices(step).numpy()
+        seed = int(torch.randint(0, 2**62, (1,), generator=sampler.step_generator(step)))
+        rows, crops = self.train.draw(idx, np.random.default_rng(seed),
+                                      evaluator.config.unit_length)
+        local = sampler.shard(torch.arange(len(idx))).numpy()
+        text, motion = self.train.inputs(rows[local], [crops[i] for i in local], evaluator)
+        text_emb, motion_emb = model(text, motion)
+        if sampler.world_size > 1:
+            text_emb = torch.cat(dist_nn.all_gather(text_emb))
+            motion_emb = torch.cat(dist_nn.all_gather(motion_emb))
+        loss = contrastive_loss(text_emb, motion_emb, torch.from_numpy(self.train.text_ids[rows]),
+                                self.config.temperature)
+        return StepOutput(loss, {"loss": loss.detach()})
+
+    def validate(self, model, step) -> dict:
+        return (retrieval_on(model.evaluator, self.val, seed=self.config.seed) or {}
+                if self.val is not None else {})
+
+    def partners(self) -> dict[str, str]:
+        return self._partners
 
 
 def contrastive_loss(text_emb: torch.Tensor, motion_emb: torch.Tensor, text_ids: torch.Tensor,
@@ -146,8 +208,8 @@ def _dataset_identity(dataset) -> dict:
 
 def train_evaluator(dataset, config: EvaluatorTrainConfig | None = None, *,
                     out_dir: str | Path | None = None, resume: bool = True,
-                    device: str | torch.device = "cpu", progress: bool = True
-                    ) -> TextMotionEvaluator:
+                    device: str | torch.device | None = "cpu", stop_at: int | None = None,
+                    progress: bool = True) -> TextMotionEvaluator | None:
     """Train an evaluator on `dataset.split("train")`, freeze it and (if `out_dir`) save it.
 
     Args:
@@ -155,15 +217,17 @@ def train_evaluator(dataset, config: EvaluatorTrainConfig | None = None, *,
             mean/std, fingerprint).
         config: training settings; the feature layout is taken from the dataset.
         out_dir: where ``evaluator.safetensors`` / ``evaluator.json`` (and, while training,
-            the resumable ``train_state.pt`` and ``history.jsonl``) are written.
-        resume: continue from ``out_dir/train_state.pt`` when present.
+            the resumable ``checkpoint.pt`` and ``history.jsonl``) are written.
+        resume: continue from ``out_dir/checkpoint.pt`` when present; False starts over.
+        stop_at: checkpoint after this many steps and return None (continue by calling again).
     """
     config = for_dataset(config or EvaluatorTrainConfig(), dataset)
+    ctx = init_distributed(device)
     seed_everything(config.seed)
     words = WordVectors.glove_6b_50d()
     model = TextMotionEvaluator(config.model, words, dataset.mean,
                                 np.where(dataset.std > 0, dataset.std, 1.0),
-                                dataset_fingerprint=dataset.fingerprint).to(device)
+                                dataset_fingerprint=dataset.fingerprint).to(ctx.device)
     train = _Pairs(dataset.split("train"), words, config.model.max_text_tokens)
     train_missing = words.missing_report()
     train_missing_count = sum(words.missing.values())
@@ -174,45 +238,11 @@ def train_evaluator(dataset, config: EvaluatorTrainConfig | None = None, *,
     if len(train) < config.batch_size:
         raise ValueError(f"train split of {dataset.path} has {len(train)} samples, fewer than "
                          f"one batch of {config.batch_size}; lower batch_size")
-    optimizer = torch.optim.AdamW(model.parameters(), lr=config.lr,
-                                  weight_decay=config.weight_decay)
-    generator = torch.Generator().manual_seed(config.seed)
-    state_path = Path(out_dir) / TRAIN_STATE if out_dir is not None else None
-    step = 0
-    if resume and state_path is not None and state_path.is_file():
-        step = load_checkpoint(state_path, model=model, optimizer=optimizer,
-                               generators={"batches": generator}).step
-    model.train()
-    with Progress(config.steps, initial=step, desc="evaluator",
-                  disable=not progress) as bar:
-        while step < config.steps:
-            # numpy sampling seeded from the torch generator, so resume restores it exactly
-            rng = np.random.default_rng(int(torch.randint(0, 2**62, (1,),
-                                                          generator=generator)))
-            idx = rng.choice(len(train), config.batch_size, replace=False)
-            text, motion, ids = train.batch(idx, rng, model)
-            set_lr(optimizer, lr_at(step, base_lr=config.lr, warmup_steps=config.warmup_steps,
-                                    total_steps=config.steps))
-            loss = contrastive_loss(model.embed_text(*text), model.embed_motion(*motion), ids,
-                                    config.temperature)
-            optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
-            optimizer.step()
-            step += 1
-            record = {"step": step, "loss": loss.item()}
-            if step % config.eval_every == 0 or step == config.steps:
-                scores = retrieval_on(model, val, seed=config.seed) if val else None
-                if scores:
-                    record.update({f"val/{k}": v for k, v in scores.items()})
-                    bar.write(f"step {step}: val " + ", ".join(f"{k} {v:.3f}"
-                                                                for k, v in scores.items()))
-            if out_dir is not None:
-                append_jsonl(Path(out_dir) / HISTORY, record)
-                if step % config.checkpoint_every == 0 and step < config.steps:
-                    save_checkpoint(state_path, model=model, optimizer=optimizer, step=step,
-                                    config=config, generators={"batches": generator})
-            bar.step(loss=record["loss"])
+    task = EvaluatorTask(model, config, train, val, dataset.fingerprint)
+    result = fit(task, LoopConfig.of(config), out_dir, ctx=ctx, resume=resume, stop_at=stop_at,
+                 progress=progress)
+    if not result.finished:
+        return None
     model.freeze()
     report = {
         "training": config_to_dict(config),
@@ -223,10 +253,8 @@ def train_evaluator(dataset, config: EvaluatorTrainConfig | None = None, *,
         "train_retrieval": retrieval_on(model, train, seed=config.seed),
     }
     model.training_report = report
-    if out_dir is not None:
+    if out_dir is not None and is_main():
         model.save(out_dir, extra={"report": report})
-        if state_path.is_file():
-            state_path.unlink()
     return model
 
 

@@ -12,49 +12,46 @@ each DDP rank takes its shard, so N processes train exactly what one process tra
   4. AdamW (0.9, 0.95), weight decay 0.01, linear warm-up then cosine, clip grad-norm 1,
      EMA of the weights with decay min(ema_decay, (1 + step) / (10 + step)) (the EMA copy is
      what validation and sampling use).
-Checkpoints, EMA, resume, DDP and the progress bar come from `mogeflow.training`.
+The loop itself (optimiser, schedule, EMA, validation, checkpoints, resume, DDP, progress) is
+`mogeflow.training.fit`; this module supplies the batches, the loss and the validation.
 """
 
 from __future__ import annotations
 
 import argparse
-import copy
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-import numpy as np
 import torch
 import torch.distributed as dist
 import torch.nn.functional as F
 
 from mogeflow.configs import config_to_dict
-from mogeflow.fingerprint import check_fingerprint
+from mogeflow.flow.code_captions import CodeCaptionSet, code_caption_sets
 from mogeflow.flow.codespace import CodeSpace
 from mogeflow.flow.length import length_to_class
 from mogeflow.flow.model import VELOCITY_HEADS, FlowFieldConfig, preset_config
 from mogeflow.flow.path import RectifiedPath
 from mogeflow.flow.prior import FlowPrior, save_prior
-from mogeflow.text.cache import CaptionEmbeddingCache
+from mogeflow.text.cache import CaptionEmbeddingCache, caption_cache
 from mogeflow.text.encoders import UNCONDITIONAL, TextEncoder, TextEncoderConfig, build_text_encoder
 from mogeflow.training import (
-    EMA,
-    GlobalBatchSampler,
-    Progress,
-    append_jsonl,
+    LoopConfig,
+    StepOutput,
+    TrainTask,
+    fit,
     init_distributed,
     is_main,
-    load_checkpoint,
-    lr_at,
-    save_checkpoint,
-    set_lr,
-    unwrap,
-    wrap_ddp,
 )
+from mogeflow.training.history import Panel
 
-CHECKPOINT = "checkpoint.pt"
-HISTORY = "history.jsonl"
 PRIOR_DIR = "prior"
+
+
+# the figure `mogeflow.training.plots.history_figure` draws of a prior run
+HISTORY_PANELS = (Panel("flow matching loss", ("flow", "val_flow"), "flow MSE", log=True),
+                  Panel("length predictor", ("length",), "cross-entropy"))
 
 
 @dataclass
@@ -99,58 +96,6 @@ class FlowTrainConfig:
         # (and every cache keyed by it) says which head and sizes it trains
         overrides.setdefault("field_config", preset_config(preset))
         return cls(preset=preset, **{**short.get(preset, {}), **overrides})
-
-
-@dataclass
-class CodeCaptionSet:
-    """Code sequences of a split with their captions (what the prior trains on).
-
-    Attributes:
-        names: sample names.
-        codes: per sample (T_i / 4, P) int64 tokenizer codes.
-        captions: per sample, its captions (at least one each).
-    """
-
-    names: list[str]
-    codes: list[np.ndarray]
-    captions: list[list[str]]
-
-    def __post_init__(self) -> None:
-        if not (len(self.names) == len(self.codes) == len(self.captions)) or not self.names:
-            raise ValueError(f"CodeCaptionSet needs equal, non-empty names/codes/captions, got "
-                             f"{len(self.names)}/{len(self.codes)}/{len(self.captions)}")
-        empty = [n for n, c in zip(self.names, self.captions, strict=True) if not c]
-        if empty:
-            raise ValueError(f"samples without captions: {empty[:5]} ({len(empty)} in all)")
-
-    def __len__(self) -> int:
-        return len(self.names)
-
-    @classmethod
-    def from_export(cls, codes_path: str | Path, dataset, tokenizer) -> CodeCaptionSet:
-        """Codes from `FrozenTokenizer.export_codes` joined with the dataset's captions.
-
-        Refuses an export written by another tokenizer or for another dataset.
-        """
-        from mogeflow.tokenizer.frozen import load_codes
-
-        export = load_codes(codes_path, tokenizer)
-        check_fingerprint(export.dataset_fingerprint, dataset.fingerprint, what="dataset",
-                          expected_from=f"code export {codes_path}",
-                          actual_from=f"dataset {dataset.name}")
-        texts = {s.name: s.texts for s in dataset.split(export.split)}
-        missing = [n for n in export.names if n not in texts]
-        if missing:
-            raise ValueError(f"code export {codes_path} names {len(missing)} samples that "
-                             f"split {export.split!r} of {dataset.name} lacks: {missing[:5]}")
-        return cls(list(export.names), list(export.codes), [texts[n] for n in export.names])
-
-    @property
-    def latent_lengths(self) -> np.ndarray:
-        return np.array([len(c) for c in self.codes], dtype=np.int64)
-
-    def all_captions(self) -> list[str]:
-        return sorted({c for caps in self.captions for c in caps})
 
 
 @dataclass
@@ -225,7 +170,8 @@ def losses(model: torch.nn.Module, batch: Batch, world: int = 1
 
 @torch.no_grad()
 def validation_losses(model: FlowPrior, maker: BatchMaker, config: FlowTrainConfig) -> dict:
-    """Mean flow loss, length accuracy and length error (frames) on fixed validation draws."""
+    """Mean flow loss, length accuracy and length error (frames) on fixed validation draws
+    (recorded as `val_flow`, `val_length_acc`, `val_length_err_frames`)."""
     model.eval()
     g = torch.Generator().manual_seed(config.seed + 99_991)
     n = len(maker.data)
@@ -239,8 +185,37 @@ def validation_losses(model: FlowPrior, maker: BatchMaker, config: FlowTrainConf
         acc += float((pred == batch.length_class).float().mean())
         err += float((pred - batch.length_class).abs().float().mean()) * 4
         count += 1
-    return {"val_flow": flow / count, "val_length_acc": acc / count,
-            "val_length_err_frames": err / count}
+    return {"flow": flow / count, "length_acc": acc / count,
+            "length_err_frames": err / count}
+
+
+class FlowTask(TrainTask):
+    """The prior's part of a training run: batches, the flow + length loss, validation."""
+
+    name = "flow prior"
+
+    def __init__(self, model: FlowPrior, config: FlowTrainConfig, maker: BatchMaker,
+                 val_maker: BatchMaker, partners: dict[str, str],
+                 evaluate: Callable[[FlowPrior, CodeSpace, int], dict] | None = None):
+        self.model, self.config, self.num_samples = model, config, len(maker.data)
+        self.maker, self.val_maker, self._partners = maker, val_maker, partners
+        self.evaluate = evaluate
+
+    def loss(self, model, step, sampler) -> StepOutput:
+        batch = self.maker.make(sampler.global_indices(step), sampler.step_generator(step),
+                                sampler.shard)
+        flow, length = losses(model, batch, sampler.world_size)
+        return StepOutput(flow + self.config.length_weight * length,
+                          {"flow": flow.detach(), "length": length.detach()})
+
+    def validate(self, model, step) -> dict:
+        metrics = validation_losses(model, self.val_maker, self.config)
+        if self.evaluate is not None:
+            metrics.update(self.evaluate(model, self.maker.space, step))
+        return metrics
+
+    def partners(self) -> dict[str, str]:
+        return self._partners
 
 
 def train_flow(tokenizer, train: CodeCaptionSet, val: CodeCaptionSet, config: FlowTrainConfig,
@@ -250,7 +225,7 @@ def train_flow(tokenizer, train: CodeCaptionSet, val: CodeCaptionSet, config: Fl
                evaluate: Callable[[FlowPrior, CodeSpace, int], dict] | None = None,
                stop_at: int | None = None, tokenizer_dir: str | Path | None = None,
                progress: bool = True) -> Path | None:
-    """Train (or resume) a prior; returns the exported prior folder `<out_dir>/prior`.
+    """Train (or resume) a prior through `mogeflow.training.fit`; returns `<out_dir>/prior`.
 
     With `stop_at`, the run checkpoints after that many steps and returns None (a time-boxed
     job; calling again with resume=True continues bit-identically).
@@ -261,7 +236,7 @@ def train_flow(tokenizer, train: CodeCaptionSet, val: CodeCaptionSet, config: Fl
             step) and `prior/` (EMA weights + config).
         text_encoder: built from `config.text` when None.
         cache_dir: caption-embedding cache folder (default `<out_dir>/text_cache`).
-        resume: continue from `<out_dir>/checkpoint.pt` when it exists.
+        resume: continue from `<out_dir>/checkpoint.pt` when it exists; False starts over.
         evaluate: optional `f(ema_prior, code_space, step) -> metrics` run at validation
             time on the main process (e.g. a quick R@3 / FID with the frozen evaluator).
         tokenizer_dir: the tokenizer's folder, recorded in the prior so that
@@ -279,91 +254,25 @@ def train_flow(tokenizer, train: CodeCaptionSet, val: CodeCaptionSet, config: Fl
     p, k, d = codebooks.shape
     field_config = replace(field_config, num_groups=p, group_dim=d, num_codes=k,
                            text_dim=encoder.dim, pooled_dim=encoder.pooled_dim)
-    config = FlowTrainConfig(**{**vars(config), "field_config": field_config})
-
-    cache = CaptionEmbeddingCache(cache_dir or out_dir / "text_cache", encoder)
-    if is_main():
-        cache.add(train.all_captions() + val.all_captions() + [UNCONDITIONAL])
-    if ctx.distributed:
-        dist.barrier()
-        cache = CaptionEmbeddingCache(cache.root, encoder)
+    config = replace(config, field_config=field_config)
+    cache = caption_cache(cache_dir or out_dir / "text_cache", encoder,
+                          train.all_captions() + val.all_captions())
 
     torch.manual_seed(config.seed)
-    model = wrap_ddp(FlowPrior(field_config, codebooks if field_config.velocity_head ==
-                               "codebook" else None), ctx)
-    optimizer = torch.optim.AdamW(model.parameters(), lr=config.lr, betas=config.betas,
-                                  weight_decay=config.weight_decay)
-    ema = EMA(model, decay=config.ema_decay)
-    sampler = GlobalBatchSampler(len(train), config.batch_size, seed=config.seed,
-                                 rank=ctx.rank, world_size=ctx.world_size)
-    fingerprints = {"tokenizer_fingerprint": tokenizer.fingerprint,
-                    "text_fingerprint": encoder.fingerprint}
-    start = 0
-    ckpt_path = out_dir / CHECKPOINT
-    if resume and ckpt_path.exists():
-        ckpt = load_checkpoint(ckpt_path, model=model, optimizer=optimizer, ema=ema,
-                               map_location=dev)
-        for key, what in (("tokenizer_fingerprint", "tokenizer"),
-                          ("text_fingerprint", "text encoder")):
-            check_fingerprint(ckpt.extra[key], fingerprints[key], what=what,
-                              expected_from=f"the checkpoint {ckpt_path}",
-                              actual_from=f"the {what} passed to train_flow")
-        if ckpt.config != config_to_dict(config):
-            raise ValueError(f"{ckpt_path} was written with other FlowTrainConfig settings; "
-                             f"resume with the same settings or use another out_dir (its "
-                             f"settings: {ckpt.config})")
-        start = ckpt.step
-
-    maker = BatchMaker(train, tokenizer, space, cache, config.cond_dropout, dev)
-    val_maker = BatchMaker(val, tokenizer, space, cache, 0.0, dev)
-    ema_model = copy.deepcopy(unwrap(model))
-
-    def checkpoint(step: int) -> None:
-        save_checkpoint(ckpt_path, model=model, step=step, config=config,
-                        optimizer=optimizer, ema=ema, extra=fingerprints)
-
-    bar = Progress(total=config.steps, initial=start, desc="flow prior",
-                   disable=not (progress and is_main()))
-    end = config.steps if stop_at is None else min(stop_at, config.steps)
-    for step in range(start, end):
-        model.train()
-        set_lr(optimizer, lr_at(step, base_lr=config.lr, warmup_steps=config.warmup_steps,
-                                total_steps=config.steps, min_lr_ratio=config.min_lr_ratio))
-        batch = maker.make(sampler.global_indices(step), sampler.step_generator(step),
-                           sampler.shard)
-        flow, length = losses(model, batch, ctx.world_size)
-        optimizer.zero_grad(set_to_none=True)
-        (flow + config.length_weight * length).backward()
-        grad_norm = torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
-        optimizer.step()
-        # EMA warm-up: a short run's average must not keep the zero-initialised start
-        ema.decay = min(config.ema_decay, (1 + step) / (10 + step))
-        ema.update(model)
-        done = step + 1
-        bar.step(flow=float(flow.detach()), length=float(length.detach()))
-        record = {}
-        if done % config.log_every == 0 or done == config.steps:
-            record = {"step": done, "flow": float(flow.detach()), "length": float(length.detach()),
-                      "grad_norm": float(grad_norm), "lr": optimizer.param_groups[0]["lr"]}
-        if is_main() and (done % config.val_every == 0 or done == config.steps):
-            ema.copy_to(ema_model)
-            record = {"step": done, **record, **validation_losses(ema_model, val_maker, config)}
-            if evaluate is not None:
-                record.update(evaluate(ema_model, space, done))
-            bar.write(" ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
-                               for k, v in record.items()))
-        if record:
-            append_jsonl(out_dir / HISTORY, record)
-        if done % config.checkpoint_every == 0 or done in (config.steps, end):
-            checkpoint(done)
-    bar.close()
-    if end < config.steps:
+    model = FlowPrior(field_config, codebooks if field_config.velocity_head == "codebook"
+                      else None).to(dev)
+    partners = {"tokenizer_fingerprint": tokenizer.fingerprint,
+                "text_fingerprint": encoder.fingerprint}
+    task = FlowTask(model, config, BatchMaker(train, tokenizer, space, cache,
+                                              config.cond_dropout, dev),
+                    BatchMaker(val, tokenizer, space, cache, 0.0, dev), partners, evaluate)
+    result = fit(task, LoopConfig.of(config), out_dir, ctx=ctx, resume=resume, stop_at=stop_at,
+                 progress=progress)
+    if not result.finished:
         return None
-
-    ema.copy_to(ema_model)
     if is_main():
-        save_prior(out_dir / PRIOR_DIR, ema_model, space, text_config=config.text,
-                   train=config_to_dict(config), tokenizer_dir=tokenizer_dir, **fingerprints)
+        save_prior(out_dir / PRIOR_DIR, result.averaged, space, text_config=config.text,
+                   train=config_to_dict(config), tokenizer_dir=tokenizer_dir, **partners)
     if ctx.distributed:
         dist.barrier()
     return out_dir / PRIOR_DIR
@@ -411,14 +320,7 @@ def main(argv=None) -> None:
     dataset = load_dataset(args.dataset, size=args.size, progress=is_main())
     tokenizer = FrozenTokenizer.load(args.tokenizer_dir)
     codes = Path(args.codes_dir) if args.codes_dir else Path(args.out) / "codes"
-    if is_main():
-        for split in ("train", "val"):
-            if not (codes / f"{split}.npz").exists():
-                tokenizer.export_codes(dataset, split, codes / f"{split}.npz")
-    if dist.is_initialized():
-        dist.barrier()
-    sets = [CodeCaptionSet.from_export(codes / f"{s}.npz", dataset, tokenizer)
-            for s in ("train", "val")]
+    sets = code_caption_sets(tokenizer, dataset, codes, progress=is_main())
     prior_dir = train_flow(tokenizer, *sets, config, args.out, resume=not args.no_resume,
                            device=args.device, tokenizer_dir=args.tokenizer_dir)
     if is_main():

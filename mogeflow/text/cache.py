@@ -13,10 +13,11 @@ from pathlib import Path
 
 import numpy as np
 import torch
+import torch.distributed as dist
 from tqdm.auto import tqdm
 
 from mogeflow.fingerprint import short
-from mogeflow.text.encoders import TextEmbedding, TextEncoder, check_captions
+from mogeflow.text.encoders import UNCONDITIONAL, TextEmbedding, TextEncoder, check_captions
 
 
 class CaptionEmbeddingCache:
@@ -99,3 +100,19 @@ class CaptionEmbeddingCache:
         pooled = np.stack([self._pooled[r] for r in rows])
         return TextEmbedding(torch.from_numpy(tokens), torch.from_numpy(mask),
                              torch.from_numpy(pooled))
+
+
+def caption_cache(root: str | Path, encoder: TextEncoder,
+                  captions: list[str]) -> CaptionEmbeddingCache:
+    """A cache at `root` holding `captions` and the unconditional "" (what a prior trains on).
+
+    Under torchrun rank 0 encodes while the others wait, then every rank reads the file.
+    """
+    cache = CaptionEmbeddingCache(root, encoder)
+    distributed = dist.is_available() and dist.is_initialized()
+    if not distributed or dist.get_rank() == 0:
+        cache.add(list(captions) + [UNCONDITIONAL])
+    if distributed:
+        dist.barrier()
+        cache = CaptionEmbeddingCache(root, encoder)
+    return cache

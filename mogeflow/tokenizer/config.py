@@ -72,20 +72,20 @@ class TrainConfig:
     ric_weight: float = 0.5
     val_every: int = 200
     val_batches: int = 4
-    ckpt_every: int = 200
+    checkpoint_every: int = 200
     seed: int = 0
 
 
 _PRESETS = {
     "tiny": dict(tokenizer=dict(width=16, code_dim=8, num_codes=32, depth=1),
                  steps=20, batch_size=8, window=32, lr=1e-3, warmup_steps=2, val_every=10,
-                 val_batches=1, ckpt_every=10),
+                 val_batches=1, checkpoint_every=10),
     "cpu": dict(tokenizer=dict(width=64, code_dim=32, num_codes=128, depth=2),
                 steps=2000, batch_size=64, window=64, lr=1e-3, warmup_steps=100,
-                val_every=500, val_batches=4, ckpt_every=500),
+                val_every=500, val_batches=4, checkpoint_every=500),
     "paper": dict(tokenizer=dict(width=512, code_dim=128, num_codes=128, depth=3),
                   steps=100_000, batch_size=256, window=64, lr=2e-4, warmup_steps=1000,
-                  val_every=2000, val_batches=16, ckpt_every=2000),
+                  val_every=2000, val_batches=16, checkpoint_every=2000),
 }
 
 PRESETS = tuple(_PRESETS)

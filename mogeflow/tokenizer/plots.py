@@ -81,30 +81,6 @@ def save_partition_plots(partition: Partition, out_dir: str | Path) -> list[Path
     return paths
 
 
-def loss_curve_figure(history: list[dict]) -> plt.Figure:
-    """Training loss per step (and its reconstruction term); validation MPJPE beside it."""
-    train = [r for r in history if "loss" in r]
-    val = [r for r in history if r.get("split") == "val"]
-    fig, (ax, ax_v) = plt.subplots(1, 2, figsize=(10, 3.5))
-    ax.plot([r["step"] for r in train], [r["loss"] for r in train], label="loss")
-    ax.plot([r["step"] for r in train], [r["recon"] for r in train], label="smooth-L1 recon")
-    ax.set_xlabel("step")
-    ax.set_yscale("log")
-    ax.legend()
-    ax.set_title("training")
-    if val:
-        steps = [r["step"] for r in val]
-        ax_v.plot(steps, [r["mpjpe_mm"] for r in val], "o-", label="MPJPE global")
-        ax_v.plot(steps, [r["mpjpe_root_aligned_mm"] for r in val], "o-",
-                  label="MPJPE root-aligned")
-        ax_v.set_ylabel("mm")
-        ax_v.legend()
-    ax_v.set_xlabel("step")
-    ax_v.set_title("validation")
-    fig.tight_layout()
-    return fig
-
-
 def code_usage_figure(histograms: list[list[int]], names: list[str]) -> plt.Figure:
     """One panel per codebook: entry counts sorted high to low, with the share in use."""
     cols = min(3, len(names))

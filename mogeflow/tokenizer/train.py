@@ -4,10 +4,10 @@
         --steps 1500 --out runs/tokenizer
     torchrun --nproc_per_node 2 -m mogeflow.tokenizer.train ... (same global batch)
 
-The output folder holds:
-    checkpoint.pt       resumable state (model, optimiser, RNG, step, config); --resume
+Training runs through the one loop, `mogeflow.training.fit`. The output folder holds:
+    checkpoint.pt       resumable state (model, optimiser, RNG, step, config, history)
     partition.json      the joint groups (PartVQ), plus partition_*.png plots
-    metrics.jsonl       training losses and validation rows
+    history.jsonl       training losses and validation rows (`val_*`)
     tokenizer/          the `FrozenTokenizer` artifact, written at the end
 """
 
@@ -22,7 +22,7 @@ import torch
 import torch.nn.functional as F
 
 from mogeflow import training as T
-from mogeflow.configs import config_from_dict, config_to_dict
+from mogeflow.configs import config_from_dict
 from mogeflow.data import WindowDataset, load_dataset
 from mogeflow.data.dataset import MotionDataset
 from mogeflow.data.normalization import Normalizer
@@ -32,17 +32,22 @@ from mogeflow.tokenizer.config import PRESETS, TrainConfig, train_preset
 from mogeflow.tokenizer.frozen import FrozenTokenizer, build_tokenizer
 from mogeflow.tokenizer.metrics import code_statistics, mpjpe_mm
 from mogeflow.tokenizer.partition import PARTITION_FILE, Partition, resolve_partition
+from mogeflow.training import CHECKPOINT, StepOutput, TrainTask
+from mogeflow.training.history import Panel
 
-CHECKPOINT = "checkpoint.pt"
-METRICS = "metrics.jsonl"
 FROZEN_DIR = "tokenizer"
+
+
+# the figure `mogeflow.training.plots.history_figure` draws of a tokenizer run
+HISTORY_PANELS = (Panel("training", ("loss", "recon"), "smooth-L1", log=True),
+                  Panel("validation", ("val_mpjpe_mm", "val_mpjpe_root_aligned_mm"), "MPJPE (mm)"))
 
 
 @dataclass
 class TrainResult:
-    """What `train_tokenizer` returns (on every rank)."""
+    """What `train_tokenizer` returns (on every rank); `tokenizer` is None when stopped early."""
 
-    tokenizer: FrozenTokenizer
+    tokenizer: FrozenTokenizer | None
     history: list[dict]
     out_dir: Path
 
@@ -57,11 +62,11 @@ def tokenizer_loss(recon: torch.Tensor, target: torch.Tensor, commit: torch.Tens
 
 
 def _partition_for(config: TrainConfig, dataset: MotionDataset, out_dir: Path,
-                   resume: bool) -> Partition | None:
+                   resuming: bool) -> Partition | None:
     if config.tokenizer.kind != "partvq":
         return None
     saved = out_dir / PARTITION_FILE
-    if resume and saved.exists():
+    if resuming and saved.exists():
         return Partition.load(saved)
     table = dataset.clips("train")
     clips = [table.clip(i) for i in range(len(table))]
@@ -115,94 +120,71 @@ def validate(model: CodebookTokenizer, windows: WindowDataset, normalizer: Norma
             "dead_codes": stats["dead_codes"]}
 
 
+class TokenizerTask(TrainTask):
+    """The tokenizer's part of a training run: motion windows, reconstruction loss, validation."""
+
+    def __init__(self, model: CodebookTokenizer, config: TrainConfig, windows: WindowDataset,
+                 val_windows: WindowDataset | None, normalizer: Normalizer, ric: slice,
+                 dataset_fingerprint: str, device: torch.device):
+        self.name = f"tokenizer {config.tokenizer.kind}"
+        self.model, self.config, self.num_samples = model, config, len(windows)
+        self.windows, self.val_windows, self.normalizer = windows, val_windows, normalizer
+        self.ric, self.device = ric, device
+        self._partners = {"dataset_fingerprint": dataset_fingerprint}
+
+    def loss(self, model, step, sampler) -> StepOutput:
+        x = _batch(self.windows, sampler.local_indices(step), self.device)
+        out = model(x)
+        loss, parts = tokenizer_loss(out.reconstruction, x, out.quantizer.commit_loss,
+                                     self.config, self.ric)
+        usage = float(out.quantizer.usage.mean())
+        return StepOutput(loss, {"loss": loss.detach(), **parts, "usage": usage},
+                          bar={"loss": loss.detach(), "usage": f"{usage:.0%}"})
+
+    def validate(self, model, step) -> dict:
+        if self.val_windows is None:
+            return {}
+        return validate(model, self.val_windows, self.normalizer, self.config, self.device)
+
+    def partners(self) -> dict[str, str]:
+        return self._partners
+
+
 def train_tokenizer(dataset: MotionDataset, config: TrainConfig, out_dir: str | Path, *,
-                    resume: bool = False, device: str | torch.device | None = None,
-                    stop_after: int | None = None, progress: bool = True) -> TrainResult:
+                    resume: bool = True, device: str | torch.device | None = None,
+                    stop_at: int | None = None, progress: bool = True) -> TrainResult:
     """Train a tokenizer on `dataset`'s train split and freeze it into OUT/tokenizer.
 
     Under torchrun every process calls this with the same arguments; each loads its shard of
     the global batch of `config.batch_size` windows, so the run matches one process.
-    With `resume`, training continues from OUT/checkpoint.pt to bit-identical results.
-    `stop_after` ends the run (with a checkpoint) after that many steps in total, as an
-    interruption would; the schedule still runs to `config.steps`.
+    `resume` continues from OUT/checkpoint.pt (when it exists) to bit-identical results;
+    False starts over. `stop_at` ends the run (with a checkpoint) after that many steps in
+    total, as an interruption would; the schedule still runs to `config.steps`, and the
+    returned `tokenizer` is then None.
     """
     out_dir = Path(out_dir)
     ctx = T.init_distributed(device)
-    ckpt_path = out_dir / CHECKPOINT
-    if resume and not ckpt_path.exists():
-        raise FileNotFoundError(f"--resume given but {ckpt_path} does not exist; start without "
-                                f"--resume or point --out at the run to continue")
-    if not resume and ckpt_path.exists():
-        raise FileExistsError(f"{ckpt_path} exists; pass --resume to continue that run or "
-                              f"choose another --out")
+    resuming = resume and (out_dir / CHECKPOINT).exists()
     T.seed_everything(config.seed)
-    partition = _partition_for(config, dataset, out_dir, resume)
+    partition = _partition_for(config, dataset, out_dir, resuming)
     normalizer = dataset.normalizer("tokenizer")
     windows = WindowDataset(dataset, "train", window=config.window)
-    val_windows = _validation_windows(dataset, config)
     torch.manual_seed(config.seed)
-    model = T.wrap_ddp(build_tokenizer(config.tokenizer, partition), ctx)
-    core: CodebookTokenizer = T.unwrap(model)
-    opt = torch.optim.AdamW(model.parameters(), lr=config.lr, betas=config.betas,
-                            weight_decay=config.weight_decay)
-    sampler = T.GlobalBatchSampler(len(windows), config.batch_size, seed=config.seed,
-                                   rank=ctx.rank, world_size=ctx.world_size)
-    start, history = 0, []
-    if resume:
-        ck = T.load_checkpoint(ckpt_path, model=model, optimizer=opt, map_location=ctx.device)
-        if ck.config != config_to_dict(config):
-            raise ValueError(f"{ckpt_path} was written with a different TrainConfig; resume "
-                             f"with the same settings (its config: {ck.config})")
-        start, history = ck.step, list(ck.extra.get("history", []))
-    else:
-        out_dir.mkdir(parents=True, exist_ok=True)
-        (out_dir / METRICS).unlink(missing_ok=True)
-    ric = FeatureSlices.for_skeleton(dataset.skeleton).ric
-    model.train()
-    bar = T.Progress(total=config.steps, initial=start, desc=f"tokenizer {config.tokenizer.kind}",
-                     disable=None if progress else True)
-    end = config.steps if stop_after is None else min(stop_after, config.steps)
-    for step in range(start, end):
-        T.set_lr(opt, T.lr_at(step, base_lr=config.lr, warmup_steps=config.warmup_steps,
-                              total_steps=config.steps, schedule=config.schedule,
-                              min_lr_ratio=config.min_lr_ratio))
-        x = _batch(windows, sampler.local_indices(step), ctx.device)
-        out = model(x)
-        loss, parts = tokenizer_loss(out.reconstruction, x, out.quantizer.commit_loss, config,
-                                     ric)
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        if config.grad_clip > 0:
-            torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
-        opt.step()
-        usage = float(out.quantizer.usage.mean())
-        row = {"step": step + 1, "loss": float(T.all_reduce_mean(loss.detach())),
-               **{k: float(T.all_reduce_mean(v)) for k, v in parts.items()},
-               "usage": usage, "lr": opt.param_groups[0]["lr"]}
-        history.append(row)
-        T.append_jsonl(out_dir / METRICS, row)
-        bar.step(loss=row["loss"], usage=f"{usage:.0%}")
-        done = step + 1
-        if val_windows is not None and (done % config.val_every == 0 or done == config.steps):
-            val = {"step": done, "split": "val",
-                   **validate(core, val_windows, normalizer, config, ctx.device)}
-            history.append(val)
-            T.append_jsonl(out_dir / METRICS, val)
-            bar.write(f"step {done}: val L1 {val['feature_l1']:.4f}, MPJPE "
-                      f"{val['mpjpe_mm']:.1f} mm (root-aligned "
-                      f"{val['mpjpe_root_aligned_mm']:.1f}), usage "
-                      f"{min(val['usage']):.0%}..{max(val['usage']):.0%}")
-        if done % config.ckpt_every == 0 or done == end:
-            T.save_checkpoint(ckpt_path, model=model, optimizer=opt, step=done, config=config,
-                              extra={"history": history})
-    bar.close()
+    model = build_tokenizer(config.tokenizer, partition).to(ctx.device)
+    task = TokenizerTask(model, config, windows, _validation_windows(dataset, config),
+                         normalizer, FeatureSlices.for_skeleton(dataset.skeleton).ric,
+                         dataset.fingerprint, ctx.device)
+    result = T.fit(task, T.LoopConfig.of(config), out_dir, ctx=ctx, resume=resume,
+                   stop_at=stop_at, progress=progress)
+    if not result.finished:
+        return TrainResult(tokenizer=None, history=result.history, out_dir=out_dir)
     frozen = FrozenTokenizer(build_tokenizer(config.tokenizer, partition), normalizer,
                              partition, dataset.fingerprint)
-    frozen.model.load_state_dict(core.state_dict())
+    frozen.model.load_state_dict(result.model.state_dict())
     frozen.to(ctx.device)
     if T.is_main():
         frozen.save(out_dir / FROZEN_DIR)
-    return TrainResult(tokenizer=frozen, history=history, out_dir=out_dir)
+    return TrainResult(tokenizer=frozen, history=result.history, out_dir=out_dir)
 
 
 def _parse(argv=None) -> argparse.Namespace:
@@ -217,9 +199,10 @@ def _parse(argv=None) -> argparse.Namespace:
     p.add_argument("--batch-size", type=int, help="global batch (default: the preset's)")
     p.add_argument("--seed", type=int, help="seed (default 0)")
     p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--resume", action="store_true",
-                   help="continue OUT/checkpoint.pt with its stored settings")
-    p.add_argument("--stop-after", type=int, help="stop (with a checkpoint) after this step")
+    p.add_argument("--no-resume", action="store_true",
+                   help="start over even when OUT holds a checkpoint (default: continue it "
+                        "with its stored settings)")
+    p.add_argument("--stop-at", type=int, help="stop (with a checkpoint) after this step")
     p.add_argument("--device", help="cpu / cuda (default: cuda when available)")
     return p.parse_args(argv)
 
@@ -230,13 +213,16 @@ def main(argv=None) -> None:
                                    "steps": args.steps, "batch_size": args.batch_size,
                                    "seed": args.seed}.items() if v is not None}
     config = train_preset(args.preset, **overrides)
-    if args.resume and (Path(args.out) / CHECKPOINT).exists():
+    if not args.no_resume and (Path(args.out) / CHECKPOINT).exists():
         stored = torch.load(Path(args.out) / CHECKPOINT, weights_only=True)["config"]
         config = config_from_dict(TrainConfig, stored)
     dataset = load_dataset(args.dataset, size=args.size)
-    result = train_tokenizer(dataset, config, args.out, resume=args.resume, device=args.device,
-                             stop_after=args.stop_after)
-    T.log(f"saved {result.tokenizer} to {result.out_dir / FROZEN_DIR}")
+    result = train_tokenizer(dataset, config, args.out, resume=not args.no_resume,
+                             device=args.device, stop_at=args.stop_at)
+    if result.tokenizer is None:
+        T.log(f"stopped at step {args.stop_at}; run again to continue from {args.out}")
+    else:
+        T.log(f"saved {result.tokenizer} to {result.out_dir / FROZEN_DIR}")
     T.shutdown_distributed()
 
 
