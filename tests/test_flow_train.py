@@ -94,3 +94,65 @@ def test_bad_training_sets_are_rejected():
         CodeCaptionSet(["a"], [torch.zeros(3, 6).long().numpy()], [[]])
     with pytest.raises(ValueError, match="equal"):
         CodeCaptionSet(["a", "b"], [torch.zeros(3, 6).long().numpy()], [["x"]])
+
+
+def _lever_batch(encoder, data, tmp_path, **kw):
+    from mogeflow.flow.codespace import CodeSpace
+    from mogeflow.flow.train import BatchMaker
+    from mogeflow.text.cache import caption_cache
+
+    tok, train, _ = data
+    cache = caption_cache(tmp_path / "cache", encoder, train.all_captions())
+    maker = BatchMaker(train, tok, CodeSpace.from_tokenizer(tok), cache, 0.0,
+                       torch.device("cpu"), **kw)
+    return maker.make(torch.arange(24), torch.Generator().manual_seed(0), lambda v: v)
+
+
+def test_recipe_levers_are_checked():
+    for bad, match in ((dict(time_sampling="beta"), "time_sampling"),
+                       (dict(loss_weighting="snr"), "loss_weighting"),
+                       (dict(time_scale=0.0), "time_scale"), (dict(code_ce_weight=-1), ">= 0")):
+        with pytest.raises(ValueError, match=match):
+            _config(**bad)
+    from mogeflow.flow.model import preset_config
+    with pytest.raises(ValueError, match="codebook velocity head"):
+        _config(code_ce_weight=1.0, field_config=preset_config("tiny", velocity_head="linear"))
+
+
+def test_logit_normal_time_sampling_shifts_the_draws(tmp_path, encoder, data):
+    uniform = _lever_batch(encoder, data, tmp_path).t
+    late = _lever_batch(encoder, data, tmp_path, time_sampling=("logit_normal", 2.0, 0.5)).t
+    assert 0.2 < float(uniform.median()) < 0.8
+    # sigmoid(2 + 0.5 n): median sigmoid(2) = 0.88, all draws in (0, 1)
+    assert abs(float(late.median()) - 0.881) < 0.06 and bool(((late > 0) & (late < 1)).all())
+
+
+def test_endpoint_weighting_is_the_endpoint_mse_and_code_ce_the_code_cross_entropy(
+        tmp_path, encoder, data):
+    import torch.nn.functional as F
+
+    from mogeflow.flow.model import preset_config
+    from mogeflow.flow.path import RectifiedPath
+    from mogeflow.flow.prior import FlowPrior
+    from mogeflow.flow.train import losses
+
+    tok, _, _ = data
+    batch = _lever_batch(encoder, data, tmp_path)
+    batch.t = batch.t.clamp(max=0.9)  # inside the head's 1 - t floor, where the identity is exact
+    config = preset_config("tiny", num_groups=6, group_dim=32, num_codes=128,
+                           text_dim=encoder.dim, pooled_dim=encoder.pooled_dim)
+    torch.manual_seed(0)
+    model = FlowPrior(config, torch.randn(6, 128, 32))
+    for p in model.field.group_out:  # away from the zero start, so the logits carry information
+        torch.nn.init.normal_(p.weight, std=0.1)
+    terms = losses(model, batch, weighting="endpoint", code_ce=True)
+    s = RectifiedPath().sample(batch.x_0, batch.x_1, batch.t)
+    v, _, logits = model(s.x_t, s.t, **batch.text, frame_mask=batch.frame_mask,
+                         length_pooled=batch.length_pooled)
+    endpoint = s.x_t + (1 - s.t)[:, None, None, None] * v
+    mask = batch.frame_mask
+    expected = ((endpoint - batch.x_1).pow(2).mean((-1, -2)) * mask).sum() / mask.sum()
+    torch.testing.assert_close(terms.flow, expected, rtol=1e-4, atol=1e-6)
+    ce = F.cross_entropy(logits[mask].reshape(-1, 128), batch.codes[mask].reshape(-1))
+    torch.testing.assert_close(terms.code_ce, ce, rtol=1e-4, atol=1e-6)
+    assert float(terms.velocity) > float(terms.flow)  # 1 / (1 - t)^2 > 1 weights the velocity

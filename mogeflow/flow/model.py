@@ -241,7 +241,15 @@ class FlowField(nn.Module):
     def forward(self, x: torch.Tensor, t: torch.Tensor | float, *, text_tokens: torch.Tensor,
                 text_mask: torch.Tensor, text_pooled: torch.Tensor,
                 frame_mask: torch.Tensor | None = None) -> torch.Tensor:
-        """Velocity at state x and flow time t.
+        """Velocity (B, T, P, D) at state x and flow time t (see `velocity_and_logits`)."""
+        return self.velocity_and_logits(x, t, text_tokens=text_tokens, text_mask=text_mask,
+                                        text_pooled=text_pooled, frame_mask=frame_mask)[0]
+
+    def velocity_and_logits(self, x: torch.Tensor, t: torch.Tensor | float, *,
+                            text_tokens: torch.Tensor, text_mask: torch.Tensor,
+                            text_pooled: torch.Tensor, frame_mask: torch.Tensor | None = None
+                            ) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """Velocity at state x and flow time t, and the codebook head's code logits.
 
         Args:
             x: (B, T, P, D) state on the path (normalised code space).
@@ -251,7 +259,8 @@ class FlowField(nn.Module):
             frame_mask: (B, T) bool, True = valid latent frame (None = all valid).
 
         Returns:
-            (B, T, P, D) velocity; zero at padded frames, which never influence valid ones.
+            (B, T, P, D) velocity, zero at padded frames, which never influence valid ones;
+            (B, T, P, K) logits over each group's codebook entries (None for the linear head).
         """
         b, n, p, d = x.shape
         if (p, d) != (self.config.num_groups, self.config.group_dim):
@@ -279,11 +288,12 @@ class FlowField(nn.Module):
         shift, scale = self.modulation_out(cond).chunk(2, dim=-1)
         h = modulate(self.norm_out(h), shift, scale)
         out = torch.stack([head(h) for head in self.group_out], dim=2)
-        if self.config.velocity_head == "codebook":
-            x1_hat = torch.einsum("btpk,pkd->btpd", out.softmax(-1), self.codebooks.to(out.dtype))
-            remaining = (1 - t).clamp_min(self.config.min_remaining_time)
-            out = (x1_hat - x) / remaining[:, None, None, None]
-        return out * frame_mask[..., None, None]
+        if self.config.velocity_head == "linear":
+            return out * frame_mask[..., None, None], None
+        x1_hat = torch.einsum("btpk,pkd->btpd", out.softmax(-1), self.codebooks.to(out.dtype))
+        remaining = (1 - t).clamp_min(self.config.min_remaining_time)
+        velocity = (x1_hat - x) / remaining[:, None, None, None]
+        return velocity * frame_mask[..., None, None], out
 
 
 def count_parameters(module: nn.Module) -> int:

@@ -37,11 +37,14 @@ class FlowPrior(nn.Module):
 
     def forward(self, x_t: torch.Tensor, t: torch.Tensor, *, text_tokens: torch.Tensor,
                 text_mask: torch.Tensor, text_pooled: torch.Tensor, frame_mask: torch.Tensor,
-                length_pooled: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Velocity (B, T, P, D) and length logits (B, 40) in one call (one DDP forward)."""
-        v = self.field(x_t, t, text_tokens=text_tokens, text_mask=text_mask,
-                       text_pooled=text_pooled, frame_mask=frame_mask)
-        return v, self.length(length_pooled)
+                length_pooled: torch.Tensor
+                ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
+        """Velocity (B, T, P, D), length logits (B, 40) and the codebook head's code logits
+        (B, T, P, K; None for the linear head) in one call (one DDP forward)."""
+        v, code_logits = self.field.velocity_and_logits(
+            x_t, t, text_tokens=text_tokens, text_mask=text_mask, text_pooled=text_pooled,
+            frame_mask=frame_mask)
+        return v, self.length(length_pooled), code_logits
 
 
 @dataclass

@@ -8,7 +8,9 @@ each DDP rank takes its shard, so N processes train exactly what one process tra
      x_0 ~ N(0, I), t ~ U(0, 1); x_t and the target dx_t = x_1 - x_0 from the rectified path;
   3. loss = mean squared error of v_theta(x_t, t, text) against dx_t over valid latent frames
      (mean over frames and dims), plus the length predictor's cross-entropy on the pooled
-     text (its own parameters; no gradient reaches the vector field through it);
+     text (its own parameters; no gradient reaches the vector field through it); the recipe
+     levers of `FlowTrainConfig` (time sampling, endpoint weighting, code cross-entropy)
+     change this step only;
   4. AdamW (0.9, 0.95), weight decay 0.01, linear warm-up then cosine, clip grad-norm 1,
      EMA of the weights with decay min(ema_decay, (1 + step) / (10 + step)) (the EMA copy is
      what validation and sampling use).
@@ -36,14 +38,7 @@ from mogeflow.flow.path import RectifiedPath
 from mogeflow.flow.prior import FlowPrior, save_prior
 from mogeflow.text.cache import CaptionEmbeddingCache, caption_cache
 from mogeflow.text.encoders import UNCONDITIONAL, TextEncoder, TextEncoderConfig, build_text_encoder
-from mogeflow.training import (
-    LoopConfig,
-    StepOutput,
-    TrainTask,
-    fit,
-    init_distributed,
-    is_main,
-)
+from mogeflow.training import LoopConfig, StepOutput, TrainTask, fit, init_distributed, is_main
 from mogeflow.training.history import Panel
 
 PRIOR_DIR = "prior"
@@ -54,13 +49,43 @@ HISTORY_PANELS = (Panel("flow matching loss", ("flow", "val_flow"), "flow MSE", 
                   Panel("length predictor", ("length",), "cross-entropy"))
 
 
+TIME_SAMPLINGS = ("uniform", "logit_normal")
+LOSS_WEIGHTINGS = ("velocity", "endpoint")
+
+
 @dataclass
 class FlowTrainConfig:
     """Everything a prior training run needs (stored in its checkpoint and prior folder).
 
-    Defaults are the paper's (lr 1e-4, warm-up 2000, batch 64, EMA 0.9999); `for_preset`
-    gives the short-run settings used for the `tiny` and `cpu` presets.
+    Defaults are the paper's (lr 1e-4, warm-up 2000, batch 64, EMA 0.9999, t ~ U(0, 1), the
+    flow-only velocity MSE); `for_preset` gives the short-run settings used for the `tiny`
+    and `cpu` presets.
+
+    Recipe levers (each off by default, i.e. the paper's):
+        time_sampling: "uniform", or "logit_normal": t = sigmoid(time_loc + time_scale * n),
+            n ~ N(0, 1) (time_loc > 0 shifts training towards t = 1, where codes are decided).
+        loss_weighting: "velocity" (the paper's MSE on v), or "endpoint": each sample's error
+            times (1 - t)^2, i.e. the MSE of the implied endpoint x_t + (1 - t) v against x_1,
+            which does not let the t -> 1 end dominate the loss.
+        code_ce_weight: weight of a cross-entropy of the codebook head's logits against the
+            true code of each (frame, group): a departure from the paper's flow-only loss.
     """
+
+    def __post_init__(self) -> None:
+        if self.time_sampling not in TIME_SAMPLINGS:
+            raise ValueError(f"time_sampling must be one of {TIME_SAMPLINGS}, got "
+                             f"{self.time_sampling!r}")
+        if self.loss_weighting not in LOSS_WEIGHTINGS:
+            raise ValueError(f"loss_weighting must be one of {LOSS_WEIGHTINGS}, got "
+                             f"{self.loss_weighting!r}")
+        if not self.time_scale > 0:
+            raise ValueError(f"time_scale must be > 0, got {self.time_scale}")
+        if self.code_ce_weight < 0:
+            raise ValueError(f"code_ce_weight must be >= 0, got {self.code_ce_weight}")
+        head = self.field_config.velocity_head if self.field_config is not None else None
+        if self.code_ce_weight > 0 and head == "linear":
+            raise ValueError("code_ce_weight needs the codebook velocity head (the linear head "
+                             "has no code logits); set field_config.velocity_head='codebook'")
 
     preset: str = "cpu"
     field_config: FlowFieldConfig | None = None
@@ -76,6 +101,11 @@ class FlowTrainConfig:
     ema_decay: float = 0.9999
     cond_dropout: float = 0.1
     length_weight: float = 0.1
+    time_sampling: str = "uniform"
+    time_loc: float = 0.0
+    time_scale: float = 1.0
+    loss_weighting: str = "velocity"
+    code_ce_weight: float = 0.0
     val_every: int = 250
     val_batches: int = 4
     checkpoint_every: int = 500
@@ -100,10 +130,12 @@ class FlowTrainConfig:
 
 @dataclass
 class Batch:
-    """One (shard of a) training batch. x_0, x_1 (B, T, P, D); t (B,); frame_mask (B, T)."""
+    """One (shard of a) training batch. x_0, x_1 (B, T, P, D); codes (B, T, P); t (B,);
+    frame_mask (B, T)."""
 
     x_0: torch.Tensor
     x_1: torch.Tensor
+    codes: torch.Tensor
     t: torch.Tensor
     frame_mask: torch.Tensor
     text: dict[str, torch.Tensor]
@@ -116,9 +148,10 @@ class BatchMaker:
     """Turns (step, sampler) into a `Batch`, drawing everything for the global batch."""
 
     def __init__(self, data: CodeCaptionSet, tokenizer, space: CodeSpace,
-                 cache: CaptionEmbeddingCache, cond_dropout: float, device: torch.device):
+                 cache: CaptionEmbeddingCache, cond_dropout: float, device: torch.device,
+                 time_sampling: tuple[str, float, float] = ("uniform", 0.0, 1.0)):
         self.data, self.tokenizer, self.space, self.cache = data, tokenizer, space, cache
-        self.cond_dropout, self.device = cond_dropout, device
+        self.cond_dropout, self.device, self.time_sampling = cond_dropout, device, time_sampling
         self.lengths = torch.from_numpy(data.latent_lengths)
 
     def make(self, indices: torch.Tensor, g: torch.Generator, shard) -> Batch:
@@ -129,7 +162,9 @@ class BatchMaker:
         pick = torch.rand(b, generator=g)
         drop = torch.rand(b, generator=g) < self.cond_dropout
         x_0 = torch.randn(b, n, p, d, generator=g)
-        t = torch.rand(b, generator=g)
+        kind, loc, scale = self.time_sampling
+        t = (torch.rand(b, generator=g) if kind == "uniform"
+             else torch.sigmoid(loc + scale * torch.randn(b, generator=g)))
         valid_global = int(lengths.sum())
 
         local = shard(torch.arange(b))
@@ -146,32 +181,55 @@ class BatchMaker:
         dev = self.device
         x_1 = self.space.endpoints(self.tokenizer, codes.to(dev))
         text = {k: v.to(dev) for k, v in self.cache.lookup(used_caps).as_conditions().items()}
-        return Batch(x_0=x_0[local].to(dev), x_1=x_1, t=t[local].to(dev),
+        return Batch(x_0=x_0[local].to(dev), x_1=x_1, codes=codes.to(dev), t=t[local].to(dev),
                      frame_mask=mask.to(dev), text=text,
                      length_pooled=self.cache.lookup(true_caps).pooled.to(dev),
                      length_class=length_to_class(4 * lengths[local]).to(dev),
                      valid_frames_global=valid_global)
 
 
-def losses(model: torch.nn.Module, batch: Batch, world: int = 1
-           ) -> tuple[torch.Tensor, torch.Tensor]:
-    """(flow loss, length loss) of one batch shard.
+@dataclass
+class FlowLosses:
+    """The terms of one batch shard (scalars). `velocity` is the paper's velocity MSE whatever
+    the weighting; `flow` is the weighted objective term; `code_ce` is 0 when unused."""
 
-    The flow loss is normalised by the GLOBAL number of valid frames (times the world size,
+    flow: torch.Tensor
+    velocity: torch.Tensor
+    code_ce: torch.Tensor
+    length: torch.Tensor
+
+
+def losses(model: torch.nn.Module, batch: Batch, world: int = 1, *,
+           weighting: str = "velocity", code_ce: bool = False,
+           min_remaining_time: float = 0.05) -> FlowLosses:
+    """The loss terms of one batch shard.
+
+    Frame terms are normalised by the GLOBAL number of valid frames (times the world size,
     since DDP averages gradients), so a sharded step equals the single-process step.
     """
     s = RectifiedPath().sample(batch.x_0, batch.x_1, batch.t)
-    v, logits = model(s.x_t, s.t, **batch.text, frame_mask=batch.frame_mask,
-                      length_pooled=batch.length_pooled)
+    v, length_logits, code_logits = model(s.x_t, s.t, **batch.text, frame_mask=batch.frame_mask,
+                                          length_pooled=batch.length_pooled)
+    scale = world / batch.valid_frames_global
     err = (v - s.dx_t).pow(2).mean(dim=(-1, -2))
-    flow = (err * batch.frame_mask).sum() * world / batch.valid_frames_global
-    return flow, F.cross_entropy(logits, batch.length_class)
+    velocity = (err * batch.frame_mask).sum() * scale
+    flow = velocity
+    if weighting == "endpoint":
+        remaining = (1 - s.t).clamp_min(min_remaining_time)
+        flow = (err * remaining[:, None].pow(2) * batch.frame_mask).sum() * scale
+    ce = velocity.new_zeros(())
+    if code_ce:
+        per = F.cross_entropy(code_logits.flatten(0, 2).float(), batch.codes.flatten(),
+                              reduction="none").view(batch.codes.shape).mean(-1)
+        ce = (per * batch.frame_mask).sum() * scale
+    return FlowLosses(flow, velocity, ce, F.cross_entropy(length_logits, batch.length_class))
 
 
 @torch.no_grad()
 def validation_losses(model: FlowPrior, maker: BatchMaker, config: FlowTrainConfig) -> dict:
-    """Mean flow loss, length accuracy and length error (frames) on fixed validation draws
-    (recorded as `val_flow`, `val_length_acc`, `val_length_err_frames`)."""
+    """Mean velocity MSE (t ~ U(0, 1), unweighted, whatever the training recipe, so runs
+    compare), length accuracy and length error (frames) on fixed validation draws (recorded
+    as `val_flow`, `val_length_acc`, `val_length_err_frames`)."""
     model.eval()
     g = torch.Generator().manual_seed(config.seed + 99_991)
     n = len(maker.data)
@@ -179,9 +237,8 @@ def validation_losses(model: FlowPrior, maker: BatchMaker, config: FlowTrainConf
     for k in range(config.val_batches):
         indices = torch.arange(k * config.batch_size, (k + 1) * config.batch_size) % n
         batch = maker.make(indices, g, lambda v: v)
-        f, _ = losses(model, batch)
+        flow += float(losses(model, batch).velocity)
         pred = model.length(batch.length_pooled).argmax(-1)
-        flow += float(f)
         acc += float((pred == batch.length_class).float().mean())
         err += float((pred - batch.length_class).abs().float().mean()) * 4
         count += 1
@@ -204,9 +261,17 @@ class FlowTask(TrainTask):
     def loss(self, model, step, sampler) -> StepOutput:
         batch = self.maker.make(sampler.global_indices(step), sampler.step_generator(step),
                                 sampler.shard)
-        flow, length = losses(model, batch, sampler.world_size)
-        return StepOutput(flow + self.config.length_weight * length,
-                          {"flow": flow.detach(), "length": length.detach()})
+        c = self.config
+        terms = losses(model, batch, sampler.world_size, weighting=c.loss_weighting,
+                       code_ce=c.code_ce_weight > 0,
+                       min_remaining_time=c.field_config.min_remaining_time)
+        logs = {"flow": terms.velocity.detach(), "length": terms.length.detach()}
+        if c.loss_weighting != "velocity":
+            logs["weighted_flow"] = terms.flow.detach()
+        if c.code_ce_weight > 0:
+            logs["code_ce"] = terms.code_ce.detach()
+        return StepOutput(terms.flow + c.code_ce_weight * terms.code_ce
+                          + c.length_weight * terms.length, logs)
 
     def validate(self, model, step) -> dict:
         metrics = validation_losses(model, self.val_maker, self.config)
@@ -263,8 +328,9 @@ def train_flow(tokenizer, train: CodeCaptionSet, val: CodeCaptionSet, config: Fl
                       else None).to(dev)
     partners = {"tokenizer_fingerprint": tokenizer.fingerprint,
                 "text_fingerprint": encoder.fingerprint}
+    times = (config.time_sampling, config.time_loc, config.time_scale)
     task = FlowTask(model, config, BatchMaker(train, tokenizer, space, cache,
-                                              config.cond_dropout, dev),
+                                              config.cond_dropout, dev, times),
                     BatchMaker(val, tokenizer, space, cache, 0.0, dev), partners, evaluate)
     result = fit(task, LoopConfig.of(config), out_dir, ctx=ctx, resume=resume, stop_at=stop_at,
                  progress=progress)
