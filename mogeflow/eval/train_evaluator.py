@@ -31,7 +31,12 @@ import torch.nn.functional as F
 
 from mogeflow.configs import config_to_dict
 from mogeflow.data.split_cache import cache_root
-from mogeflow.eval.evaluator import EvaluatorConfig, TextMotionEvaluator, random_unit_crop
+from mogeflow.eval.evaluator import (
+    INPUT_HANDLING,
+    EvaluatorConfig,
+    TextMotionEvaluator,
+    random_unit_crop,
+)
 from mogeflow.eval.metrics import R_PRECISION_BATCH, retrieval_scores
 from mogeflow.eval.words import WordVectors
 from mogeflow.fingerprint import fingerprint_json, short
@@ -232,7 +237,8 @@ def train_evaluator(dataset, config: EvaluatorTrainConfig | None = None, *,
 
 def evaluator_cache_key(dataset, config: EvaluatorTrainConfig) -> str:
     """Folder name of a cached evaluator: dataset name + short fingerprint of data and config."""
-    fp = fingerprint_json({"dataset": dataset.fingerprint, "config": config_to_dict(config)})
+    fp = fingerprint_json({"dataset": dataset.fingerprint, "config": config_to_dict(config),
+                           "input_handling": INPUT_HANDLING})
     return f"{getattr(dataset, 'name', 'dataset')}-{short(fp)}"
 
 
