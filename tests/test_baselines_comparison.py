@@ -27,9 +27,11 @@ def _result():
     base = {m: _iv(0.5) for m in ("R@1", "R@2", "R@3", "FID", "MM-Dist", "Diversity")}
     return {"preset": {"name": "tiny"},
             "splits": {"test": {
-                "summary": {"real motion": base,
+                "summary": {"real motion": {**base, "jitter": _iv(0.6)},
                             "categorical prior": {**base, "R@3": _iv(0.25, 0.125),
-                                                  "MultiModality": _iv(1.5)}},
+                                                  "MultiModality": _iv(1.5),
+                                                  "yaw_travel_ratio": _iv(2.5), "jitter": _iv(9.0),
+                                                  "jerk_ratio": _iv(1.25)}},
                 "attributes": {"real motion": _iv(1.0, 0.0), "categorical prior": _iv(0.75)},
                 "ms_per_motion": {"categorical prior": 12.34}, "notes": []}}}
 
@@ -37,11 +39,15 @@ def _result():
 def test_table_has_the_issue_columns_and_rows():
     lines = comparison_table(_result()).splitlines()
     assert lines[0] == ("| row | R@1 | R@2 | R@3 | FID | MM-Dist | Diversity | MModality | "
-                        "attribute acc. | ms/motion |")
-    assert lines[2].startswith("| real motion |") and lines[2].endswith("| 1.000 ± 0.000 | - |")
+                        "yaw travel / real | jitter deg/s | jerk / real | attribute acc. | "
+                        "ms/motion |")
+    assert lines[2].startswith("| real motion |") and lines[2].endswith(
+        "| - | 0.600 ± 0.010 | - | 1.000 ± 0.000 | - |")
     cells = [c.strip() for c in lines[3].split("|")[1:-1]]
     assert cells[0] == "categorical prior" and cells[3] == "0.250 ± 0.125"
-    assert cells[7] == "1.500 ± 0.010" and cells[8] == "0.750 ± 0.010" and cells[9] == "12.3"
+    assert cells[7] == "1.500 ± 0.010" and cells[8:11] == ["2.500 ± 0.010", "9.000 ± 0.010",
+                                                            "1.250 ± 0.010"]
+    assert cells[11] == "0.750 ± 0.010" and cells[12] == "12.3"
 
 
 def test_figure_has_one_panel_per_metric_with_error_bars():

@@ -83,7 +83,11 @@ def test_identity_reconstruction_scores_like_the_real_row(fixture_corpus, evalua
     identity = Reconstruction(lambda motions: motions)
     result = evaluate({"identity": identity}, fixture_corpus, repeats=2, evaluator=evaluator,
                       mm_prompts=2, mm_samples=10, progress=False)
-    assert result.rows["identity"] == result.rows[REAL_ROW]
+    identity_row = dict(result.rows["identity"])
+    # Smoothness ratios to real motion exist only for generated rows; the identity's are 1.
+    assert identity_row.pop("yaw_travel_ratio") == [1.0, 1.0]
+    assert identity_row.pop("jerk_ratio") == [1.0, 1.0]
+    assert identity_row == result.rows[REAL_ROW]
     assert "MultiModality" not in result.rows["identity"]
     with pytest.raises(ValueError, match="needs the real motions"):
         identity(["a"], np.array([40]), 0)

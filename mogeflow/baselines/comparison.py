@@ -44,7 +44,8 @@ ROWS = {"partvq_reconstruction": "PartVQ reconstruction",
         "categorical": "categorical prior", "rvq_flow": "RVQ + flow"}
 TABLE_METRICS = (("R@1", "R@1"), ("R@2", "R@2"), ("R@3", "R@3"), ("FID", "FID"),
                  ("MM-Dist", "MM-Dist"), ("Diversity", "Diversity"),
-                 ("MModality", "MultiModality"))
+                 ("MModality", "MultiModality"), ("yaw travel / real", "yaw_travel_ratio"),
+                 ("jitter deg/s", "jitter"), ("jerk / real", "jerk_ratio"))
 
 
 @dataclass(frozen=True)
@@ -325,7 +326,8 @@ def interval_cell(entry: dict | None, digits: int = 3) -> str:
 
 def comparison_table(result: dict, split: str = "test") -> str:
     """Markdown: | row | R@1 | R@2 | R@3 | FID | MM-Dist | Diversity | MModality |
-    attribute acc. | ms/motion |, mean ± 95% half-width (attributes: binomial interval over
+    yaw travel / real | jitter deg/s | jerk / real | attribute acc. | ms/motion |, mean ± 95%
+    half-width (smoothness: see `mogeflow.eval.smoothness`; attributes: binomial interval over
     the checks; ms/motion: wall time per generated motion on this machine)."""
     part = result["splits"][split]
     head = ["row", *[label for label, _ in TABLE_METRICS], "attribute acc.", "ms/motion"]

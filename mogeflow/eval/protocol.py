@@ -18,7 +18,11 @@ One repeat r (seed_r derived from `seed` and r, all recorded):
 4. per row: R-Precision top-1/2/3 and MM-Dist over the batches of 32, FID against the Gaussian
    fit of a separate reference pass over the whole split (its own crops and captions, drawn
    once from `seed`), Diversity over 300 pairs; for generated rows MultiModality over
-   `mm_prompts` prompts x 30 generations, 10 pairs.
+   `mm_prompts` prompts x 30 generations, 10 pairs;
+5. per row: smoothness (`mogeflow.eval.smoothness`): raw and ~1 s averaged facing travel and
+   their difference "jitter" (degrees per second), mean joint jerk (m/s^3), and for generated
+   rows raw yaw travel and jerk as ratios to the real crops of the same repeat (the captions
+   and lengths they were generated for): `yaw_travel_ratio`, `jerk_ratio`.
 Each metric is reported as mean and 95% half-width 1.96 * std / sqrt(repeats) (std with ddof=0,
 as the standard evaluation scripts compute it).
 """
@@ -35,9 +39,10 @@ from pathlib import Path
 import numpy as np
 from tqdm.auto import tqdm
 
-from mogeflow.eval import metrics
+from mogeflow.eval import metrics, smoothness
 from mogeflow.eval.evaluator import TextMotionEvaluator, random_unit_crop
 from mogeflow.eval.train_evaluator import load_evaluator
+from mogeflow.motion.skeleton import get_skeleton
 
 GenerateFn = Callable[[list[str], np.ndarray, int], list[np.ndarray]]
 
@@ -45,6 +50,8 @@ REAL_ROW = "real motion"
 METRICS = ("R@1", "R@2", "R@3", "FID", "MM-Dist", "Diversity", "MultiModality")
 HIGHER_IS_BETTER = {"R@1": True, "R@2": True, "R@3": True, "FID": False, "MM-Dist": False,
                     "Diversity": None, "MultiModality": None}
+# Smoothness columns of `EvaluationResult.table` (every measure is in rows and the JSON).
+SMOOTHNESS_COLUMNS = ("yaw_travel_ratio", "jitter", "jerk_ratio")
 
 
 _REFERENCE, _REPEAT, _BATCH, _MULTIMODALITY = range(4)
@@ -141,9 +148,14 @@ class EvaluationResult:
                 for row, values in self.rows.items()}
 
     def table(self) -> str:
-        """A Markdown table of mean ± 95% half-width per row and metric."""
+        """A Markdown table of mean ± 95% half-width per row and metric.
+
+        Smoothness columns: raw yaw travel and jerk as multiples of real motion's, and jitter
+        (raw minus ~1 s averaged yaw travel, degrees per second).
+        """
         summary = self.summary()
-        cols = [m for m in METRICS if any(m in r for r in summary.values())]
+        cols = [m for m in METRICS + SMOOTHNESS_COLUMNS
+                if any(m in r for r in summary.values())]
         head = "| row | " + " | ".join(cols) + " |"
         lines = [head, "|" + "---|" * (len(cols) + 1)]
         for row, values in summary.items():
@@ -261,6 +273,7 @@ def evaluate(generate_fn: GenerateFn | Mapping[str, GenerateFn] | None, dataset,
         raise ValueError(f"split {split!r} of {dataset.path} has {len(samples)} samples, fewer "
                          f"than one batch of {batch_size}")
     unit, dim = evaluator.config.unit_length, evaluator.config.feature_dim
+    skeleton = evaluator.config.skeleton
     notes = []
     if n_used < len(samples):
         notes.append(f"{len(samples) - n_used} of {len(samples)} samples left out of each repeat "
@@ -281,19 +294,22 @@ def evaluate(generate_fn: GenerateFn | Mapping[str, GenerateFn] | None, dataset,
 
     rows: dict[str, dict[str, list[float]]] = {}
     if include_real:
-        rows[REAL_ROW] = {m: [] for m in METRICS[:-1]}
+        rows[REAL_ROW] = {m: [] for m in METRICS[:-1] + smoothness.ABSOLUTE}
     for row, fn in generators.items():
         with_mm = mm_prompts and not isinstance(fn, Reconstruction)
-        rows[row] = {m: [] for m in (METRICS if with_mm else METRICS[:-1])}
+        rows[row] = {m: [] for m in (METRICS if with_mm else METRICS[:-1])
+                     + smoothness.ABSOLUTE + smoothness.RATIOS}
     seeds = [repeat_seed(seed, r) for r in range(repeats)]
     for r in tqdm(range(repeats), desc="repeats", disable=not progress):
         rng = np.random.default_rng(seeds[r])
         draw = _draw(samples, rng.permutation(len(samples))[:n_used], rng, unit)
         text_emb = evaluator.encode_texts(draw.tokens)
+        real_smoothness = smoothness.smoothness_scores(draw.motions, skeleton)
         if include_real:
             scores = score_embeddings(text_emb, evaluator.encode_motions(draw.motions),
                                       reference_stats, seed=seeds[r], batch_size=batch_size,
                                       diversity_pairs=pairs)
+            scores.update(real_smoothness)
             for m, v in scores.items():
                 rows[REAL_ROW][m].append(v)
         mm_idx = rng.choice(n_used, mm_prompts, replace=False) if mm_prompts else None
@@ -317,6 +333,9 @@ def evaluate(generate_fn: GenerateFn | Mapping[str, GenerateFn] | None, dataset,
                     per_prompt.append(evaluator.encode_motions(clips))
                 scores["MultiModality"] = metrics.multimodality(np.stack(per_prompt),
                                                                 seed=seeds[r], pairs=mm_pairs)
+            smooth = smoothness.smoothness_scores(generated, skeleton)
+            scores.update(smooth)
+            scores.update(smoothness.smoothness_ratios(smooth, real_smoothness))
             for m, v in scores.items():
                 rows[row][m].append(v)
 
@@ -333,6 +352,8 @@ def evaluate(generate_fn: GenerateFn | Mapping[str, GenerateFn] | None, dataset,
                      "sample b (2, r, g, b), its MultiModality prompt p (3, r, g, p)",
         "diversity_pairs": pairs, "mm_prompts": mm_prompts, "mm_samples": mm_samples,
         "mm_pairs": mm_pairs, "unit_length": unit, "interval": "1.96*std/sqrt(repeats)",
+        "smoothness": {"skeleton": skeleton, "window_frames": smoothness.smoothing_window(
+            get_skeleton(skeleton).fps), "ratios_to": "the real crops of the same repeat"},
         "dataset": {"name": getattr(dataset, "name", None), "path": str(dataset.path),
                     "fingerprint": dataset.fingerprint},
         "evaluator": {"fingerprint": evaluator.fingerprint,
