@@ -7,9 +7,11 @@ attribute checks measured from joint positions.
 - `mogeflow.eval.evaluator`: `TextMotionEvaluator`, `EvaluatorConfig`,
   `load_official_evaluator` (published T2M / KIT checkpoints).
 - `mogeflow.eval.protocol`: `evaluate(generate_fn, dataset, split="test", repeats=20, seed=0)`
-  (R-Precision, FID, MM-Dist, Diversity, MultiModality with a real-motion row),
+  (R-Precision, FID, MM-Dist, Diversity, MultiModality and smoothness with a real-motion row),
   `Reconstruction` / `tokenizer_reconstruction` for models that rebuild given motions.
 - `mogeflow.eval.metrics`: the metric functions on embeddings.
+- `mogeflow.eval.smoothness`: facing jitter (raw against ~1 s averaged yaw travel) and joint
+  jerk of feature clips.
 - `mogeflow.eval.attributes`: `attribute_report`, `dataset_attribute_report`.
 - `mogeflow.eval.words`: GloVe word vectors and the 15-class POS one-hot.
 
