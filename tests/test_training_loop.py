@@ -177,14 +177,15 @@ _EVALUATOR = dict(steps=20, batch_size=16, val_every=10, checkpoint_every=10, wa
                   lr=3e-3)
 
 
-def _evaluator_run(dataset_root: str, out: str, stop_at: int | None = None):
+def _evaluator_run(dataset_root: str, out: str, stop_at: int | None = None,
+                   dropout: float = 0.2):
     from mogeflow.data.dataset import MotionDataset
     from mogeflow.eval.evaluator import EvaluatorConfig
     from mogeflow.eval.train_evaluator import EvaluatorTrainConfig, train_evaluator
 
     config = EvaluatorTrainConfig(
         model=EvaluatorConfig(movement_hidden=16, movement_latent=16, text_hidden=16,
-                              motion_hidden=16, embed_dim=16), **_EVALUATOR)
+                              motion_hidden=16, embed_dim=16, dropout=dropout), **_EVALUATOR)
     return train_evaluator(MotionDataset(dataset_root, use_cache=False, progress=False),
                            config, out_dir=out, stop_at=stop_at, progress=False)
 
@@ -256,9 +257,11 @@ def test_masked_prior_two_processes_match_one(tmp_path, one_thread):
 
 @pytest.mark.slow
 def test_evaluator_two_processes_match_one(fixture_corpus, tmp_path, one_thread):
+    # each process draws its own dropout masks, so the runs are equal in distribution only;
+    # without dropout the gathered in-batch negatives make them equal to float precision
     root = str(fixture_corpus.path)
-    _evaluator_run(root, str(tmp_path / "one"))
-    _two_processes(tmp_path, "evaluator", (root, str(tmp_path / "two")))
+    _evaluator_run(root, str(tmp_path / "one"), dropout=0.0)
+    _two_processes(tmp_path, "evaluator", (root, str(tmp_path / "two"), None, 0.0))
     _assert_same(_weights(tmp_path / "one"), _weights(tmp_path / "two"), exact=False)
     one, two = (read_jsonl(tmp_path / d / HISTORY) for d in ("one", "two"))
     assert [r["loss"] for r in one] == pytest.approx([r["loss"] for r in two], rel=1e-4)

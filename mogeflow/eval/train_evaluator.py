@@ -16,7 +16,8 @@ frames at a random offset of 0..3 frames (as the standard loaders do).
 
 Training runs through the one loop, `mogeflow.training.fit` (resume, DDP, progress). Under DDP
 each process embeds its shard and the loss sees the whole global batch (embeddings gathered with
-their gradients), so the in-batch negatives, and the run, are those of one process.
+their gradients), so the in-batch negatives, and the run, are those of one process (to float
+precision with `dropout=0`; with dropout each process draws its own masks).
 
 Script: ``python -m mogeflow.eval.train_evaluator --dataset builtin --size small --out DIR``.
 """
