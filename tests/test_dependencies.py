@@ -1,9 +1,20 @@
-"""Dependencies point one way: `data_prep` imports `mogeflow`, never the reverse."""
+"""Dependencies point one way: `data_prep` imports `mogeflow`, never the reverse; the motion
+layer does not reach up into viz."""
 
 from __future__ import annotations
 
 import ast
+import os
+import subprocess
+import sys
 from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import fixture_path
+
+from mogeflow.motion import Motion
+from mogeflow.viz.export import to_bvh
 
 PACKAGE = Path(__file__).resolve().parents[1] / "mogeflow"
 IMPORTERS = {"import_module", "__import__"}
@@ -45,3 +56,30 @@ def test_mogeflow_never_imports_data_prep():
                  if (found := _data_prep_imports(path.read_text()))}
     assert not offenders, f"mogeflow imports data_prep (data_prep must register with " \
                           f"mogeflow instead): {offenders}"
+
+
+def test_motion_writes_bvh_without_the_viz_layer(tmp_path):
+    """`Motion.to_bvh` is motion -> motion.bvh: no renderer stack is imported for it."""
+    official = fixture_path("humanml3d_sample/new_joints/012314.npy")
+    script = (
+        "import sys\n"
+        "import numpy as np\n"
+        "from mogeflow.motion import Motion\n"
+        "from mogeflow.motion.bvh import bvh_to_humanml3d_order, read_bvh\n"
+        f"joints = np.load({str(official)!r})[:12]\n"
+        f"path = Motion(joints=joints).to_bvh({str(tmp_path / 'm.bvh')!r})\n"
+        "assert np.abs(bvh_to_humanml3d_order(read_bvh(path)) - joints).max() < 1e-3\n"
+        "print(sorted(m for m in sys.modules if m.startswith('mogeflow.viz')))\n")
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          env={**os.environ, "PYTHONPATH": str(PACKAGE.parent)}, check=False)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "[]"
+
+
+def test_bvh_export_refuses_other_skeletons(tmp_path):
+    kit = Motion(joints=np.zeros((4, 21, 3)), skeleton="kit")
+    with pytest.raises(ValueError, match="needs the humanml3d .* uses 'kit'"):
+        kit.to_bvh(tmp_path / "kit.bvh")
+    with pytest.raises(ValueError, match="needs the humanml3d .* uses 'kit'"):
+        to_bvh(kit, tmp_path / "kit.bvh")
+    assert not (tmp_path / "kit.bvh").exists()

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mogeflow.motion.bvh import write_bvh
 from mogeflow.motion.features import features_from_joints, joints_from_features
 from mogeflow.motion.skeleton import get_skeleton
 
@@ -110,9 +111,10 @@ class Motion:
 
     def to_bvh(self, path: str | Path) -> Path:
         """Write a BVH on the 22-joint SMPL hierarchy (HumanML3D skeleton), for Blender."""
-        from mogeflow.viz.export import to_bvh
-
-        return to_bvh(self, path)
+        if self.skeleton != "humanml3d":
+            raise ValueError(f"BVH export needs the humanml3d (SMPL 22-joint) skeleton, this "
+                             f"motion uses {self.skeleton!r}")
+        return write_bvh(path, self.joints, fps=self.fps)
 
     # The renderers live in mogeflow.viz, which imports this module; import them on use.
     def to_mp4(self, path: str | Path, **kwargs) -> Path:

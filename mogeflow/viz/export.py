@@ -5,8 +5,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from mogeflow.motion.bvh import write_bvh
-from mogeflow.motion.skeleton import get_skeleton
 from mogeflow.viz.backend import get_renderer
 from mogeflow.viz.renderer import Renderer
 from mogeflow.viz.scene import as_motion
@@ -19,11 +17,7 @@ def to_npy(motion, path: str | Path) -> Path:
 
 def to_bvh(motion, path: str | Path) -> Path:
     """Write a BVH on the 22-joint SMPL hierarchy (HumanML3D skeleton only)."""
-    m = as_motion(motion)
-    if get_skeleton(m.skeleton).name != "humanml3d":
-        raise ValueError(f"BVH export needs the humanml3d (SMPL 22-joint) skeleton, this motion "
-                         f"uses {m.skeleton!r}")
-    return write_bvh(path, m.joints, fps=m.fps)
+    return as_motion(motion).to_bvh(path)
 
 
 def _renderer(renderer: Renderer | None) -> Renderer:
