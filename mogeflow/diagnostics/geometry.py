@@ -29,6 +29,7 @@ import numpy as np
 import torch
 from scipy.stats import rankdata
 
+from mogeflow.distances import euclidean_distances
 from mogeflow.motion import joints_from_features
 
 REPLACEMENTS = ("nearest", "middle", "farthest", "random")
@@ -228,8 +229,7 @@ def code_prototypes(
 def _pair_distances(x: np.ndarray) -> np.ndarray:
     """(N, F) -> (N, N) Euclidean distance matrix (float64)."""
     x = x.astype(np.float64)
-    sq = (x * x).sum(1)
-    return np.sqrt(np.maximum(sq[:, None] + sq[None] - 2 * x @ x.T, 0.0))
+    return euclidean_distances(x, x)
 
 
 def _pearson(a: np.ndarray, b: np.ndarray) -> float:
@@ -433,9 +433,7 @@ def off_lattice(states: np.ndarray, codebooks: list[np.ndarray], names: list[str
         np.fill_diagonal(d_codes, np.inf)
         spacing = float(np.median(d_codes.min(1)))
         x = states[..., p, :][valid].astype(np.float64)
-        sq = (x * x).sum(1)[:, None] + (codebook.astype(np.float64) ** 2).sum(1)[None] \
-            - 2 * x @ codebook.T.astype(np.float64)
-        dist = np.sqrt(np.maximum(sq.min(1), 0.0))
+        dist = euclidean_distances(x, codebook.astype(np.float64)).min(1)
         rel = dist / spacing
         rows.append(OffLatticeRow(name, spacing, float(np.median(dist)), float(np.median(rel)),
                                   float(np.percentile(rel, 90)), float((rel < tol).mean())))

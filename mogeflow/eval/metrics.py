@@ -20,6 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mogeflow.distances import euclidean_distances
+
 R_PRECISION_BATCH = 32
 DIVERSITY_PAIRS = 300
 MULTIMODALITY_PAIRS = 10
@@ -34,12 +36,6 @@ def _as_matrix(x, name: str) -> np.ndarray:
     if not np.isfinite(x).all():
         raise ValueError(f"{name} contains NaN or inf")
     return x
-
-
-def euclidean_distances(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """(N, E), (M, E) -> (N, M) Euclidean distances, clipped at 0 before the square root."""
-    sq = (a * a).sum(1)[:, None] + (b * b).sum(1)[None, :] - 2.0 * a @ b.T
-    return np.sqrt(np.maximum(sq, 0.0))
 
 
 @dataclass(frozen=True)

@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import torch
 
+from mogeflow.distances import squared_distances
+
 
 @torch.no_grad()
 def residual_project(tokenizer, states: torch.Tensor) -> torch.Tensor:
@@ -34,7 +36,7 @@ def residual_project(tokenizer, states: torch.Tensor) -> torch.Tensor:
     for layer in range(num_layers):
         book = tokenizer.codebook(layer).to(flat.device).float()
         target = target + flat[:, layer]
-        code = torch.cdist(target - chosen, book).argmin(-1)
+        code = squared_distances(target - chosen, book).argmin(-1)
         chosen = chosen + book[code]
         codes.append(code)
     return torch.stack(codes, dim=-1).reshape(*lead, num_layers)

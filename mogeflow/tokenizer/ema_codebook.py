@@ -11,6 +11,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from mogeflow.distances import squared_distances
 from mogeflow.training import all_gather_cat, all_reduce_sum_
 
 
@@ -35,10 +36,7 @@ class EMACodebook(nn.Module):
 
     def nearest(self, x: torch.Tensor) -> torch.Tensor:
         """(N, d) -> (N,) index of the nearest entry (squared Euclidean distance)."""
-        x = x.float()
-        e = self.embedding
-        dist = x.pow(2).sum(1, keepdim=True) - 2 * x @ e.t() + e.pow(2).sum(1)[None]
-        return dist.argmin(1)
+        return squared_distances(x.float(), self.embedding).argmin(1)
 
     def lookup(self, codes: torch.Tensor) -> torch.Tensor:
         """(...) long -> (..., d) entries."""
