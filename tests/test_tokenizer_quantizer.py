@@ -7,6 +7,7 @@ import torch
 
 from mogeflow.tokenizer.config import train_preset
 from mogeflow.tokenizer.ema_codebook import EMACodebook
+from mogeflow.tokenizer.outputs import QuantizerOutput
 from mogeflow.tokenizer.partition import paper_partition
 from mogeflow.tokenizer.partvq import PartVQ
 from mogeflow.tokenizer.residual_quantizer import ResidualQuantizer
@@ -26,7 +27,7 @@ def test_initialised_from_first_batch():
     torch.manual_seed(0)
     cb = EMACodebook(num_codes=4, dim=3)
     x = torch.randn(4, 3)  # one row per entry: the EMA step after init leaves them in place
-    _, codes, *_ = cb.train()(x)
+    codes = cb.train()(x).codes
     assert bool(cb.initialized)
     assert sorted(codes.tolist()) == [0, 1, 2, 3]
     assert torch.allclose(cb.embedding[codes], x, atol=1e-5), "entries are the batch's rows"
@@ -35,7 +36,7 @@ def test_initialised_from_first_batch():
 def test_ema_update_moves_entry_to_batch_mean():
     cb = _codebook(torch.tensor([[0.0, 0.0], [10.0, 10.0]]), torch.tensor([2.0, 2.0]))
     x = torch.tensor([[1.0, 0.0], [1.0, 2.0]])
-    _, codes, *_ = cb.train()(x)
+    codes = cb.train()(x).codes
     assert codes.tolist() == [0, 0]
     # counts: 0.5 * 2 + 0.5 * 2 = 2; sums: 0.5 * 0 + 0.5 * (2, 2) = (1, 1)
     assert torch.allclose(cb.cluster_size, torch.tensor([2.0, 1.0]))
@@ -64,12 +65,14 @@ def test_dead_codes_reset_to_batch_vectors():
 def test_straight_through_gradient_and_values():
     cb = _codebook(torch.tensor([[0.0, 0.0], [1.0, 1.0]]), torch.tensor([5.0, 5.0]))
     z = torch.tensor([[0.9, 1.2], [0.1, -0.2]], requires_grad=True)
-    q, codes, commit, perplexity, usage = cb.eval()(z)
-    assert torch.allclose(q, torch.tensor([[1.0, 1.0], [0.0, 0.0]]))
-    (q * torch.tensor([[1.0, 2.0], [3.0, 4.0]])).sum().backward()
+    out = cb.eval()(z)
+    assert isinstance(out, QuantizerOutput)
+    assert out.codes.tolist() == [1, 0] and out.perplexity.shape == out.usage.shape == ()
+    assert torch.allclose(out.quantized, torch.tensor([[1.0, 1.0], [0.0, 0.0]]))
+    (out.quantized * torch.tensor([[1.0, 2.0], [3.0, 4.0]])).sum().backward()
     assert torch.equal(z.grad, torch.tensor([[1.0, 2.0], [3.0, 4.0]]))
-    assert commit.item() == pytest.approx(((0.1**2 + 0.2**2) * 2) / 4)
-    assert perplexity == pytest.approx(2.0) and usage == 1.0
+    assert out.commit_loss.item() == pytest.approx(((0.1**2 + 0.2**2) * 2) / 4)
+    assert out.perplexity == pytest.approx(2.0) and out.usage == 1.0
 
 
 def test_quantisation_stays_fp32_under_autocast():
@@ -77,9 +80,9 @@ def test_quantisation_stays_fp32_under_autocast():
     cb = _codebook(torch.randn(64, 8), torch.ones(64) * 5)
     z = torch.randn(512, 8).bfloat16()
     with torch.autocast("cpu", dtype=torch.bfloat16):
-        q, codes, *_ = cb.eval()(z)
-    assert torch.equal(codes, cb.nearest(z.float()))
-    assert q.dtype == torch.bfloat16
+        out = cb.eval()(z)
+    assert torch.equal(out.codes, cb.nearest(z.float()))
+    assert out.quantized.dtype == torch.bfloat16
 
 
 def test_residual_layers_reduce_error():
@@ -91,6 +94,18 @@ def test_residual_layers_reduce_error():
     errs = [float((z - out.quantized[:, :k].sum(1)).pow(2).mean()) for k in (1, 2, 3)]
     assert errs[0] > errs[1] > errs[2]
     assert out.codes.shape == (256, 3) and out.perplexity.shape == (3,)
+
+
+def test_stacked_output_joins_single_codebook_outputs():
+    cb = _codebook(torch.tensor([[0.0, 0.0], [1.0, 1.0]]), torch.tensor([5.0, 5.0])).eval()
+    first, second = cb(torch.tensor([[0.9, 1.2], [0.1, -0.2]])), cb(torch.tensor([[0.0, 0.1],
+                                                                                  [0.1, 0.0]]))
+    both = QuantizerOutput.stack([first, second])
+    assert both.quantized.shape == (2, 2, 2) and both.codes.tolist() == [[1, 0], [0, 0]]
+    assert torch.equal(both.quantized[:, 1], second.quantized)
+    assert both.commit_loss == pytest.approx((first.commit_loss + second.commit_loss) / 2)
+    assert both.perplexity.tolist() == pytest.approx([2.0, 1.0])
+    assert both.usage.tolist() == [1.0, 0.5]
 
 
 @pytest.mark.parametrize("kind", ["partvq", "rvq"])

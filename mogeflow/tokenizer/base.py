@@ -7,6 +7,7 @@ for PartVQ, residual layers for ResidualVQ), d code dimension, K entries, D feat
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from dataclasses import replace
 
 import torch
 from torch import nn
@@ -76,15 +77,11 @@ class CodebookTokenizer(nn.Module, ABC):
 
     def _stack_groups(self, latents: list[torch.Tensor]) -> QuantizerOutput:
         """G latents (B, T', d) -> each through its own codebook -> one QuantizerOutput."""
-        outs = [cb(z.reshape(-1, z.shape[-1])) for cb, z in zip(self.codebooks, latents,
-                                                                 strict=True)]
-        b, t = latents[0].shape[:2]
-        return QuantizerOutput(
-            quantized=torch.stack([o[0].reshape(b, t, -1) for o in outs], dim=2),
-            codes=torch.stack([o[1].reshape(b, t) for o in outs], dim=2),
-            commit_loss=torch.stack([o[2] for o in outs]).mean(),
-            perplexity=torch.stack([o[3] for o in outs]),
-            usage=torch.stack([o[4] for o in outs]))
+        b, t, d = latents[0].shape
+        out = QuantizerOutput.stack([cb(z.reshape(b * t, d)) for cb, z in
+                                     zip(self.codebooks, latents, strict=True)])
+        return replace(out, quantized=out.quantized.reshape(b, t, -1, d),
+                       codes=out.codes.reshape(b, t, -1))
 
 
 def make_codebooks(config: TokenizerConfig, count: int) -> nn.ModuleList:

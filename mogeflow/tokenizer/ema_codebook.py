@@ -12,6 +12,7 @@ import torch
 from torch import nn
 
 from mogeflow.distances import squared_distances
+from mogeflow.tokenizer.outputs import QuantizerOutput
 from mogeflow.training import all_gather_cat, all_reduce_sum_
 
 
@@ -74,10 +75,9 @@ class EMACodebook(nn.Module):
             self.embed_sum[dead] = fresh * self.dead_threshold
             self.cluster_size[dead] = self.dead_threshold
 
-    def forward(self, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor,
-                                                torch.Tensor, torch.Tensor]:
-        """(N, d) latents -> (quantized (N, d) straight-through, codes (N,), commit loss,
-        perplexity, usage) on this batch (the whole global batch under DDP)."""
+    def forward(self, z: torch.Tensor) -> QuantizerOutput:
+        """(N, d) latents -> quantized (N, d) straight-through, codes (N,), and the commit loss,
+        perplexity and usage (scalars) of this batch (the whole global batch under DDP)."""
         with torch.autocast(device_type=z.device.type, enabled=False):
             x = z.float()
             gathered = None
@@ -96,4 +96,5 @@ class EMACodebook(nn.Module):
             perplexity = torch.exp(-(prob * torch.log(prob.clamp_min(1e-10))).sum())
             usage = (counts > 0).float().mean()
             q = x + (q - x).detach()
-        return q.to(z.dtype), codes, commit, perplexity, usage
+        return QuantizerOutput(quantized=q.to(z.dtype), codes=codes, commit_loss=commit,
+                               perplexity=perplexity, usage=usage)

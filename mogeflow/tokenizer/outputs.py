@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import torch
@@ -10,6 +11,9 @@ import torch
 @dataclass
 class QuantizerOutput:
     """Result of quantising a set of latent vectors.
+
+    One `EMACodebook` returns it without the G axis: quantized (N, d), codes (N,), scalar
+    perplexity and usage; `stack` joins G of those.
 
     Attributes:
         quantized: (..., G, d) straight-through quantised vectors (values of the codebook
@@ -25,6 +29,16 @@ class QuantizerOutput:
     commit_loss: torch.Tensor
     perplexity: torch.Tensor
     usage: torch.Tensor
+
+    @classmethod
+    def stack(cls, outputs: Sequence[QuantizerOutput]) -> QuantizerOutput:
+        """G single-codebook outputs over the same N vectors -> one output with quantized
+        (N, G, d), codes (N, G), the mean commit loss and (G,) perplexity and usage."""
+        return cls(quantized=torch.stack([o.quantized for o in outputs], dim=1),
+                   codes=torch.stack([o.codes for o in outputs], dim=1),
+                   commit_loss=torch.stack([o.commit_loss for o in outputs]).mean(),
+                   perplexity=torch.stack([o.perplexity for o in outputs]),
+                   usage=torch.stack([o.usage for o in outputs]))
 
 
 @dataclass

@@ -24,16 +24,8 @@ class ResidualQuantizer(nn.Module):
 
     def forward(self, z: torch.Tensor) -> QuantizerOutput:
         """(N, d) -> quantized (N, L, d) per-layer vectors (their sum approximates z)."""
-        residual = z
-        parts, codes, commits, perps, usages = [], [], [], [], []
+        residual, outs = z, []
         for layer in self.layers:
-            q, c, commit, perp, usage = layer(residual)
-            residual = residual - q.detach()
-            parts.append(q)
-            codes.append(c)
-            commits.append(commit)
-            perps.append(perp)
-            usages.append(usage)
-        return QuantizerOutput(quantized=torch.stack(parts, 1), codes=torch.stack(codes, 1),
-                               commit_loss=torch.stack(commits).mean(),
-                               perplexity=torch.stack(perps), usage=torch.stack(usages))
+            outs.append(layer(residual))
+            residual = residual - outs[-1].quantized.detach()
+        return QuantizerOutput.stack(outs)
