@@ -16,12 +16,14 @@ from mogeflow.data import (
     DataWarning,
     MotionDataset,
     Normalizer,
+    Skipped,
     TextMotionDataset,
     WindowDataset,
     collate_padded,
     tokenizer_std,
     unit_crop,
 )
+from mogeflow.data.problems import EXAMPLES, SkipReport
 
 
 @pytest.fixture
@@ -94,6 +96,31 @@ def test_window_dataset_indexes_every_window(ds):
         assert len(WindowDataset(ds, "test")) == 90 - 64 + 1
     with pytest.raises(ValueError, match="no clip"), pytest.warns(DataWarning, match="500"):
         WindowDataset(ds, "val", window=500)
+
+
+def test_short_clips_warning_is_short_and_the_list_is_kept(ds):
+    with pytest.warns(DataWarning) as record:
+        windows = WindowDataset(ds, "train", window=150)
+    (message,) = [str(w.message) for w in record]
+    assert "skipped 1 of 3 clips" in message and "shorter than the 150-frame window: B" in message
+    assert "full list" not in message  # every name fits in the message
+    assert windows.skipped == [Skipped("B", "shorter than the 150-frame window")]
+
+
+def test_skip_report_names_a_few_and_says_where_the_rest_are():
+    names = [f"{i:06d}" for i in range(364)]
+    report = SkipReport("clips", "windows of split 'train' of /data", full_list="X.skipped")
+    for name in names:
+        report.add(name, "shorter than the 64-frame window")
+    report.add("M000001", "NaN values")
+    message = report.message(total=1000)
+    assert message.splitlines() == [
+        "skipped 365 of 1000 clips in windows of split 'train' of /data:",
+        f"  364 x shorter than the 64-frame window: {', '.join(names[:EXAMPLES])}, ... "
+        f"({364 - EXAMPLES} more)",
+        "  1 x NaN values: M000001",
+        "  full list: X.skipped"]
+    assert [s.item for s in report.items][:364] == names
 
 
 def test_window_loader_is_reproducible(ds):

@@ -92,11 +92,11 @@ class MotionDataset:
         if split not in self._tables:
             table = load_split_table(self.folder, split, cache_dir=self._cache_dir,
                                      use_cache=self._use_cache, progress=self._progress)
-            source = f"split {split!r} of {self.path}"
-            clips = SkipReport("clips", source, list(table.skipped_clips))
+            source, full = f"split {split!r} of {self.path}", f"MotionDataset.skipped({split!r})"
+            clips = SkipReport("clips", source, list(table.skipped_clips), full)
             clips.warn(total=len(table) + len(clips), stacklevel=4)
-            SkipReport("caption files/lines", source, list(table.caption_problems)).warn(
-                stacklevel=4)
+            SkipReport("caption files/lines", source, list(table.caption_problems),
+                       full).warn(stacklevel=4)
             self._tables[split] = table
         return self._tables[split]
 
@@ -115,7 +115,8 @@ class MotionDataset:
             samples, skipped = build_samples(self.clips(split), self.policy, self.fps)
             SkipReport("samples", f"split {split!r} of {self.path} (length policy "
                        f"{self.policy.min_frames}..{self.policy.max_frames} frames)",
-                       skipped).warn(total=len(samples) + len(skipped), stacklevel=3)
+                       skipped, f"MotionDataset.skipped({split!r})").warn(
+                total=len(samples) + len(skipped), stacklevel=3)
             self._samples[split] = (samples, skipped)
         return self._samples[split][0]
 

@@ -16,7 +16,8 @@ class WindowDataset(Dataset):
     """Every `window`-frame window (start positions `stride` apart) of every clip of a split.
 
     All readable clips count, captioned or not, as tokenizer training needs no text; clips
-    shorter than the window are left out with a `DataWarning`. Item i is always the same
+    shorter than the window are left out with a `DataWarning` (their count and a few names)
+    and listed in full in `skipped` (`Skipped` items, with why). Item i is always the same
     window, so a shuffling sampler with a seeded generator makes the order reproducible.
     Features are normalised with the tokenizer variant unless `variant="plain"`.
 
@@ -32,10 +33,12 @@ class WindowDataset(Dataset):
         self.normalizer = dataset.normalizer(variant)
         lengths = self.table.lengths
         usable = np.nonzero(lengths >= window)[0]
-        report = SkipReport("clips", f"windows of split {split!r} of {dataset.path}")
+        report = SkipReport("clips", f"windows of split {split!r} of {dataset.path}",
+                            full_list="WindowDataset.skipped")
         for i in np.nonzero(lengths < window)[0]:
             report.add(self.table.names[i], f"shorter than the {window}-frame window")
         report.warn(total=len(lengths), stacklevel=3)
+        self.skipped = report.items
         if len(usable) == 0:
             raise ValueError(f"no clip of split {split!r} of {dataset.path} has {window} "
                              "frames; use a shorter window")
