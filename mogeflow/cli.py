@@ -53,13 +53,33 @@ def _cmd_sample(args) -> int:
     return 0
 
 
-def _cmd_presets(args) -> int:
+def preset_table(presets: dict) -> str:
+    """The chain presets as a text table: one row per setting, one column per preset, then
+    the prompts (once when every preset shares them)."""
     from dataclasses import asdict
 
+    settings = {name: asdict(preset) for name, preset in presets.items()}
+    fields = [f for f in next(iter(settings.values())) if f not in ("name", "notebooks",
+                                                                     "prompts")]
+    rows = [["setting", *settings]] + [
+        [field, *("-" if s[field] is None else str(s[field]) for s in settings.values())]
+        for field in fields]
+    widths = [max(len(row[c]) for row in rows) for c in range(len(rows[0]))]
+    lines = ["  ".join(cell.ljust(w) for cell, w in zip(row, widths, strict=True)).rstrip()
+             for row in rows]
+    lines.insert(1, "  ".join("-" * w for w in widths))
+    prompts = {name: s["prompts"] for name, s in settings.items()}
+    shared = len(set(prompts.values())) == 1
+    for name, texts in ([("every preset", next(iter(prompts.values())))] if shared
+                        else prompts.items()):
+        lines += ["", f"prompts of {name}:", *(f"  {text}" for text in texts)]
+    return "\n".join(lines)
+
+
+def _cmd_presets(args) -> int:
     from mogeflow.pipeline_runner import PRESETS
 
-    for name, preset in PRESETS.items():
-        print(name, {k: v for k, v in asdict(preset).items() if k not in ("name", "notebooks")})
+    print(preset_table(PRESETS))
     return 0
 
 
