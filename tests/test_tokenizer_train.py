@@ -105,3 +105,16 @@ def test_cli_trains_and_freezes(folder, tmp_path, monkeypatch):
     assert cfg["config"]["kind"] == "partvq"
     with pytest.raises(SystemExit):
         tok_train.main(["--preset", "huge", "--out", str(tmp_path / "x")])
+
+
+def test_clips_shorter_than_the_window_are_listed_in_the_run_folder(builtin_tiny, tmp_path):
+    cfg = dataclasses.replace(train_preset("tiny"), window=64, steps=1, val_every=1,
+                              checkpoint_every=1)
+    with pytest.warns(UserWarning, match="shorter than the 64-frame window"):
+        train_tokenizer(builtin_tiny, cfg, tmp_path, progress=False)
+    listed = json.loads((tmp_path / tok_train.SKIPPED_CLIPS).read_text())
+    short = [n for n, length in zip(builtin_tiny.clips("train").names,
+                                    builtin_tiny.clips("train").lengths, strict=True)
+             if length < 64]
+    assert short and sorted(r["item"] for r in listed) == sorted(short)
+    assert all("64-frame window" in r["reason"] for r in listed)

@@ -230,7 +230,7 @@ def train_masked(tokenizer, train: CodeCaptionSet, val: CodeCaptionSet,
                          f" K={tokenizer.num_codes}")
     config = replace(config, model=model_config)
     cache = caption_cache(cache_dir or out_dir / "text_cache", encoder,
-                          train.all_captions() + val.all_captions())
+                          train.all_captions() + val.all_captions(), progress=progress)
 
     torch.manual_seed(config.seed)
     model = MaskedCodeTransformer(model_config).to(dev)

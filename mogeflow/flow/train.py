@@ -321,7 +321,7 @@ def train_flow(tokenizer, train: CodeCaptionSet, val: CodeCaptionSet, config: Fl
                            text_dim=encoder.dim, pooled_dim=encoder.pooled_dim)
     config = replace(config, field_config=field_config)
     cache = caption_cache(cache_dir or out_dir / "text_cache", encoder,
-                          train.all_captions() + val.all_captions())
+                          train.all_captions() + val.all_captions(), progress=progress)
 
     torch.manual_seed(config.seed)
     model = FlowPrior(field_config, codebooks if field_config.velocity_head == "codebook"

@@ -69,13 +69,13 @@ class CaptionEmbeddingCache:
                  pooled=np.stack(self._pooled).astype(np.float32))
         os.replace(tmp, self.path)
 
-    def add(self, captions: list[str], batch_size: int = 128) -> int:
+    def add(self, captions: list[str], batch_size: int = 128, progress: bool = True) -> int:
         """Encode and store the captions not yet cached; returns how many were new."""
         new = sorted(set(check_captions(captions)) - set(self._index))
         if not new:
             return 0
         for i in tqdm(range(0, len(new), batch_size), desc="encoding captions",
-                      disable=len(new) <= batch_size, leave=False):
+                      disable=not progress or len(new) <= batch_size, leave=False):
             chunk = new[i:i + batch_size]
             emb = self.encoder.encode(chunk).to("cpu")
             for j, caption in enumerate(chunk):
@@ -102,8 +102,8 @@ class CaptionEmbeddingCache:
                              torch.from_numpy(pooled))
 
 
-def caption_cache(root: str | Path, encoder: TextEncoder,
-                  captions: list[str]) -> CaptionEmbeddingCache:
+def caption_cache(root: str | Path, encoder: TextEncoder, captions: list[str], *,
+                  progress: bool = True) -> CaptionEmbeddingCache:
     """A cache at `root` holding `captions` and the unconditional "" (what a prior trains on).
 
     Under torchrun rank 0 encodes while the others wait, then every rank reads the file.
@@ -111,7 +111,7 @@ def caption_cache(root: str | Path, encoder: TextEncoder,
     cache = CaptionEmbeddingCache(root, encoder)
     distributed = dist.is_available() and dist.is_initialized()
     if not distributed or dist.get_rank() == 0:
-        cache.add(list(captions) + [UNCONDITIONAL])
+        cache.add(list(captions) + [UNCONDITIONAL], progress=progress)
     if distributed:
         dist.barrier()
         cache = CaptionEmbeddingCache(root, encoder)

@@ -8,12 +8,15 @@ Training runs through the one loop, `mogeflow.training.fit`. The output folder h
     checkpoint.pt       resumable state (model, optimiser, RNG, step, config, history)
     partition.json      the joint groups (PartVQ), plus partition_*.png plots
     history.jsonl       training losses and validation rows (`val_*`)
+    skipped_clips.json  the training clips shorter than the window (not trained on), if any
     tokenizer/          the `FrozenTokenizer` artifact, written at the end
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import json
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -36,6 +39,7 @@ from mogeflow.training import CHECKPOINT, StepOutput, TrainTask
 from mogeflow.training.history import Panel
 
 FROZEN_DIR = "tokenizer"
+SKIPPED_CLIPS = "skipped_clips.json"
 
 
 # the figure `mogeflow.training.plots.history_figure` draws of a tokenizer run
@@ -169,6 +173,11 @@ def train_tokenizer(dataset: MotionDataset, config: TrainConfig, out_dir: str | 
     partition = _partition_for(config, dataset, out_dir, resuming)
     normalizer = dataset.normalizer("tokenizer")
     windows = WindowDataset(dataset, "train", window=config.window)
+    if T.is_main() and windows.skipped:
+        # the warning names a few; the run folder keeps them all
+        out_dir.mkdir(parents=True, exist_ok=True)
+        (out_dir / SKIPPED_CLIPS).write_text(json.dumps(
+            [dataclasses.asdict(s) for s in windows.skipped], indent=1) + "\n")
     torch.manual_seed(config.seed)
     model = build_tokenizer(config.tokenizer, partition).to(ctx.device)
     task = TokenizerTask(model, config, windows, _validation_windows(dataset, config),
