@@ -54,8 +54,8 @@ from data_prep.humanml3d_folder import (
     read_captions_csv,
     write_humanml3d_folder,
 )
-from mogeflow.motion.bvh import SMPL_BVH_JOINTS
 from mogeflow.motion.rotations import axis_angle_to_quat, normalize, qinv, qmul, qrot
+from mogeflow.motion.smpl_bvh import SMPL_BVH_JOINTS
 
 URDF_SCALE = 0.25
 # The frame layout after dt, root position and root quaternion.

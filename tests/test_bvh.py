@@ -10,17 +10,14 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from mogeflow.motion.bvh import (
-    BVH,
+from mogeflow.motion.bvh import BVH, BVHError, read_bvh, save_bvh
+from mogeflow.motion.rotations import euler_to_quat, qmul, qrot
+from mogeflow.motion.smpl_bvh import (
     SMPL_BVH_JOINTS,
-    BVHError,
     bvh_to_humanml3d_order,
-    read_bvh,
-    save_bvh,
     smpl_bvh_from_joints,
     write_bvh,
 )
-from mogeflow.motion.rotations import euler_to_quat, qmul, qrot
 from tests.conftest import fixture_path
 
 SMALL_BVH = """HIERARCHY

@@ -22,9 +22,10 @@ from data_prep.humanml3d_folder import (
 from data_prep.mocap import real_fixture_clips
 from mogeflow.data.captions import parse_caption_line
 from mogeflow.motion import physics
-from mogeflow.motion.bvh import BVH, read_bvh, save_bvh, smpl_bvh_from_joints
+from mogeflow.motion.bvh import BVH, read_bvh, save_bvh
 from mogeflow.motion.features import features_from_joints, joints_from_features, mirror_joints
 from mogeflow.motion.rotations import qinv, qmul, quat_to_euler
+from mogeflow.motion.smpl_bvh import smpl_bvh_from_joints
 from tests.conftest import fixture_path
 
 # Limits for real data, relaxed from the built-in corpus's where real capture deserves it:

@@ -228,7 +228,8 @@ def test_unknown_skeleton_and_wrong_feature_width():
 
 
 def test_motion_exports_to_bvh_and_gif(tmp_path, official):
-    from mogeflow.motion.bvh import bvh_to_humanml3d_order, read_bvh
+    from mogeflow.motion.bvh import read_bvh
+    from mogeflow.motion.smpl_bvh import bvh_to_humanml3d_order
 
     motion = Motion(joints=official[0][:24])
     back = bvh_to_humanml3d_order(read_bvh(motion.to_bvh(tmp_path / "m.bvh")))

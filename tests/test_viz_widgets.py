@@ -16,7 +16,8 @@ from IPython.utils.capture import capture_output
 
 from mogeflow.flow.train import FlowTrainConfig, train_flow
 from mogeflow.motion import Motion, mirror
-from mogeflow.motion.bvh import bvh_to_humanml3d_order, read_bvh
+from mogeflow.motion.bvh import read_bvh
+from mogeflow.motion.smpl_bvh import bvh_to_humanml3d_order
 from mogeflow.pipeline import MoGeFlowPipeline
 from mogeflow.text import MiniLMTextEncoder
 from mogeflow.viz import (

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from mogeflow.motion.bvh import write_bvh
 from mogeflow.motion.skeleton import get_skeleton
+from mogeflow.motion.smpl_bvh import write_bvh
 from mogeflow.viz.backend import get_renderer
 from mogeflow.viz.renderer import Renderer
 from mogeflow.viz.scene import as_motion
