@@ -4,19 +4,26 @@ Steps per file: read (`mogeflow.motion.bvh.read_bvh`), forward kinematics, map j
 the 22 HumanML3D joints, detect the unit and the up axis, convert to metres and Y up,
 resample to 20 fps, cut into windows of at most 9.8 s.
 
-Joint mapping. Each of the 22 HumanML3D joints is either a BVH joint name or a point on the
-segment between two BVH joints, ``[A, B, w]`` = A + w (B - A). Built in: "cmu" (the cgspeed
-conversion of the CMU database), "smpl" (the SMPL hierarchy MoMask and `write_bvh` export)
-and "biovision" (Hips/Ab/Chest/LeftCollar/LeftHip naming, e.g. Boxing_Toes.bvh); the first
-whose joint names a file holds is used. Other rigs pass a JSON mapping file:
+Joint names are matched with their namespace removed: ``mixamorig:Hips``, ``rig|Hips`` and,
+when every joint carries it, a common ``PREFIX_`` (``Character1_Hips``) all match ``Hips``.
 
-    {"joints": {"pelvis": "Hips", "left_hip": "LeftUpLeg", ...,
-                "spine2": ["Spine", "Spine1", 0.5], ...},
-     "unit": "cm",      optional: m, cm, mm, inch, cmu, or metres per file unit as a number
-     "up": "y"}         optional: y or z
+Joint mapping. Each of the 22 HumanML3D joints (`HUMANML3D_KEYS`) comes from one of
 
-with the 22 keys of `HUMANML3D_KEYS`. Points placed between joints that rotate together
-keep constant bone lengths; the built-in maps pick such points.
+    "Name"               a BVH joint
+    ["A", "B", w]        the point A + w (B - A) on the segment between two joints
+    "Name/End Site"      the End Site of joint Name (a rig whose toe is only an End Site)
+    "Name/derived toe"   (left_foot / right_foot only) a toe placed from ankle joint Name:
+                         ahead of it and below it by fixed fractions of the shin, turned with
+                         the ankle's rotation
+
+Built in (`BUILTIN_MAPPINGS`): "cmu" (the cgspeed conversion of the CMU database), "humanik"
+(MotionBuilder / HumanIK: Spine..Spine3, LeftToeBase), "mixamo" (Spine..Spine2, LeftToeBase),
+"smpl" (the SMPL hierarchy MoMask and `write_bvh` export) and "biovision" (Hips/Ab/Chest/
+LeftCollar/LeftHip naming, e.g. Boxing_Toes.bvh); the first whose joint names a file holds is
+used. A rig that has every joint of a built-in mapping except the toes gets its feet from the
+ankles' End Sites, or derived toes when the ankles have none; the mapping name says so. Other
+rigs pass a JSON mapping file (`MAPPING_HELP` shows one). A mapping whose joints give a
+zero-length bone (e.g. foot = ankle) is refused, naming the bone.
 
 Unit detection: the rest-pose height from the mid-ankle to the head joint is compared with
 an adult's (1.45 m for SMPL's head joint above its ankles) for each candidate unit, and the
@@ -25,7 +32,9 @@ closest one in log scale wins: metres, centimetres, millimetres, inches, or the 
 Up axis: the axis (y or z) along which the head sits above the ankles in the rest pose.
 
 Command line:
-``python -m data_prep.bvh_folder IN_DIR OUT_DIR [--captions captions.csv] [--mapping map.json]``
+``python -m data_prep.bvh_folder IN_DIR OUT_DIR [--captions captions.csv] [--mapping map.json]
+[--overwrite] [--strict]``; a file that fails is skipped with a warning and listed in
+conversion.json (exit status: see `data_prep.humanml3d_folder`).
 """
 
 from __future__ import annotations
@@ -33,7 +42,8 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import warnings
+import os
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -44,13 +54,20 @@ from data_prep.humanml3d_folder import (
     MAX_SECONDS,
     TARGET_FPS,
     CaptionSpan,
-    ConvertedClip,
+    FolderConversion,
+    add_output_arguments,
+    caption_problems,
+    finish_conversion,
     read_captions_csv,
     resample,
+    skip_record,
+    warn_skipped,
     windowed_clips,
-    write_humanml3d_folder,
 )
+from mogeflow.configs import check_output_folder
 from mogeflow.motion.bvh import BVH, read_bvh
+from mogeflow.motion.rotations import qrot
+from mogeflow.motion.skeleton import get_skeleton
 
 # The 22 HumanML3D joints in index order, as mapping-file keys.
 HUMANML3D_KEYS = (
@@ -61,6 +78,23 @@ HUMANML3D_KEYS = (
 )
 
 JointSource = str | tuple[str, str, float]
+END_SITE = "/End Site"
+DERIVED_TOE = "/derived toe"
+FOOT_KEYS = {"left_foot": ("left_ankle", "left_knee"), "right_foot": ("right_ankle", "right_knee")}
+# A derived toe, in fractions of the shin: SMPL's template toe sits 0.30 shin ahead of the
+# ankle and 0.14 shin below it.
+TOE_AHEAD, TOE_BELOW = 0.30, 0.14
+
+# The SMPL hierarchy's names (MoMask's export and `write_bvh`).
+_SMPL_NAMES: dict[str, JointSource] = {
+    "pelvis": "Hips", "left_hip": "LeftUpLeg", "right_hip": "RightUpLeg", "spine1": "Spine",
+    "left_knee": "LeftLeg", "right_knee": "RightLeg", "spine2": "Spine1",
+    "left_ankle": "LeftFoot", "right_ankle": "RightFoot", "spine3": "Spine2",
+    "left_foot": "LeftToe", "right_foot": "RightToe", "neck": "Neck",
+    "left_collar": "LeftShoulder", "right_collar": "RightShoulder", "head": "Head",
+    "left_shoulder": "LeftArm", "right_shoulder": "RightArm", "left_elbow": "LeftForeArm",
+    "right_elbow": "RightForeArm", "left_wrist": "LeftHand", "right_wrist": "RightHand",
+}
 
 BUILTIN_MAPPINGS: dict[str, dict[str, JointSource]] = {
     # cgspeed CMU: LowerBack, Neck and the shoulders sit at zero offset from their parents,
@@ -75,15 +109,11 @@ BUILTIN_MAPPINGS: dict[str, dict[str, JointSource]] = {
         "left_shoulder": "LeftArm", "right_shoulder": "RightArm", "left_elbow": "LeftForeArm",
         "right_elbow": "RightForeArm", "left_wrist": "LeftHand", "right_wrist": "RightHand",
     },
-    "smpl": {
-        "pelvis": "Hips", "left_hip": "LeftUpLeg", "right_hip": "RightUpLeg", "spine1": "Spine",
-        "left_knee": "LeftLeg", "right_knee": "RightLeg", "spine2": "Spine1",
-        "left_ankle": "LeftFoot", "right_ankle": "RightFoot", "spine3": "Spine2",
-        "left_foot": "LeftToe", "right_foot": "RightToe", "neck": "Neck",
-        "left_collar": "LeftShoulder", "right_collar": "RightShoulder", "head": "Head",
-        "left_shoulder": "LeftArm", "right_shoulder": "RightArm", "left_elbow": "LeftForeArm",
-        "right_elbow": "RightForeArm", "left_wrist": "LeftHand", "right_wrist": "RightHand",
-    },
+    # MotionBuilder / HumanIK names four spine joints; spine2 sits between the middle two.
+    "humanik": {**_SMPL_NAMES, "left_foot": "LeftToeBase", "right_foot": "RightToeBase",
+                "spine2": ("Spine1", "Spine2", 0.5), "spine3": "Spine3"},
+    "mixamo": {**_SMPL_NAMES, "left_foot": "LeftToeBase", "right_foot": "RightToeBase"},
+    "smpl": _SMPL_NAMES,
     "biovision": {
         "pelvis": "Hips", "left_hip": "LeftHip", "right_hip": "RightHip", "spine1": "Ab",
         "left_knee": "LeftKnee", "right_knee": "RightKnee", "spine2": ("Ab", "Chest", 0.5),
@@ -100,13 +130,38 @@ UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001, "inch": 0.0254, "cmu": 0.0254 / 0.45
 HEAD_ABOVE_ANKLES_M = 1.45
 
 
+MAPPING_HELP = """\
+joint mapping file (--mapping): JSON with one source per HumanML3D joint
+
+  {"joints": {"pelvis": "Hips", "left_hip": "LeftUpLeg", "right_hip": "RightUpLeg",
+              "spine1": "Spine", "left_knee": "LeftLeg", "right_knee": "RightLeg",
+              "spine2": ["Spine", "Chest", 0.5], "left_ankle": "LeftAnkle",
+              "right_ankle": "RightAnkle", "spine3": "Chest",
+              "left_foot": "LeftAnkle/End Site", "right_foot": "RightAnkle/derived toe",
+              "neck": "Neck", "left_collar": "LeftCollar", "right_collar": "RightCollar",
+              "head": "Head", "left_shoulder": "LeftShoulder",
+              "right_shoulder": "RightShoulder", "left_elbow": "LeftElbow",
+              "right_elbow": "RightElbow", "left_wrist": "LeftWrist",
+              "right_wrist": "RightWrist"},
+   "unit": "cm",
+   "up": "y"}
+
+  a source is a joint name, [A, B, w] (the point A + w (B - A)), "NAME/End Site" (the
+  End Site of joint NAME) or, for left_foot / right_foot, "ANKLE/derived toe" (a toe placed
+  from the ankle joint). Names match with namespaces removed (mixamorig:Hips -> Hips).
+  "unit" (optional): m, cm, mm, inch, cmu, or metres per file unit; "up" (optional): y or z.
+  Built-in mappings: cmu, humanik, mixamo, smpl, biovision (tried in that order).
+"""
+
+
 @dataclass(frozen=True)
 class JointMapping:
     """How a rig's joints give the 22 HumanML3D joints, plus optional unit and up axis.
 
     Attributes:
-        name: "cmu", "smpl", "biovision" or the mapping file's path.
-        joints: HumanML3D key -> BVH joint name or (A, B, w).
+        name: a built-in mapping's name or the mapping file's path.
+        joints: HumanML3D key -> source: a BVH joint name, (A, B, w), "NAME/End Site" or
+            "ANKLE/derived toe" (feet only; see the module docstring).
         unit: metres per file unit, or None to detect.
         up: "y", "z" or None to detect.
     """
@@ -125,15 +180,29 @@ class JointMapping:
         if self.up not in (None, "y", "z"):
             raise ValueError(f"joint mapping {self.name!r}: up must be 'y' or 'z', got "
                              f"{self.up!r}")
+        for key, source in self.joints.items():
+            if isinstance(source, str) and source.endswith(DERIVED_TOE):
+                ankle = self.joints[FOOT_KEYS[key][0]] if key in FOOT_KEYS else None
+                if ankle != source[:-len(DERIVED_TOE)]:
+                    raise ValueError(
+                        f"joint mapping {self.name!r}: {key!r} = {source!r}, but a derived toe "
+                        "is only for left_foot / right_foot, from the joint that ankle maps "
+                        f"to (here {ankle!r})")
 
     def bvh_names(self) -> set[str]:
+        """The BVH joint names the mapping needs."""
         names = set()
         for source in self.joints.values():
-            names.update([source] if isinstance(source, str) else source[:2])
+            if isinstance(source, str):
+                names.add(source.removesuffix(END_SITE).removesuffix(DERIVED_TOE))
+            else:
+                names.update(source[:2])
         return names
 
 
-def _parse_unit(value, where: str) -> float:
+def parse_unit(value, where: str) -> float:
+    """Metres per unit from a unit name (`UNITS`) or a positive number; `where` names the
+    argument or file in the error."""
     if isinstance(value, (int, float)) and not isinstance(value, bool) and value > 0:
         return float(value)
     if isinstance(value, str) and value in UNITS:
@@ -143,7 +212,7 @@ def _parse_unit(value, where: str) -> float:
 
 
 def load_mapping(path: str | Path) -> JointMapping:
-    """Read a JSON joint-mapping file (format in the module docstring).
+    """Read a JSON joint-mapping file (format: `MAPPING_HELP`).
 
     Raises:
         ValueError: not JSON, no "joints", a value that is neither a name nor [A, B, w].
@@ -163,56 +232,188 @@ def load_mapping(path: str | Path) -> JointMapping:
               for v in value[:2]) and isinstance(value[2], (int, float))):
             joints[key] = (value[0], value[1], float(value[2]))
         else:
-            raise ValueError(f"{path}: joint {key!r} must be a BVH joint name or "
-                             f"[name_a, name_b, weight], got {value!r}")
-    unit = _parse_unit(data["unit"], str(path)) if data.get("unit") is not None else None
+            raise ValueError(f"{path}: joint {key!r} must be a BVH joint name, [name_a, "
+                             f"name_b, weight], 'NAME/End Site' or 'ANKLE/derived toe', got "
+                             f"{value!r}")
+    unit = parse_unit(data["unit"], str(path)) if data.get("unit") is not None else None
     return JointMapping(name=str(path), joints=joints, unit=unit, up=data.get("up"))
 
 
+def plain_joint_names(names: list[str]) -> list[str]:
+    """Joint names without namespaces: ``mixamorig:Hips`` / ``rig|Hips`` -> ``Hips``, and a
+    ``PREFIX_`` that every joint carries (``Character1_Hips``) removed."""
+    plain = [n.rsplit(":", 1)[-1].rsplit("|", 1)[-1] for n in names]
+    common = os.path.commonprefix(plain)
+    cut = common.rfind("_") + 1
+    if len(plain) > 1 and cut:
+        plain = [n[cut:] for n in plain]
+    return plain
+
+
+class _Rig:
+    """A BVH's joints looked up by name (exact, else without namespace) and its end sites."""
+
+    def __init__(self, bvh: BVH, source: str):
+        self.bvh = bvh
+        self.source = source
+        self.plain = plain_joint_names(bvh.joint_names)
+
+    def find(self, name: str) -> int | None:
+        for names in (self.bvh.joint_names, self.plain):
+            if name in names:
+                return names.index(name)
+        return None
+
+    def has(self, name: str) -> bool:
+        return self.find(name) is not None
+
+    def index(self, name: str, mapping: JointMapping) -> int:
+        found = self.find(name)
+        if found is not None:
+            return found
+        raise ValueError(f"{self.source}: joint mapping {mapping.name!r} names joint {name!r}, "
+                         f"which the file does not have; its joints: {self.bvh.joint_names}")
+
+    def end_site(self, joint: int, mapping: JointMapping) -> int:
+        """Index of the first End Site of `joint` among the end sites."""
+        found = np.nonzero(self.bvh.end_site_parents == joint)[0]
+        if not len(found):
+            raise ValueError(f"{self.source}: joint mapping {mapping.name!r} asks for the End "
+                             f"Site of {self.bvh.joint_names[joint]!r}, which has none; use "
+                             "'ANKLE/derived toe' or another joint")
+        return int(found[0])
+
+
+def _with_toe_fallback(rig: _Rig, key: str, joints: dict[str, JointSource]
+                       ) -> tuple[str, dict[str, JointSource]] | None:
+    """A built-in mapping whose only missing joints are its toes, with feet from the ankles'
+    End Sites (or derived toes when an ankle has none); None when more is missing."""
+    out = dict(joints)
+    how = set()
+    for foot, (ankle, _) in FOOT_KEYS.items():
+        if rig.has(str(out[foot])):
+            continue
+        name = out[ankle]
+        index = rig.find(name) if isinstance(name, str) else None
+        if index is None:
+            return None
+        if np.any(rig.bvh.end_site_parents == index):
+            out[foot], kind = name + END_SITE, "End Sites"
+        else:
+            out[foot], kind = name + DERIVED_TOE, "derived toes"
+        how.add(kind)
+    return f"{key} (toes from {' and '.join(sorted(how))})", out
+
+
 def detect_mapping(bvh: BVH, source: str = "BVH") -> JointMapping:
-    """The first built-in mapping whose joint names the file holds.
+    """The first built-in mapping whose joint names the file holds (namespaces removed);
+    failing that, the first that lacks only its toes, with feet from the ankles.
 
     Raises:
-        ValueError: none fits; the message lists each mapping's missing names.
+        ValueError: none fits; the message lists the file's joint names and the closest
+            built-in mapping with the names it lacks.
     """
-    names = set(bvh.joint_names)
-    missing = {}
+    rig = _Rig(bvh, source)
+    lacking = {}
     for key, joints in BUILTIN_MAPPINGS.items():
-        mapping = JointMapping(key, joints)
-        lacking = sorted(mapping.bvh_names() - names)
-        if not lacking:
-            return mapping
-        missing[key] = lacking
-    raise ValueError(f"{source}: no built-in joint mapping fits this rig (missing per mapping: "
-                     f"{missing}); write a JSON mapping file (see data_prep.bvh_folder) and "
-                     "pass --mapping")
+        lacking[key] = sorted(n for n in JointMapping(key, joints).bvh_names() if not rig.has(n))
+        if not lacking[key]:
+            return JointMapping(key, joints)
+    for key, joints in BUILTIN_MAPPINGS.items():
+        fallback = _with_toe_fallback(rig, key, joints)
+        if fallback is not None:
+            return JointMapping(*fallback)
+    closest = min(lacking, key=lambda k: len(lacking[k]))
+    raise ValueError(
+        f"{source}: no built-in joint mapping fits this rig. Its {bvh.num_joints} joints: "
+        f"{bvh.joint_names}. Closest built-in mapping: {closest!r}, which lacks "
+        f"{lacking[closest]}. Write a JSON mapping file (format in `python -m "
+        "data_prep.bvh_folder --help`) and pass --mapping")
 
 
-def _mapped(positions: np.ndarray, bvh: BVH, mapping: JointMapping, source: str) -> np.ndarray:
-    """(T, J_bvh, 3) -> (T, 22, 3) by the mapping."""
-    def index(name: str) -> int:
-        if name not in bvh.joint_names:
-            raise ValueError(f"{source}: joint mapping {mapping.name!r} names joint {name!r}, "
-                             f"which the file does not have; its joints: {bvh.joint_names}")
-        return bvh.joint_names.index(name)
-
-    out = []
+def _mapped(world_q: np.ndarray, world_p: np.ndarray, rig: _Rig, mapping: JointMapping,
+            up: str | None = None) -> np.ndarray:
+    """(T, J, 4) world rotations and (T, J, 3) world positions of the BVH joints -> (T, 22, 3)
+    HumanML3D joints by the mapping (derived toes along `up`, detected when None)."""
+    bvh = rig.bvh
+    out: dict[str, np.ndarray] = {}
+    derived = []
     for key in HUMANML3D_KEYS:
         src = mapping.joints[key]
-        if isinstance(src, str):
-            out.append(positions[:, index(src)])
+        if not isinstance(src, str):
+            a, b = (world_p[:, rig.index(n, mapping)] for n in src[:2])
+            out[key] = a + src[2] * (b - a)
+        elif src.endswith(END_SITE):
+            joint = rig.index(src[:-len(END_SITE)], mapping)
+            offset = bvh.end_site_offsets[rig.end_site(joint, mapping)]
+            out[key] = world_p[:, joint] + qrot(world_q[:, joint], offset[None])
+        elif src.endswith(DERIVED_TOE):
+            derived.append(key)
         else:
-            a, b, w = positions[:, index(src[0])], positions[:, index(src[1])], src[2]
-            out.append(a + w * (b - a))
-    return np.stack(out, axis=1)
+            out[key] = world_p[:, rig.index(src, mapping)]
+    if derived:
+        rest = _rest_positions(rig, mapping, up)
+        for key in derived:
+            ankle = rig.index(str(mapping.joints[FOOT_KEYS[key][0]]), mapping)
+            offset = rest[HUMANML3D_KEYS.index(key)] - rest[HUMANML3D_KEYS.index(FOOT_KEYS[key][0])]
+            out[key] = world_p[:, ankle] + qrot(world_q[:, ankle], offset[None])
+    return np.stack([out[k] for k in HUMANML3D_KEYS], axis=1)
 
 
-def _rest_pose(bvh: BVH) -> np.ndarray:
-    """(J, 3) joint positions with every rotation zero and every joint at its OFFSET."""
+def _rest_transforms(bvh: BVH) -> tuple[np.ndarray, np.ndarray]:
+    """(1, J, 4) identity rotations and (1, J, 3) positions with every joint at its OFFSET."""
     pos = np.zeros((bvh.num_joints, 3))
     for j, p in enumerate(bvh.parents):
         pos[j] = bvh.offsets[j] + (pos[p] if p >= 0 else 0.0)
-    return pos
+    quats = np.zeros((1, bvh.num_joints, 4))
+    quats[..., 0] = 1.0
+    return quats, pos[None]
+
+
+def _rest_positions(rig: _Rig, mapping: JointMapping, up: str | None) -> np.ndarray:
+    """(22, 3) mapped rest pose, derived toes placed ahead of and below their ankles."""
+    feet = {k: v for k, v in mapping.joints.items()
+            if isinstance(v, str) and v.endswith(DERIVED_TOE)}
+    # The rest pose without derived toes: feet stand in at the ankles until placed below.
+    plain = JointMapping(mapping.name, {**mapping.joints, **{
+        k: mapping.joints[FOOT_KEYS[k][0]] for k in feet}})
+    rest = _mapped(*_rest_transforms(rig.bvh), rig, plain)[0]
+    axis = np.zeros(3)
+    axis[1 if (up or detect_up_axis(rest)) == "y" else 2] = 1.0
+    left = rest[HUMANML3D_KEYS.index("left_hip")] - rest[HUMANML3D_KEYS.index("right_hip")]
+    ahead = np.cross(left, axis)
+    norm = np.linalg.norm(ahead)
+    if not norm > 0:
+        raise ValueError(f"{rig.source}: cannot derive toes, the rest pose's hips coincide "
+                         "or line up with the up axis")
+    ahead /= norm
+    for key in feet:
+        ankle, knee = (HUMANML3D_KEYS.index(k) for k in FOOT_KEYS[key])
+        shin = np.linalg.norm(rest[knee] - rest[ankle])
+        rest[HUMANML3D_KEYS.index(key)] = rest[ankle] + shin * (TOE_AHEAD * ahead -
+                                                                TOE_BELOW * axis)
+    return rest
+
+
+def check_bones(rest: np.ndarray, mapping: JointMapping, source: str) -> None:
+    """Refuse a mapping whose rest pose has a zero-length HumanML3D bone, naming it.
+
+    Raises:
+        ValueError: a bone shorter than 0.1% of the ankle-to-head height.
+    """
+    parents = get_skeleton("humanml3d").parents
+    lengths = np.linalg.norm(rest[1:] - rest[list(parents[1:])], axis=-1)
+    size = np.linalg.norm(rest[15] - (rest[7] + rest[8]) / 2)
+    for child, length in enumerate(lengths, 1):
+        if not length > 1e-3 * size:
+            parent, key = HUMANML3D_KEYS[parents[child]], HUMANML3D_KEYS[child]
+            hint = ("; the rig has no toe joint: map the foot to the ankle's End Site "
+                    "('ANKLE/End Site') or a derived toe ('ANKLE/derived toe')"
+                    if key in FOOT_KEYS else "")
+            raise ValueError(
+                f"{source}: joint mapping {mapping.name!r} gives a zero-length bone "
+                f"{parent} -> {key} ({mapping.joints[parent]!r} -> {mapping.joints[key]!r}, "
+                f"{length:.3g} file units){hint}")
 
 
 def detect_up_axis(rest: np.ndarray) -> str:
@@ -261,22 +462,29 @@ def convert_bvh(path: str | Path, mapping: JointMapping | None = None,
         mapping: joint mapping; default the built-in one that fits the joint names.
         unit: metres per unit (or a unit name); default the mapping's, else detected.
         up: "y" or "z"; default the mapping's, else detected.
+
+    Raises:
+        BVHError: a malformed file. ValueError: no mapping fits, a mapped joint is missing,
+            or a mapped bone has zero length (each message names the file).
     """
     path = Path(path)
     bvh = read_bvh(path)
     mapping = mapping if mapping is not None else detect_mapping(bvh, str(path))
-    rest = _mapped(_rest_pose(bvh)[None], bvh, mapping, str(path))[0]
-    up = up or mapping.up or detect_up_axis(rest)
-    if up not in ("y", "z"):
+    rig = _Rig(bvh, str(path))
+    up = up or mapping.up
+    if up not in (None, "y", "z"):
         raise ValueError(f"up must be 'y' or 'z', got {up!r}")
+    rest = _mapped(*_rest_transforms(bvh), rig, mapping, up)[0]
+    up = up or detect_up_axis(rest)
+    check_bones(rest, mapping, str(path))
     if unit is not None:
-        scale = _parse_unit(unit, "unit")
+        scale = parse_unit(unit, "unit")
         unit_name = unit if isinstance(unit, str) else f"{scale} m"
     elif mapping.unit is not None:
         scale, unit_name = mapping.unit, f"{mapping.unit} m (mapping)"
     else:
         unit_name, scale = detect_unit(rest, up)
-    joints = to_y_up(_mapped(bvh.global_positions(), bvh, mapping, str(path)), up) * scale
+    joints = to_y_up(_mapped(*bvh.global_transforms(), rig, mapping, up), up) * scale
     return BVHConversion(joints=resample(joints, bvh.fps, TARGET_FPS), mapping=mapping.name,
                          unit=scale, unit_name=unit_name, up=up, source_fps=bvh.fps)
 
@@ -284,36 +492,39 @@ def convert_bvh(path: str | Path, mapping: JointMapping | None = None,
 def convert_folder(in_dir: str | Path, mapping: JointMapping | None = None,
                    captions: dict[str, list[CaptionSpan]] | None = None,
                    unit: float | str | None = None, up: str | None = None,
-                   max_seconds: float = MAX_SECONDS) -> list[ConvertedClip]:
+                   max_seconds: float = MAX_SECONDS) -> FolderConversion:
     """Every ``*.bvh`` under a folder (recursively) -> windows of at most `max_seconds`.
 
-    Files that fail to convert are skipped with one warning listing each file and its error.
+    A file that fails to convert is skipped: one warning lists each such file and why, and
+    the result's `skipped` holds them; caption rows no converted file uses are warned about
+    and kept in `caption_problems`.
+
+    Raises:
+        FileNotFoundError: the folder holds no .bvh file.
     """
     in_dir = Path(in_dir)
     paths = sorted(in_dir.rglob("*.bvh"))
     if not paths:
         raise FileNotFoundError(f"{in_dir} holds no .bvh files")
-    clips, failed = [], []
+    clips, skipped, frames = [], [], {}
     for path in tqdm(paths, desc="converting BVH", unit="file", leave=False):
         try:
             result = convert_bvh(path, mapping, unit, up)
         except ValueError as err:  # BVHError is a ValueError
-            failed.append(f"{path}: {err}")
+            skipped.append(skip_record(path, err))
             continue
         spans = (captions or {}).get(path.stem, [])
+        frames[path.stem] = len(result.joints)
         meta = {"mapping": result.mapping, "unit": result.unit_name, "up": result.up,
                 "source_fps": round(result.source_fps, 3)}
         stem = "_".join(path.relative_to(in_dir).with_suffix("").parts)
         clips.extend(windowed_clips(stem, result.joints, spans, str(path), meta, max_seconds))
-    if failed:
-        warnings.warn(f"skipped {len(failed)} of {len(paths)} BVH files:\n" + "\n".join(failed),
-                      stacklevel=2)
-    if not clips:
-        raise ValueError(f"none of the {len(paths)} BVH files under {in_dir} converted")
-    return clips
+    warn_skipped(skipped, len(paths), "BVH files")
+    return FolderConversion(clips, skipped, caption_problems(captions, frames))
 
 
-def _unit_argument(text: str) -> str | float:
+def unit_argument(text: str) -> str | float:
+    """argparse type of --unit: a name of `UNITS` or metres per unit."""
     if text in UNITS:
         return text
     try:
@@ -326,30 +537,36 @@ def _unit_argument(text: str) -> str | float:
     return value
 
 
-def main(argv: list[str] | None = None) -> None:
+def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="python -m data_prep.bvh_folder",
-        description="Convert a folder of BVH files into a HumanML3D-layout folder.")
+        description="Convert a folder of BVH files into a HumanML3D-layout folder.",
+        epilog=MAPPING_HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("in_dir", type=Path, help="folder searched recursively for *.bvh")
     parser.add_argument("out_dir", type=Path, help="output HumanML3D-layout folder")
     parser.add_argument("--captions", type=Path,
                         help="CSV name,caption[,start,end] keyed by BVH file stem")
-    parser.add_argument("--mapping", type=Path, help="JSON joint mapping for other rigs")
-    parser.add_argument("--unit", type=_unit_argument,
+    parser.add_argument("--mapping", type=Path,
+                        help="JSON joint mapping for rigs no built-in mapping fits (format "
+                        "below)")
+    parser.add_argument("--unit", type=unit_argument,
                         help=f"file unit: {', '.join(UNITS)} or metres per unit (default: "
                         "detect)")
     parser.add_argument("--up", choices=["y", "z"], help="up axis (default: detect)")
     parser.add_argument("--max-seconds", type=float, default=MAX_SECONDS,
                         help="longest window (default 9.8 s)")
-    parser.add_argument("--split", default="auto", choices=["auto", "train", "val", "test"])
-    parser.add_argument("--mirror", action="store_true", help="also write M-prefixed mirrors")
+    add_output_arguments(parser)
     args = parser.parse_args(argv)
-    mapping = load_mapping(args.mapping) if args.mapping else None
-    captions = read_captions_csv(args.captions) if args.captions else None
-    clips = convert_folder(args.in_dir, mapping, captions, args.unit, args.up, args.max_seconds)
-    out = write_humanml3d_folder(clips, args.out_dir, split=args.split, mirror=args.mirror)
-    print(f"wrote {len(clips)} clips to {out}")
+    try:
+        check_output_folder(args.out_dir, args.overwrite)
+        mapping = load_mapping(args.mapping) if args.mapping else None
+        captions = read_captions_csv(args.captions) if args.captions else None
+    except (FileExistsError, ValueError) as err:
+        parser.error(str(err))
+    conversion = convert_folder(args.in_dir, mapping, captions, args.unit, args.up,
+                                args.max_seconds)
+    return finish_conversion(conversion, args)
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

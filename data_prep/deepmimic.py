@@ -31,8 +31,10 @@ offset accumulated, so a 1.3 s walk cycle becomes a walk of any length. By defau
 tiled to at least 2 s (the 40 frames HumanML3D loaders require). Then everything is
 resampled to 20 fps (slerp on the joint rotations, linear on the root) and FK runs.
 
-Command line: ``python -m data_prep.deepmimic IN_DIR OUT_DIR [--captions captions.csv]``
-(without --captions, each clip gets three captions from its action label, the file name).
+Command line: ``python -m data_prep.deepmimic IN_DIR OUT_DIR [--captions captions.csv]
+[--overwrite] [--strict]`` (without --captions, each clip gets three captions from its action
+label, the file name). A clip that cannot be read is skipped with a warning naming it and
+listed in conversion.json (exit status: see `data_prep.humanml3d_folder`).
 """
 
 from __future__ import annotations
@@ -40,6 +42,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import sys
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -51,9 +54,15 @@ from data_prep.humanml3d_folder import (
     TARGET_FPS,
     CaptionSpan,
     ConvertedClip,
+    FolderConversion,
+    add_output_arguments,
+    caption_problems,
+    finish_conversion,
     read_captions_csv,
-    write_humanml3d_folder,
+    skip_record,
+    warn_skipped,
 )
+from mogeflow.configs import check_output_folder
 from mogeflow.motion.rotations import axis_angle_to_quat, normalize, qinv, qmul, qrot
 from mogeflow.motion.smpl_bvh import SMPL_BVH_JOINTS
 
@@ -182,12 +191,15 @@ def read_deepmimic_clip(path: str | Path, body: DeepMimicBody) -> DeepMimicClip:
     """Parse one DeepMimic motion file.
 
     Raises:
-        ValueError: not JSON, no Frames, frames of the wrong width, non-finite numbers,
+        ValueError: not UTF-8 JSON, no Frames, frames of the wrong width, non-finite numbers,
             fewer than 2 frames, or negative durations (the message names the frame).
     """
     path = Path(path)
     try:
-        data = json.loads(path.read_text())
+        data = json.loads(path.read_bytes().decode("utf-8"))
+    except UnicodeDecodeError as err:
+        raise ValueError(f"{path} is not a DeepMimic JSON motion file: not UTF-8 text (byte "
+                         f"{err.start} is {err.object[err.start:err.start + 1]!r})") from None
     except json.JSONDecodeError as err:
         raise ValueError(f"{path} is not a DeepMimic JSON motion file: {err}") from None
     if not isinstance(data, dict) or "Frames" not in data:
@@ -365,20 +377,30 @@ def action_of(name: str) -> str:
 
 def convert_folder(in_dir: str | Path, urdf: str | Path | None = None,
                    captions: dict[str, list[CaptionSpan]] | None = None,
-                   min_seconds: float = 2.0) -> list[ConvertedClip]:
+                   min_seconds: float = 2.0) -> FolderConversion:
     """Every DeepMimic clip (``*.txt`` holding JSON frames) in a folder -> converted clips.
 
     Captions: from `captions` (keyed by file stem) when given, otherwise from each clip's
-    action label. Clips with neither get none (the writer lists them).
+    action label. Clips with neither get none (the writer lists them). A clip that cannot be
+    read or converted is skipped: one warning lists each such file and why, and the result's
+    `skipped` holds them.
+
+    Raises:
+        FileNotFoundError: no clip in the folder. ValueError: an unusable humanoid URDF.
     """
     in_dir = Path(in_dir)
     body = read_urdf_body(urdf if urdf is not None else in_dir / "humanoid.urdf")
     paths = sorted(p for p in in_dir.glob("*.txt") if not p.name.startswith("LICENSE"))
     if not paths:
         raise FileNotFoundError(f"{in_dir} holds no DeepMimic clips (*.txt)")
-    clips = []
+    clips, skipped, frames = [], [], {}
     for path in paths:
-        joints, clip = convert_clip(path, body, min_seconds)
+        try:
+            joints, clip = convert_clip(path, body, min_seconds)
+        except ValueError as err:
+            skipped.append(skip_record(path, err))
+            continue
+        frames[path.stem] = len(joints)
         if captions is not None:
             spans = captions.get(path.stem, [])
         elif path.stem in ACTIONS:
@@ -390,10 +412,11 @@ def convert_folder(in_dir: str | Path, urdf: str | Path | None = None,
             name=f"deepmimic_{path.stem}", joints=joints, captions=spans, source=str(path),
             meta={"source_fps": round(1.0 / float(np.median(np.diff(clip.times))), 3),
                   "repetitions": clip.repetitions, "loop": clip.loop}))
-    return clips
+    warn_skipped(skipped, len(paths), "DeepMimic clips")
+    return FolderConversion(clips, skipped, caption_problems(captions, frames))
 
 
-def main(argv: list[str] | None = None) -> None:
+def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="python -m data_prep.deepmimic",
         description="Convert DeepMimic reference clips into a HumanML3D-layout folder.")
@@ -404,14 +427,16 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--urdf", type=Path, help="humanoid URDF (default IN_DIR/humanoid.urdf)")
     parser.add_argument("--min-seconds", type=float, default=2.0,
                         help="tile looping clips to at least this long (default 2)")
-    parser.add_argument("--split", default="auto", choices=["auto", "train", "val", "test"])
-    parser.add_argument("--mirror", action="store_true", help="also write M-prefixed mirrors")
+    add_output_arguments(parser)
     args = parser.parse_args(argv)
-    captions = read_captions_csv(args.captions) if args.captions else None
-    clips = convert_folder(args.in_dir, args.urdf, captions, args.min_seconds)
-    out = write_humanml3d_folder(clips, args.out_dir, split=args.split, mirror=args.mirror)
-    print(f"wrote {len(clips)} clips to {out}")
+    try:
+        check_output_folder(args.out_dir, args.overwrite)
+        captions = read_captions_csv(args.captions) if args.captions else None
+    except (FileExistsError, ValueError) as err:
+        parser.error(str(err))
+    conversion = convert_folder(args.in_dir, args.urdf, captions, args.min_seconds)
+    return finish_conversion(conversion, args)
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

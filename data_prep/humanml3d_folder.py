@@ -12,15 +12,30 @@ The folder written by `write_humanml3d_folder` is what the official HumanML3D sc
                                   source clip lands in the same split, so none leaks)
     OUT/Mean.npy Std.npy          (263,) statistics of the train split (of all clips when the
                                   train split is empty), group-averaged std as HumanML3D
-    OUT/conversion.json           per clip: source file, time span, fps, and conversion notes
+    OUT/conversion.json           per clip: source file, time span, frames, fps and conversion
+                                  notes; `skipped`: [{file, reason}] of every clip left out;
+                                  `caption_problems`: [{caption, reason}] of every caption row
+                                  that was not used
+
+The folder is built in a temporary sibling and renamed into place when complete
+(`mogeflow.configs.atomic_folder`): a failed run leaves no half-written folder, and an existing
+non-empty folder is replaced only with ``overwrite`` (``--overwrite``). No clip whose joints or
+features hold NaN/inf is written: it is skipped, warned about, and listed in `skipped`; the
+statistics come from the clips written.
+
+The converters' command lines share `add_output_arguments` and `finish_conversion`: exit
+status 0 when every clip converted, `EXIT_SKIPPED` (3) under ``--strict`` when some were skipped
+(nothing is written then), `EXIT_NONE_CONVERTED` (1) when none converted.
 """
 
 from __future__ import annotations
 
+import argparse
 import csv
 import hashlib
 import json
 import math
+import sys
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -29,21 +44,28 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from data_prep.captions import caption_line, mirror_caption
+from mogeflow.configs import atomic_folder, check_output_folder
 from mogeflow.data.statistics import feature_statistics
 from mogeflow.motion.features import features_from_joints, joints_from_features, mirror_joints
 
 TARGET_FPS = 20.0
 MAX_SECONDS = 9.8  # HumanML3D clips are at most 196 frames at 20 fps
 SPLITS = ("train", "val", "test")
+EXIT_NONE_CONVERTED = 1
+EXIT_SKIPPED = 3
 
 
 @dataclass(frozen=True)
 class CaptionSpan:
-    """A caption for a source clip; start = end = 0 means the whole clip (seconds)."""
+    """A caption for a source clip; start = end = 0 means the whole clip (seconds).
+
+    `origin` says where it was read ("captions.csv, row 3"), for the problem report.
+    """
 
     text: str
     start: float = 0.0
     end: float = 0.0
+    origin: str = field(default="", compare=False)
 
     @property
     def whole_clip(self) -> bool:
@@ -179,8 +201,72 @@ def read_captions_csv(path: str | Path) -> dict[str, list[CaptionSpan]]:
             if not (start == end == 0.0) and not (0.0 <= start < end):
                 raise ValueError(f"{path}, row {row_number}: need 0 <= start < end (or both 0 "
                                  f"for the whole clip), got {start}, {end}")
-            out.setdefault(name, []).append(CaptionSpan(text, start, end))
+            out.setdefault(name, []).append(
+                CaptionSpan(text, start, end, origin=f"{path}, row {row_number}"))
     return out
+
+
+def caption_problems(captions: dict[str, list[CaptionSpan]] | None,
+                     frames: dict[str, int], fps: float = TARGET_FPS) -> list[dict]:
+    """Caption rows that no converted clip uses, each warned about and returned as a record.
+
+    Args:
+        captions: source-file stem -> its captions (`read_captions_csv`).
+        frames: source-file stem -> frames of that converted clip at `fps`.
+
+    Returns:
+        [{"caption": where it was read, "reason": why}] for every row that names no converted
+        file, and every span that starts at or after the end of its clip.
+    """
+    problems = []
+    for name, spans in (captions or {}).items():
+        for c in spans:
+            where = c.origin or f"caption of {name!r}"
+            if name not in frames:
+                reason = (f"names {name!r}, which is no converted file (no such input file, "
+                          "or the file was skipped)")
+            elif not c.whole_clip and c.start * fps >= frames[name]:
+                reason = (f"span {c.start:g}..{c.end:g} s lies outside clip {name!r} "
+                          f"({frames[name]} frames = {frames[name] / fps:.2f} s)")
+            else:
+                continue
+            problems.append({"caption": where, "reason": reason})
+    if problems:
+        warnings.warn(f"{len(problems)} caption rows are not used:\n" + "\n".join(
+            f"{p['caption']}: {p['reason']}" for p in problems), stacklevel=2)
+    return problems
+
+
+@dataclass
+class FolderConversion:
+    """What a converter made of an input folder, before writing.
+
+    Attributes:
+        clips: the clips that converted.
+        skipped: [{"file", "reason"}] of the input files that did not.
+        caption_problems: [{"caption", "reason"}] of captions no clip uses.
+    """
+
+    clips: list[ConvertedClip]
+    skipped: list[dict] = field(default_factory=list)
+    caption_problems: list[dict] = field(default_factory=list)
+
+
+def skip_record(path: str | Path, err: Exception) -> dict:
+    """{"file", "reason"} for an input file that failed to convert."""
+    reason = str(err)
+    # Errors of the readers already start with the path; keep the reason free of it.
+    prefix = f"{path}"
+    if reason.startswith(prefix):
+        reason = reason[len(prefix):].lstrip(":, ")
+    return {"file": str(path), "reason": reason}
+
+
+def warn_skipped(skipped: list[dict], total: int, what: str) -> None:
+    """One warning listing every skipped file and why (nothing when none was skipped)."""
+    if skipped:
+        warnings.warn(f"skipped {len(skipped)} of {total} {what}:\n" + "\n".join(
+            f"{s['file']}: {s['reason']}" for s in skipped), stacklevel=3)
 
 
 def split_of(source: str, seed: int = 0, fractions: tuple[float, float, float] = (0.8, 0.1, 0.1)
@@ -192,53 +278,143 @@ def split_of(source: str, seed: int = 0, fractions: tuple[float, float, float] =
     return SPLITS[int(np.searchsorted(cumulative, u, side="right"))]
 
 
+def checked_features(joints: np.ndarray, name: str) -> tuple[np.ndarray, np.ndarray]:
+    """((T-1, 263) features, (T-1, 22, 3) recovered joints) of a clip, all finite.
+
+    Raises:
+        ValueError: fewer than 2 frames, NaN/inf joints, or features that come out NaN/inf
+            (a degenerate skeleton, e.g. a zero-length leg); the message names the frames.
+    """
+    joints = np.asarray(joints, dtype=np.float64)
+    if len(joints) < 2:
+        raise ValueError(f"clip {name!r} has {len(joints)} frames; features need at least 2")
+    bad = np.unique(np.nonzero(~np.isfinite(joints))[0])
+    if len(bad):
+        raise ValueError(f"clip {name!r}: joints are NaN/inf in {len(bad)} frames "
+                         f"(first {bad[:5].tolist()})")
+    # A degenerate skeleton divides by zero inside the features; the check below names it.
+    with np.errstate(divide="ignore", invalid="ignore"):
+        features = features_from_joints(joints)
+        recovered = joints_from_features(features).astype(np.float32)
+    for what, array in (("features", features), ("recovered joints", recovered)):
+        bad = np.unique(np.nonzero(~np.isfinite(array))[0])
+        if len(bad):
+            raise ValueError(
+                f"clip {name!r}: {what} come out NaN/inf in {len(bad)} of {len(array)} frames "
+                f"(first {bad[:5].tolist()}); the skeleton is degenerate (a zero-length or "
+                "collapsed bone, e.g. zero thigh or shin) or the joint order is wrong")
+    return features.astype(np.float32), recovered
+
+
+@dataclass
+class WrittenFolder:
+    """What `write_humanml3d_folder` wrote.
+
+    Attributes:
+        path: the output folder.
+        clips: names of the clips written (mirrors included).
+        skipped: [{"file", "reason"}] of every clip left out, by the converter or the writer.
+        caption_problems: [{"caption", "reason"}] of captions no clip uses.
+    """
+
+    path: Path
+    clips: list[str]
+    skipped: list[dict]
+    caption_problems: list[dict]
+
+    def summary(self) -> str:
+        line = f"converted {len(self.clips)} clips into {self.path}, skipped {len(self.skipped)}"
+        if self.skipped:
+            line += " (listed in conversion.json)"
+        if self.caption_problems:
+            line += f"; {len(self.caption_problems)} caption rows unused (conversion.json)"
+        return line
+
+
+class NothingConvertedError(ValueError):
+    """No clip could be converted or written; the message lists why each was skipped."""
+
+
+class SkippedClipsError(ValueError):
+    """Some clips were skipped and the caller asked for all or nothing (``--strict``)."""
+
+    def __init__(self, message: str, skipped: list[dict]):
+        super().__init__(message)
+        self.skipped = skipped
+
+
 def write_humanml3d_folder(clips: list[ConvertedClip], out_dir: str | Path, *,
-                           split: str = "auto", seed: int = 0, mirror: bool = False) -> Path:
-    """Write clips as a HumanML3D-layout folder (see the module docstring).
+                           split: str = "auto", seed: int = 0, mirror: bool = False,
+                           overwrite: bool = False, strict: bool = False,
+                           skipped: list[dict] | None = None,
+                           caption_problems: list[dict] | None = None) -> WrittenFolder:
+    """Write clips as a HumanML3D-layout folder (see the module docstring), atomically.
 
     Args:
         clips: converted clips at 20 fps.
-        out_dir: output folder (created; existing files of the same names are overwritten).
+        out_dir: output folder; it must not exist or be empty unless `overwrite`, which
+            replaces it as a whole once the new one is complete.
         split: "auto" (80/10/10 by a hash of each source file, `seed`), or "train", "val",
             "test" to put every clip in that split.
         mirror: also write the left/right mirror of every clip as ``M<NAME>`` with left and
             right swapped in its captions, as HumanML3D does.
+        strict: write nothing when any clip is skipped (here or by the converter).
+        skipped, caption_problems: the converter's records, kept in conversion.json.
 
     Returns:
-        The output folder.
+        What was written (`WrittenFolder`).
+
+    Raises:
+        FileExistsError: `out_dir` is not empty and `overwrite` is False.
+        SkippedClipsError: `strict` and some clips were skipped; nothing was written.
+        NothingConvertedError: no clip could be written (the message lists why each was
+            skipped); nothing was written.
 
     Warns:
-        UserWarning: clips without captions (no texts file is written for them; loaders
-            skip such clips) and clips too short for features (skipped), each listed.
+        UserWarning: clips skipped by the writer (too short, NaN/inf joints or features),
+            each named with why; clips without captions (no texts file is written for them;
+            loaders skip such clips).
     """
     if split not in ("auto",) + SPLITS:
         raise ValueError(f"split must be 'auto', 'train', 'val' or 'test', got {split!r}")
+    skipped = list(skipped or [])
     if not clips:
-        raise ValueError("no clips to write")
+        raise NothingConvertedError("no clips to write" + "".join(
+            f"\n{s['file']}: {s['reason']}" for s in skipped))
     names = [c.name for c in clips]
     duplicates = sorted({n for n in names if names.count(n) > 1})
     if duplicates:
         raise ValueError(f"clip names must be unique, repeated: {duplicates}")
-    out = Path(out_dir)
+    check_output_folder(out_dir, overwrite)
+    with atomic_folder(out_dir, overwrite) as out:
+        written = _write_clips(clips, out, split, seed, mirror, skipped,
+                               list(caption_problems or []), strict)
+    written.path = Path(out_dir)
+    return written
+
+
+def _write_clips(clips: list[ConvertedClip], out: Path, split: str, seed: int, mirror: bool,
+                 skipped: list[dict], caption_problems: list[dict], strict: bool
+                 ) -> WrittenFolder:
     for sub in ("new_joints", "new_joint_vecs", "texts"):
-        (out / sub).mkdir(parents=True, exist_ok=True)
+        (out / sub).mkdir()
     members: dict[str, list[str]] = {s: [] for s in SPLITS}
     train_features, all_features, records = [], [], {}
-    uncaptioned, too_short = [], []
+    uncaptioned, failed = [], []
     for clip in tqdm(clips, desc="writing clips", unit="clip", leave=False):
-        if len(clip.joints) < 2:
-            too_short.append(clip.name)
-            continue
         which = split if split != "auto" else split_of(clip.source, seed)
         variants = [(clip.name, clip.joints, [c.text for c in clip.captions])]
-        if mirror:
+        if mirror and len(clip.joints):
             variants.append((f"M{clip.name}", mirror_joints(clip.joints),
                              [mirror_caption(c.text) for c in clip.captions]))
         for name, joints, texts in variants:
-            features = features_from_joints(joints)
+            try:
+                features, recovered = checked_features(joints, name)
+            except ValueError as err:
+                failed.append({"file": clip.source, "clip": name, "reason": str(err)})
+                continue
             np.save(out / "new_joint_vecs" / f"{name}.npy", features)
-            np.save(out / "new_joints" / f"{name}.npy",
-                    joints_from_features(features).astype(np.float32))
+            np.save(out / "new_joints" / f"{name}.npy", recovered)
             if texts:
                 lines = [caption_line(t, c.start, c.end) for t, c in
                          zip(texts, clip.captions, strict=True)]
@@ -251,15 +427,19 @@ def write_humanml3d_folder(clips: list[ConvertedClip], out_dir: str | Path, *,
                 train_features.append(features)
             records[name] = {"source": clip.source, "split": which, "frames": len(features),
                              "mirrored": name != clip.name, **clip.meta}
-    if too_short:
-        warnings.warn(f"skipped {len(too_short)} clips with fewer than 2 frames: {too_short}",
-                      stacklevel=2)
+    warn_skipped(failed, sum(2 if mirror else 1 for _ in clips), "clips")
+    skipped += failed
     if not all_features:
-        raise ValueError("every clip was too short to write")
+        raise NothingConvertedError("no clip could be written:" + "".join(
+            f"\n{s['file']}: {s['reason']}" for s in skipped))
+    if strict and skipped:
+        raise SkippedClipsError(f"--strict: {len(skipped)} clips were skipped, so nothing was "
+                                "written:" + "".join(f"\n{s['file']}: {s['reason']}"
+                                                     for s in skipped), skipped)
     if uncaptioned:
         warnings.warn(f"{len(uncaptioned)} clips have no caption, so no texts/NAME.txt was "
                       f"written for them and loaders will skip them: {uncaptioned}",
-                      stacklevel=2)
+                      stacklevel=3)
     for s in SPLITS:
         (out / f"{s}.txt").write_text("".join(f"{n}\n" for n in members[s]))
     mean, std = feature_statistics(np.concatenate(train_features or all_features))
@@ -267,5 +447,40 @@ def write_humanml3d_folder(clips: list[ConvertedClip], out_dir: str | Path, *,
     np.save(out / "Std.npy", std)
     stats_from = "train" if train_features else "all clips (the train split is empty)"
     (out / "conversion.json").write_text(json.dumps(
-        {"fps": TARGET_FPS, "statistics_from": stats_from, "clips": records}, indent=1))
-    return out
+        {"fps": TARGET_FPS, "statistics_from": stats_from, "clips": records,
+         "skipped": skipped, "caption_problems": caption_problems}, indent=1))
+    return WrittenFolder(out, list(records), skipped, caption_problems)
+
+
+def add_output_arguments(parser: argparse.ArgumentParser) -> None:
+    """The output options every converter's command line shares."""
+    parser.add_argument("--split", default="auto", choices=["auto", "train", "val", "test"],
+                        help="auto: 80/10/10 by a hash of each source file")
+    parser.add_argument("--mirror", action="store_true", help="also write M-prefixed mirrors")
+    parser.add_argument("--overwrite", action="store_true",
+                        help="replace OUT_DIR as a whole if it exists and is not empty")
+    parser.add_argument("--strict", action="store_true",
+                        help=f"write nothing and exit {EXIT_SKIPPED} when any clip is skipped")
+
+
+def finish_conversion(conversion: FolderConversion, args: argparse.Namespace) -> int:
+    """Write a converter's result as the command line asked; print the summary line.
+
+    Returns:
+        The exit status: 0 all converted, `EXIT_SKIPPED` some skipped under --strict (nothing
+        written), `EXIT_NONE_CONVERTED` none converted (nothing written).
+    """
+    try:
+        written = write_humanml3d_folder(
+            conversion.clips, args.out_dir, split=args.split, mirror=args.mirror,
+            overwrite=args.overwrite, strict=args.strict, skipped=conversion.skipped,
+            caption_problems=conversion.caption_problems)
+    except SkippedClipsError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return EXIT_SKIPPED
+    except NothingConvertedError as err:
+        print(f"error: converted 0 clips, skipped {len(conversion.skipped)}: {err}",
+              file=sys.stderr)
+        return EXIT_NONE_CONVERTED
+    print(written.summary())
+    return 0

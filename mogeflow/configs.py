@@ -1,4 +1,4 @@
-"""Config dataclasses <-> JSON, and atomic file writes.
+"""Config dataclasses <-> JSON, and atomic file and folder writes.
 
 Every artifact stores the dataclass that built it as JSON beside its weights; these are the
 one reader and writer of those files (nested dataclasses, tuples and lists included; unknown
@@ -10,9 +10,12 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import secrets
+import shutil
 import types
 import typing
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
 from pathlib import Path
 
 import torch
@@ -87,6 +90,56 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
         f.flush()
         os.fsync(f.fileno())
     os.replace(tmp, path)
+
+
+def check_output_folder(path: str | Path, overwrite: bool = False) -> Path:
+    """Refuse an output folder that exists and is not empty, unless `overwrite`.
+
+    Raises:
+        FileExistsError: `path` is a file, or a non-empty folder and `overwrite` is False.
+    """
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise FileExistsError(f"{path} exists and is not a folder; choose another output path")
+    if not overwrite and path.is_dir() and any(path.iterdir()):
+        raise FileExistsError(f"{path} exists and is not empty; choose a new folder, or pass "
+                              "--overwrite (overwrite=True) to replace the whole folder")
+    return path
+
+
+@contextmanager
+def atomic_folder(path: str | Path, overwrite: bool = False) -> Iterator[Path]:
+    """Build a folder in a temporary sibling; rename it to `path` only when the block completes.
+
+    Yields the temporary folder to write into. If the block raises, the temporary folder is
+    removed and `path` is untouched. With `overwrite`, an existing `path` is renamed aside, the
+    new folder renamed into place, and the old one deleted, so readers see either the old
+    folder or the complete new one (for the instant between the two renames, neither).
+
+    Raises:
+        FileExistsError: see `check_output_folder` (checked before and after the block).
+    """
+    path = check_output_folder(path, overwrite)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tag = f"{os.getpid()}-{secrets.token_hex(4)}"
+    tmp = path.with_name(f".{path.name}.partial-{tag}")
+    tmp.mkdir()
+    try:
+        yield tmp
+        check_output_folder(path, overwrite)
+        if not path.exists():
+            tmp.rename(path)
+            return
+        old = path.with_name(f".{path.name}.replaced-{tag}")
+        path.rename(old)
+        try:
+            tmp.rename(path)
+        except OSError:
+            old.rename(path)
+            raise
+        shutil.rmtree(old)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
 
 
 def atomic_torch_save(obj, path: str | Path) -> None:
