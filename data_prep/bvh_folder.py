@@ -302,6 +302,8 @@ def _with_toe_fallback(rig: _Rig, key: str, joints: dict[str, JointSource]
         else:
             out[foot], kind = name + DERIVED_TOE, "derived toes"
         how.add(kind)
+    if not how or not all(rig.has(n) for n in JointMapping(key, out).bvh_names()):
+        return None
     return f"{key} (toes from {' and '.join(sorted(how))})", out
 
 
@@ -407,8 +409,10 @@ def check_bones(rest: np.ndarray, mapping: JointMapping, source: str) -> None:
     for child, length in enumerate(lengths, 1):
         if not length > 1e-3 * size:
             parent, key = HUMANML3D_KEYS[parents[child]], HUMANML3D_KEYS[child]
-            hint = ("; the rig has no toe joint: map the foot to the ankle's End Site "
-                    "('ANKLE/End Site') or a derived toe ('ANKLE/derived toe')"
+            ankle = mapping.joints[parent] if isinstance(mapping.joints[parent], str) \
+                else "ANKLE"
+            hint = (f"; the rig has no toe joint: map {key} to the ankle's End Site "
+                    f"('{ankle}{END_SITE}') or a derived toe ('{ankle}{DERIVED_TOE}')"
                     if key in FOOT_KEYS else "")
             raise ValueError(
                 f"{source}: joint mapping {mapping.name!r} gives a zero-length bone "

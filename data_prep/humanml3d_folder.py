@@ -47,10 +47,12 @@ from data_prep.captions import caption_line, mirror_caption
 from mogeflow.configs import atomic_folder, check_output_folder
 from mogeflow.data.statistics import feature_statistics
 from mogeflow.motion.features import features_from_joints, joints_from_features, mirror_joints
+from mogeflow.motion.skeleton import get_skeleton
 
 TARGET_FPS = 20.0
 MAX_SECONDS = 9.8  # HumanML3D clips are at most 196 frames at 20 fps
 SPLITS = ("train", "val", "test")
+MIN_BONE_M = 1e-3
 EXIT_NONE_CONVERTED = 1
 EXIT_SKIPPED = 3
 
@@ -282,8 +284,9 @@ def checked_features(joints: np.ndarray, name: str) -> tuple[np.ndarray, np.ndar
     """((T-1, 263) features, (T-1, 22, 3) recovered joints) of a clip, all finite.
 
     Raises:
-        ValueError: fewer than 2 frames, NaN/inf joints, or features that come out NaN/inf
-            (a degenerate skeleton, e.g. a zero-length leg); the message names the frames.
+        ValueError: fewer than 2 frames, NaN/inf joints, a bone shorter than 1 mm in most
+            frames (a degenerate skeleton: its features would be NaN or meaningless), or
+            features that come out NaN/inf; the message names the frames or the bone.
     """
     joints = np.asarray(joints, dtype=np.float64)
     if len(joints) < 2:
@@ -292,7 +295,17 @@ def checked_features(joints: np.ndarray, name: str) -> tuple[np.ndarray, np.ndar
     if len(bad):
         raise ValueError(f"clip {name!r}: joints are NaN/inf in {len(bad)} frames "
                          f"(first {bad[:5].tolist()})")
-    # A degenerate skeleton divides by zero inside the features; the check below names it.
+    skeleton = get_skeleton("humanml3d")
+    lengths = np.median(skeleton.bone_lengths_of(joints), axis=0)
+    short = np.nonzero(~(lengths >= MIN_BONE_M))[0]
+    if len(short):
+        child = int(short[0]) + 1
+        bone = f"{skeleton.joint_names[skeleton.parents[child]]} -> {skeleton.joint_names[child]}"
+        raise ValueError(f"clip {name!r}: the skeleton is degenerate, bone {bone} has zero "
+                         f"length ({lengths[short[0]]:.2g} m in most frames); check the joint "
+                         "mapping or joint order")
+    # Should a collapsed skeleton still divide by zero inside the features, the check below
+    # names the frames.
     with np.errstate(divide="ignore", invalid="ignore"):
         features = features_from_joints(joints)
         recovered = joints_from_features(features).astype(np.float32)

@@ -72,19 +72,32 @@ def parse_caption_line(line: str) -> Caption:
     return Caption(text=text, tokens=tokens, start=start, end=end)
 
 
-def read_captions(path: str | Path) -> tuple[list[Caption], list[Skipped]]:
+def read_captions(path: str | Path, frames: int | None = None, fps: float | None = None
+                  ) -> tuple[list[Caption], list[Skipped]]:
     """All valid captions of a file and one `Skipped` ("NAME.txt:LINE", why) per bad line.
 
-    Blank lines are ignored; a missing file raises FileNotFoundError.
+    Blank lines are ignored; a file with no caption line is a `Skipped` ("NAME.txt", why).
+    Given the clip's `frames` and `fps`, a span that starts at or after the clip's end (it
+    would cut no frame) is a bad line too. A missing file raises FileNotFoundError.
     """
     path = Path(path)
     captions: list[Caption] = []
     problems: list[Skipped] = []
-    for number, line in enumerate(path.read_text(encoding="utf-8").splitlines(), start=1):
+    lines = path.read_text(encoding="utf-8").splitlines()
+    for number, line in enumerate(lines, start=1):
         if not line.strip():
             continue
         try:
-            captions.append(parse_caption_line(line))
+            caption = parse_caption_line(line)
         except ValueError as err:
             problems.append(Skipped(f"{path.name}:{number}", f"caption line {err}"))
+            continue
+        if frames is not None and not caption.whole_clip and int(caption.start * fps) >= frames:
+            problems.append(Skipped(
+                f"{path.name}:{number}", f"caption span {caption.start:g}..{caption.end:g} s "
+                f"lies outside the clip ({frames} frames = {frames / fps:.2f} s)"))
+            continue
+        captions.append(caption)
+    if not any(line.strip() for line in lines):
+        problems.append(Skipped(path.name, "caption file is empty"))
     return captions, problems

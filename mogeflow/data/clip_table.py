@@ -12,7 +12,7 @@ from mogeflow.data.captions import Caption
 from mogeflow.data.problems import Skipped
 from mogeflow.fingerprint import fingerprint_bytes
 
-CACHE_FORMAT = 2
+CACHE_FORMAT = 3
 
 
 @dataclass

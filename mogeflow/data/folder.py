@@ -6,11 +6,14 @@
     FOLDER/Mean.npy, Std.npy         (D,) feature statistics
     FOLDER/real.txt                  optional: names of real-mocap clips (built-in corpus)
     FOLDER/attributes/NAME.json      optional: per-clip ground truth (built-in corpus)
+    FOLDER/conversion.json           optional: what a `data_prep` converter wrote; opening the
+                                     folder warns when the clip files disagree with it
 """
 
 from __future__ import annotations
 
 import json
+import warnings
 from functools import cached_property
 from pathlib import Path
 
@@ -19,12 +22,13 @@ from tqdm.auto import tqdm
 
 from mogeflow.data.captions import read_captions
 from mogeflow.data.clip_table import CACHE_FORMAT, ClipTable
-from mogeflow.data.problems import Skipped
+from mogeflow.data.problems import DataWarning, Skipped
 from mogeflow.fingerprint import fingerprint_json
 from mogeflow.motion.skeleton import SKELETONS, Skeleton, get_skeleton
 
 FEATURES_DIR = "new_joint_vecs"
 TEXTS_DIR = "texts"
+CONVERSION_RECORD = "conversion.json"
 STANDARD_SPLITS = ("train", "val", "test")
 
 
@@ -55,6 +59,14 @@ class DatasetFolder:
             raise FileNotFoundError(f"{self.path} has no split file; write train.txt, val.txt "
                                     "and test.txt with one clip name a line")
         self.skeleton = get_skeleton(skeleton) if skeleton is not None else self._detect()
+        mismatches = self.conversion_mismatches()
+        if mismatches:
+            warnings.warn(
+                f"{self.path / CONVERSION_RECORD} disagrees with the folder's clip files in "
+                f"{len(mismatches)} places (is this the output of several runs? Reconvert "
+                "with --overwrite):\n" + "\n".join(f"  {m.item}: {m.reason}"
+                                                     for m in mismatches),
+                DataWarning, stacklevel=3)
 
     def _detect(self) -> Skeleton:
         mean = self.path / "Mean.npy"
@@ -64,6 +76,32 @@ class DatasetFolder:
         if first is None:
             raise FileNotFoundError(f"{self.path / FEATURES_DIR} holds no .npy files")
         return skeleton_for_width(np.load(first, mmap_mode="r").shape[-1], str(first))
+
+    def conversion_mismatches(self) -> list[Skipped]:
+        """Where the feature files disagree with conversion.json's clip list and frame counts
+        (empty when the folder has no conversion.json)."""
+        path = self.path / CONVERSION_RECORD
+        if not path.exists():
+            return []
+        try:
+            clips = json.loads(path.read_text(encoding="utf-8"))["clips"]
+            frames = {name: int(record["frames"]) for name, record in clips.items()}
+        except (json.JSONDecodeError, KeyError, TypeError, ValueError, AttributeError) as err:
+            return [Skipped(CONVERSION_RECORD, f"unreadable, no 'clips' with 'frames' ({err!r})")]
+        on_disk = {p.stem for p in (self.path / FEATURES_DIR).glob("*.npy")}
+        out = [Skipped(f"{FEATURES_DIR}/{n}.npy", f"listed in {CONVERSION_RECORD}, missing")
+               for n in sorted(set(frames) - on_disk)]
+        out += [Skipped(f"{FEATURES_DIR}/{n}.npy", f"not listed in {CONVERSION_RECORD}")
+                for n in sorted(on_disk - set(frames))]
+        for name in sorted(set(frames) & on_disk):
+            try:
+                length = np.load(self.path / FEATURES_DIR / f"{name}.npy", mmap_mode="r").shape[0]
+            except (ValueError, OSError, IndexError):
+                continue  # reading the split reports an unreadable file
+            if length != frames[name]:
+                out.append(Skipped(f"{FEATURES_DIR}/{name}.npy", f"{length} frames, "
+                                   f"{CONVERSION_RECORD} says {frames[name]}"))
+        return out
 
     @property
     def available_splits(self) -> list[str]:
@@ -191,7 +229,7 @@ class DatasetFolder:
                 continue
             text_path = self.path / TEXTS_DIR / f"{name}.txt"
             if text_path.exists():
-                caps, bad_lines = read_captions(text_path)
+                caps, bad_lines = read_captions(text_path, len(x), self.skeleton.fps)
                 problems += bad_lines
             else:
                 caps = []

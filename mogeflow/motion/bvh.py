@@ -398,7 +398,12 @@ def read_bvh(path: str | Path) -> BVH:
 
 
 def save_bvh(bvh: BVH, path: str | Path, precision: int = 6) -> Path:
-    """Write a `BVH` value as a text file (tabs for indentation, `precision` decimals)."""
+    """Write a `BVH` value as a text file (tabs for indentation, `precision` decimals).
+
+    The hierarchy is written depth-first and the motion columns in the same joint order, so a
+    value whose joints are not in depth-first order reads back reordered but with the same
+    motion.
+    """
     children: list[list[int]] = [[] for _ in range(bvh.num_joints)]
     for j, p in enumerate(bvh.parents[1:], 1):
         children[p].append(j)
@@ -406,6 +411,7 @@ def save_bvh(bvh: BVH, path: str | Path, precision: int = 6) -> Path:
     for e, p in enumerate(bvh.end_site_parents):
         ends[p].append(e)
     out = ["HIERARCHY"]
+    written: list[int] = []
     fmt = f"{{:.{precision}f}}"
 
     def vec(v) -> str:
@@ -413,6 +419,7 @@ def save_bvh(bvh: BVH, path: str | Path, precision: int = 6) -> Path:
 
     def emit(j: int, depth: int) -> None:
         tab = "\t" * depth
+        written.append(j)
         keyword = "ROOT" if bvh.parents[j] < 0 else "JOINT"
         chans = " ".join(c[0].upper() + c[1:] for c in bvh.channels[j])
         out.extend([f"{tab}{keyword} {bvh.joint_names[j]}", f"{tab}{{",
@@ -426,8 +433,10 @@ def save_bvh(bvh: BVH, path: str | Path, precision: int = 6) -> Path:
         out.append(f"{tab}}}")
 
     emit(0, 0)
+    columns = bvh._channel_columns()
+    motion = bvh.motion[:, [columns[j][c] for j in written for c in bvh.channels[j]]]
     out.extend(["MOTION", f"Frames: {bvh.num_frames}", f"Frame Time: {bvh.frame_time:.8f}"])
-    out.extend(" ".join(fmt.format(x) for x in row) for row in bvh.motion.tolist())
+    out.extend(" ".join(fmt.format(x) for x in row) for row in motion.tolist())
     path = Path(path)
     path.write_text("\n".join(out) + "\n", encoding="utf-8")
     return path
