@@ -562,7 +562,8 @@ def main(argv: list[str] | None = None) -> int:
     add_output_arguments(parser)
     args = parser.parse_args(argv)
     try:
-        check_output_folder(args.out_dir, args.overwrite)
+        inputs = tuple(p for p in (args.in_dir, args.mapping, args.captions) if p)
+        check_output_folder(args.out_dir, args.overwrite, inputs)
         mapping = load_mapping(args.mapping) if args.mapping else None
         captions = read_captions_csv(args.captions) if args.captions else None
     except (FileExistsError, ValueError) as err:

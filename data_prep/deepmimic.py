@@ -430,7 +430,8 @@ def main(argv: list[str] | None = None) -> int:
     add_output_arguments(parser)
     args = parser.parse_args(argv)
     try:
-        check_output_folder(args.out_dir, args.overwrite)
+        inputs = tuple(p for p in (args.in_dir, args.captions, args.urdf) if p)
+        check_output_folder(args.out_dir, args.overwrite, inputs)
         captions = read_captions_csv(args.captions) if args.captions else None
     except (FileExistsError, ValueError) as err:
         parser.error(str(err))

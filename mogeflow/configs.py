@@ -92,13 +92,26 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
     os.replace(tmp, path)
 
 
-def check_output_folder(path: str | Path, overwrite: bool = False) -> Path:
+def check_output_folder(path: str | Path, overwrite: bool = False,
+                        inputs: tuple[str | Path, ...] = ()) -> Path:
     """Refuse an output folder that exists and is not empty, unless `overwrite`.
+
+    Args:
+        inputs: paths that must survive the write (a converter's input folder and files).
+
+    Returns:
+        The absolute path.
 
     Raises:
         FileExistsError: `path` is a file, or a non-empty folder and `overwrite` is False.
+        ValueError: replacing `path` would delete the working directory or one of `inputs`.
     """
-    path = Path(path)
+    path = Path(path).expanduser().absolute()
+    for kept in (Path.cwd(), *inputs):
+        kept = Path(kept).expanduser().absolute()
+        if path == kept or path in kept.parents:
+            raise ValueError(f"output folder {path} holds {kept}, which writing it would "
+                             "replace; choose an output folder outside it")
     if path.exists() and not path.is_dir():
         raise FileExistsError(f"{path} exists and is not a folder; choose another output path")
     if not overwrite and path.is_dir() and any(path.iterdir()):
@@ -117,7 +130,8 @@ def atomic_folder(path: str | Path, overwrite: bool = False) -> Iterator[Path]:
     folder or the complete new one (for the instant between the two renames, neither).
 
     Raises:
-        FileExistsError: see `check_output_folder` (checked before and after the block).
+        FileExistsError, ValueError: see `check_output_folder` (checked before and after the
+            block).
     """
     path = check_output_folder(path, overwrite)
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -543,3 +543,14 @@ def test_plausibility_refuses_a_floating_short_body(joints):
         smpl_joints.check_plausible(wrong, "capture.npy")
     assert "capture.npy" in str(err.value)
     smpl_joints.check_plausible(joints, "012314.npy")
+
+
+def test_overwrite_never_replaces_the_inputs(tmp_path, joints, capsys):
+    in_dir = tmp_path / "in"
+    in_dir.mkdir()
+    np.save(in_dir / "walk.npy", joints)
+    for out in (in_dir, tmp_path):
+        with pytest.raises(SystemExit):
+            smpl_joints.main([str(in_dir), str(out), "--fps", "20", "--overwrite"])
+        assert "writing it would replace" in capsys.readouterr().err
+    assert (in_dir / "walk.npy").exists()
