@@ -44,7 +44,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from data_prep.captions import caption_line, mirror_caption
-from mogeflow.configs import atomic_folder, check_output_folder
+from mogeflow.configs import atomic_folder
 from mogeflow.data.statistics import feature_statistics
 from mogeflow.motion.features import features_from_joints, joints_from_features, mirror_joints
 from mogeflow.motion.skeleton import get_skeleton
@@ -398,17 +398,17 @@ def write_humanml3d_folder(clips: list[ConvertedClip], out_dir: str | Path, *,
     duplicates = sorted({n for n in names if names.count(n) > 1})
     if duplicates:
         raise ValueError(f"clip names must be unique, repeated: {duplicates}")
-    check_output_folder(out_dir, overwrite)
+    caption_problems = list(caption_problems or [])
     with atomic_folder(out_dir, overwrite) as out:
-        written = _write_clips(clips, out, split, seed, mirror, skipped,
-                               list(caption_problems or []), strict)
-    written.path = Path(out_dir)
-    return written
+        written = _write_clips(clips, out, split, seed, mirror, skipped, caption_problems,
+                               strict)
+    return WrittenFolder(Path(out_dir), written, skipped, caption_problems)
 
 
 def _write_clips(clips: list[ConvertedClip], out: Path, split: str, seed: int, mirror: bool,
-                 skipped: list[dict], caption_problems: list[dict], strict: bool
-                 ) -> WrittenFolder:
+                 skipped: list[dict], caption_problems: list[dict], strict: bool) -> list[str]:
+    """Write the folder's files into `out`; returns the names written and appends the clips
+    it skips to `skipped`."""
     for sub in ("new_joints", "new_joint_vecs", "texts"):
         (out / sub).mkdir()
     members: dict[str, list[str]] = {s: [] for s in SPLITS}
@@ -462,7 +462,7 @@ def _write_clips(clips: list[ConvertedClip], out: Path, split: str, seed: int, m
     (out / "conversion.json").write_text(json.dumps(
         {"fps": TARGET_FPS, "statistics_from": stats_from, "clips": records,
          "skipped": skipped, "caption_problems": caption_problems}, indent=1))
-    return WrittenFolder(out, list(records), skipped, caption_problems)
+    return list(records)
 
 
 def add_output_arguments(parser: argparse.ArgumentParser) -> None:

@@ -308,7 +308,8 @@ def main(argv: list[str] | None = None) -> int:
     add_output_arguments(parser)
     args = parser.parse_args(argv)
     try:
-        inputs = tuple(p for p in (args.in_dir, args.captions, args.joint_order) if p)
+        order_file = None if args.joint_order in JOINT_ORDERS else args.joint_order
+        inputs = tuple(p for p in (args.in_dir, args.captions, order_file) if p)
         check_output_folder(args.out_dir, args.overwrite, inputs)
         parse_key(args.key)
         captions = read_captions_csv(args.captions) if args.captions else None
