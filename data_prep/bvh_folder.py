@@ -514,7 +514,7 @@ def convert_folder(in_dir: str | Path, mapping: JointMapping | None = None,
     for path in tqdm(paths, desc="converting BVH", unit="file", leave=False):
         try:
             result = convert_bvh(path, mapping, unit, up)
-        except ValueError as err:  # BVHError is a ValueError
+        except (ValueError, OSError) as err:  # BVHError is a ValueError
             skipped.append(skip_record(path, err))
             continue
         spans = (captions or {}).get(path.stem, [])

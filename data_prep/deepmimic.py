@@ -397,7 +397,7 @@ def convert_folder(in_dir: str | Path, urdf: str | Path | None = None,
     for path in paths:
         try:
             joints, clip = convert_clip(path, body, min_seconds)
-        except ValueError as err:
+        except (ValueError, OSError) as err:
             skipped.append(skip_record(path, err))
             continue
         frames[path.stem] = len(joints)

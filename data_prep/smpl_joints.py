@@ -41,6 +41,7 @@ import argparse
 import json
 import re
 import sys
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -101,11 +102,19 @@ def _as_array(value, path: Path, what: str) -> np.ndarray:
     raise ValueError(f"{path}: {what} is a {type(value).__name__}, not an array/tensor")
 
 
+def _load_numpy(path: Path):
+    """np.load without pickles; a damaged file is a ValueError naming it."""
+    try:
+        data = np.load(path, allow_pickle=False)
+        return {k: data[k] for k in data.files} if path.suffix == ".npz" else data
+    except (ValueError, OSError, EOFError, zipfile.BadZipFile) as err:
+        raise ValueError(f"{path}: not a readable {path.suffix} array file ({err})") from None
+
+
 def _entries(path: Path) -> dict:
     """A .npz or .pt/.pth file's entries; a .pt/.pth holding one tensor is {"": tensor}."""
     if path.suffix == ".npz":
-        with np.load(path, allow_pickle=False) as data:
-            return {k: data[k] for k in data.files}
+        return _load_numpy(path)
     try:
         data = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as err:  # torch raises UnpicklingError / RuntimeError for foreign files
@@ -173,7 +182,7 @@ def load_joint_file(path: str | Path, fps: float | None = None, key: str | None 
         if entry is not None:
             raise ValueError(f"{path}: an .npy file holds one array, --key can only slice it "
                              f"([START:STOP]), got entry {entry!r}")
-        joints = np.load(path, allow_pickle=False)
+        joints = _load_numpy(path)
     else:
         data = _entries(path)
         name = entry if entry is not None else ("" if "" in data else "joints")
@@ -270,7 +279,7 @@ def convert_folder(in_dir: str | Path, fps: float | None = None, up: str = "y",
             joints, rate = load_joint_file(path, fps, key, joint_order)
             joints = to_y_up(joints, up) * scale
             check_plausible(joints, path)
-        except ValueError as err:
+        except (ValueError, OSError) as err:
             skipped.append(skip_record(path, err))
             continue
         joints = resample(joints, rate, TARGET_FPS)

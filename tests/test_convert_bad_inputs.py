@@ -76,6 +76,10 @@ def _bvh_truncated(d, joints):
     (d / "bad.bvh").write_text("\n".join(text[:-10]) + "\n")
 
 
+def _bvh_unreadable(d, joints):
+    (d / "bad.bvh").mkdir()  # a folder named like a clip: reading it is an OSError
+
+
 def _npy(d, name, array):
     np.save(d / name, array)
 
@@ -102,6 +106,11 @@ def _smpl_few_joints(d, joints):
     _npy(d, "bad.npy", joints[:, :19])
 
 
+def _smpl_truncated_npz(d, joints):
+    np.savez(d / "bad.npz", joints=joints, fps=20.0)
+    (d / "bad.npz").write_bytes((d / "bad.npz").read_bytes()[:300])
+
+
 def _dm_not_utf8(d, joints):
     (d / "bad.txt").write_bytes(b'{"Loop": "none", "Frames": [\xff\xfe]}')
 
@@ -119,11 +128,13 @@ BAD_CLIPS = [
     ("bvh", _bvh_zero_thigh, ["zero-length bone", "left_hip -> left_knee"]),
     ("bvh", _bvh_unknown_rig, ["no built-in joint mapping", "bone0", "Closest built-in"]),
     ("bvh", _bvh_truncated, ["truncated"]),
+    ("bvh", _bvh_unreadable, ["Is a directory"]),
     ("smpl", _smpl_zeros, ["zero length", "--joint-order"]),
     ("smpl", _smpl_nan, ["NaN", "frames [7]"]),
     ("smpl", _smpl_centimetres, ["tall", "--unit"]),
     ("smpl", _smpl_shuffled, ["--joint-order", "--up", "--unit"]),
     ("smpl", _smpl_few_joints, ["19 joints", "needs >= 22"]),
+    ("smpl", _smpl_truncated_npz, ["not a readable .npz array file"]),
     ("deepmimic", _dm_not_utf8, ["not UTF-8", "byte"]),
     ("deepmimic", _dm_not_json, ["not a DeepMimic JSON"]),
     ("deepmimic", _dm_short_frame, ["frame 1 has 7 values"]),
