@@ -8,9 +8,9 @@ from pathlib import Path
 
 import numpy as np
 
-from mogeflow.motion.bvh import write_bvh
 from mogeflow.motion.features import features_from_joints, joints_from_features
 from mogeflow.motion.skeleton import get_skeleton
+from mogeflow.motion.smpl_bvh import write_bvh
 
 
 @dataclass
