@@ -31,12 +31,12 @@ from data_prep.builtin.program import LAYERS, sample_params
 from mogeflow.configs import config_to_dict
 from mogeflow.data import load_dataset
 from mogeflow.eval.attributes import check_clip
-from mogeflow.flow.edit import seam_spike, source_codes
+from mogeflow.eval.seams import seam_spike
 from mogeflow.flow.model import preset_config
 from mogeflow.flow.train import CodeCaptionSet, FlowTrainConfig, train_flow
 from mogeflow.motion.motion import Motion
 from mogeflow.motion.physics import bone_length_drift
-from mogeflow.pipeline import MoGeFlowPipeline
+from mogeflow.pipeline import MoGeFlowPipeline, source_codes
 from mogeflow.tokenizer.config import train_preset
 from mogeflow.tokenizer.frozen import FrozenTokenizer
 from mogeflow.tokenizer.train import train_tokenizer

@@ -1,9 +1,16 @@
-"""`MoGeFlowPipeline`: text in, `Motion`s out (frozen tokenizer + text encoder + flow prior).
+"""Text in, `Motion`s out: the pipelines over a frozen tokenizer and text encoder.
 
-On disk (`save_pretrained` / `from_pretrained`):
-    pipeline.json   format, partner fingerprints, default sampling settings
-    prior/          config.json + model.safetensors (EMA weights, codebook statistics)
-    tokenizer/      the frozen tokenizer folder (as `FrozenTokenizer.load` reads it)
+`MoGeFlowPipeline` samples the flow prior; the masked baseline's `MaskedPriorPipeline`
+(`mogeflow.baselines.masked`) shares everything else through `TextToMotionPipeline`: the
+argument checks, the numbered call, decoding, `Motion`s, `generate_fn` and the folder on disk.
+The steps of a call are small functions (`encode_text`, `prompt_noise`, `decode_at_lengths`,
+`make_motion`, `source_features`) that `__call__`, `edit` and `continue_motion` share.
+
+On disk (`save_pretrained` / `from_pretrained`), every file sealed by `mogeflow.artifact`:
+    pipeline.json     the prior's kind, partner fingerprints, default sampling settings
+    prior/            the prior folder (config.json + model.safetensors + fingerprint.json)
+    tokenizer/        the frozen tokenizer folder (as `FrozenTokenizer.load` reads it)
+    fingerprint.json  sha256 of every file above: a changed byte refuses to load, naming it
 The text encoder is rebuilt from the prior's config (MiniLM ships with the package; CLIP needs
 its local weights at the recorded path) and checked against the recorded fingerprint.
 
@@ -15,30 +22,60 @@ length predictor choose from the text.
 
 from __future__ import annotations
 
-import json
 import math
-import shutil
-import time
-from dataclasses import asdict, dataclass, replace
+from collections.abc import Iterator
+from dataclasses import asdict, dataclass, fields, replace
 from numbers import Integral, Real
 from pathlib import Path
 
 import numpy as np
 import torch
 
+from mogeflow.artifact import (
+    folder_files,
+    json_file,
+    read_artifact,
+    seal,
+    write_artifact,
+)
 from mogeflow.configs import config_to_dict
 from mogeflow.fingerprint import check_fingerprint
 from mogeflow.flow.codespace import CodeSpace
-from mogeflow.flow.edit import continue_motion as continue_source
-from mogeflow.flow.edit import edit as edit_motion
+from mogeflow.flow.edit import (
+    check_strength,
+    continuation_region,
+    edit_region,
+    regenerate,
+    span_in_frames,
+    splice_kept,
+)
 from mogeflow.flow.length import MAX_FRAMES, MIN_FRAMES, UNIT_FRAMES
-from mogeflow.flow.prior import FlowPrior, PriorInfo, load_prior, save_prior
-from mogeflow.flow.sample import check_terminal, sample_states, seeded_noise, terminal_codes
+from mogeflow.flow.model import FlowFieldConfig
+from mogeflow.flow.prior import (
+    PRIOR_FORMAT,
+    PRIOR_KIND,
+    FlowPrior,
+    PriorInfo,
+    check_partners,
+    load_prior,
+    prior_files,
+)
+from mogeflow.flow.sample import (
+    Terminal,
+    check_terminal,
+    sample_states,
+    seeded_noise,
+    terminal_codes,
+)
 from mogeflow.flow.solvers import check_solver
+from mogeflow.motion.features import features_from_joints
 from mogeflow.motion.motion import Motion
-from mogeflow.text.encoders import UNCONDITIONAL, TextEncoder, build_text_encoder
+from mogeflow.text.encoders import UNCONDITIONAL, TextEmbedding, TextEncoder, build_text_encoder
 
-PIPELINE_FORMAT = "mogeflow-pipeline-1"
+PIPELINE_KIND = "pipeline"
+PIPELINE_FORMAT = "mogeflow-pipeline-2"
+MANIFEST = "pipeline.json"
+PRIOR_SUBDIR, TOKENIZER_SUBDIR = "prior", "tokenizer"
 
 
 @dataclass
@@ -97,7 +134,314 @@ def _check_settings(s: SamplingSettings) -> None:
         raise ValueError(f"batch_size must be an integer >= 1, got {s.batch_size!r}")
 
 
-class MoGeFlowPipeline:
+def check_seed(seed) -> None:
+    if isinstance(seed, bool) or not isinstance(seed, Integral):
+        raise ValueError(f"seed must be an integer, got {seed!r}")
+
+
+# ---------------------------------------------------------------------------- shared steps
+def resolve_settings(defaults, overrides: dict):
+    """`defaults` (a settings dataclass) with the given overrides (None = keep the default);
+    an unknown name is an error listing the known ones. Not yet checked."""
+    names = {f.name for f in fields(defaults)}
+    unknown = sorted(set(overrides) - names)
+    if unknown:
+        raise ValueError(f"unknown sampling setting(s) {unknown}; this pipeline takes "
+                         f"{sorted(names)}")
+    return replace(defaults, **{k: v for k, v in overrides.items() if v is not None})
+
+
+def encode_text(text_encoder: TextEncoder, prompts: list[str], device: torch.device
+                ) -> tuple[TextEmbedding, TextEmbedding]:
+    """(prompts' embedding (B rows), the null caption's (1 row)) on `device`."""
+    return (text_encoder.encode(prompts).to(device),
+            text_encoder.encode([UNCONDITIONAL]).to(device))
+
+
+def prompt_noise(config: FlowFieldConfig, count: int, seed: int) -> torch.Tensor:
+    """x_0 (count, 196 / 4, P, D) on the CPU: prompt i's noise depends only on (seed, i)."""
+    return seeded_noise(count, MAX_FRAMES // UNIT_FRAMES, config.num_groups, config.group_dim,
+                        int(seed))
+
+
+def decode_at_lengths(tokenizer, decoder_input: torch.Tensor, latent: torch.Tensor
+                      ) -> list[np.ndarray]:
+    """Decode each row at its own length (no padding enters the decoder).
+
+    decoder_input: codes (B, T', P) or embeddings (B, T', P, D); latent: (B,) latent lengths.
+    Returns B raw feature arrays (4 latent[i], D) float32.
+    """
+    out: list[np.ndarray | None] = [None] * len(latent)
+    for n in sorted(set(latent.tolist())):
+        rows = (latent == n).nonzero().flatten()
+        feats = tokenizer.decode(decoder_input[rows.to(decoder_input.device), :n])
+        for j, r in enumerate(rows.tolist()):
+            out[r] = feats[j, :n * UNIT_FRAMES].float().cpu().numpy()
+    return out
+
+
+def make_motion(features: np.ndarray, tokenizer, text: str, codes: np.ndarray,
+                meta: dict) -> Motion:
+    """The typed output: a `Motion` on the tokenizer's skeleton and fps."""
+    skel = tokenizer.skeleton
+    return Motion.from_features(features, skeleton=skel.name, fps=float(skel.fps), text=text,
+                                codes=np.asarray(codes, dtype=np.int64), meta=meta)
+
+
+def source_features(motion: Motion, tokenizer) -> np.ndarray:
+    """(T, D) raw features of `motion` (computed from its joints when it has none), checked
+    against the tokenizer's skeleton and cropped to a multiple of 4 frames."""
+    if not isinstance(motion, Motion):
+        raise ValueError(f"the source must be a mogeflow Motion, got {type(motion).__name__}; "
+                         "build one with Motion.from_features or Motion.from_joints")
+    skel = tokenizer.skeleton
+    if motion.skeleton != skel.name:
+        raise ValueError(f"the source motion is on the {motion.skeleton!r} skeleton; this "
+                         f"pipeline's tokenizer reads {skel.name!r}")
+    if abs(motion.fps - skel.fps) > 1e-6:
+        raise ValueError(f"the source motion runs at {motion.fps:g} fps; this pipeline works "
+                         f"at {skel.fps:g} fps: resample it first")
+    features = (motion.features if motion.features is not None
+                else features_from_joints(motion.joints, skel.name))
+    frames = len(features) // UNIT_FRAMES * UNIT_FRAMES
+    if not MIN_FRAMES <= frames <= MAX_FRAMES:
+        raise ValueError(f"the source motion has {len(features)} frames; editing needs "
+                         f"{MIN_FRAMES}..{MAX_FRAMES} (the prior's lengths)")
+    return np.asarray(features[:frames], dtype=np.float32)
+
+
+def source_codes(pipeline: TextToMotionPipeline, motion: Motion) -> np.ndarray:
+    """(T', P) int64 codes of `motion` under the pipeline's frozen tokenizer."""
+    features = source_features(motion, pipeline.tokenizer)
+    return pipeline.tokenizer.encode(features[None])[0].cpu().numpy().astype(np.int64)
+
+
+@dataclass
+class Request:
+    """A checked call: prompts, frames per prompt (None: predicted), seed and settings;
+    `noise` holds the prior's per-prompt draw once made."""
+
+    prompts: list[str]
+    frames: list[int] | None
+    seed: int
+    settings: object
+    noise: torch.Tensor | None = None
+
+
+# ---------------------------------------------------------------------------- the base
+class TextToMotionPipeline:
+    """What every prior over a frozen tokenizer shares: checks, the call, I/O on disk.
+
+    A subclass names its prior folder (`prior_kind`, `prior_format`) and settings type, reads
+    and writes its prior (`_load_prior`, `_prior_files`) and samples one batch (`_sample`).
+
+    Args:
+        tokenizer: the frozen tokenizer the prior was trained on (checked by fingerprint).
+        text_encoder: the frozen text encoder it was trained with (checked by fingerprint).
+        info: the prior folder's info (configs, partner fingerprints, training settings).
+        tokenizer_dir: the tokenizer's folder, copied by `save_pretrained`.
+        defaults: default sampling settings of a call.
+    """
+
+    prior_kind: str
+    prior_format: str
+    settings_type: type
+    predicts_lengths = False
+
+    def __init__(self, tokenizer, text_encoder: TextEncoder, info, *,
+                 tokenizer_dir: str | Path | None = None, defaults=None) -> None:
+        name = f"the {self.prior_kind}"
+        check_fingerprint(info.tokenizer_fingerprint, tokenizer.fingerprint, what="tokenizer",
+                          expected_from=name, actual_from="the pipeline's tokenizer")
+        check_fingerprint(info.text_fingerprint, text_encoder.fingerprint, what="text encoder",
+                          expected_from=name, actual_from="the pipeline's text encoder")
+        self.tokenizer, self.text_encoder, self.info = tokenizer, text_encoder, info
+        self.tokenizer_dir = Path(tokenizer_dir) if tokenizer_dir is not None else None
+        self.defaults = defaults or self.settings_type()
+        self._check(self.defaults)
+
+    # -- what a subclass supplies -----------------------------------------------------------
+    @property
+    def module(self) -> torch.nn.Module:
+        """The prior's network (its device is the pipeline's)."""
+        raise NotImplementedError
+
+    @classmethod
+    def _load_prior(cls, directory: Path, device) -> tuple[tuple, object]:
+        """(constructor arguments before the tokenizer, info) of a verified prior folder."""
+        raise NotImplementedError
+
+    def _prior_files(self, tokenizer_dir: Path | None) -> dict[str, bytes]:
+        raise NotImplementedError
+
+    def _check(self, settings) -> None:
+        raise NotImplementedError
+
+    def _sample(self, request: Request, rows: torch.Tensor, cond: TextEmbedding,
+                uncond: TextEmbedding, latent: torch.Tensor) -> Terminal:
+        """Steps 4-5 for one batch: codes (b, T', P) and the decoder's input."""
+        raise NotImplementedError
+
+    def predict_lengths(self, cond: TextEmbedding) -> list[int]:
+        raise NotImplementedError
+
+    # -- devices ----------------------------------------------------------------------------
+    @property
+    def device(self) -> torch.device:
+        return next(self.module.parameters()).device
+
+    def to(self, device: torch.device | str) -> TextToMotionPipeline:
+        self.module.to(device)
+        self.text_encoder.to(device)
+        if hasattr(self.tokenizer, "to"):
+            self.tokenizer.to(device)
+        return self
+
+    @property
+    def _fps(self) -> float:
+        return float(self.tokenizer.skeleton.fps)
+
+    # -- the call ---------------------------------------------------------------------------
+    def settings(self, **overrides):
+        """The defaults with `overrides` (None = default), checked."""
+        settings = resolve_settings(self.defaults, overrides)
+        self._check(settings)
+        return settings
+
+    def sampling_meta(self, settings) -> dict:
+        """The settings a `Motion`'s meta records (batch_size changes nothing)."""
+        return {k: v for k, v in asdict(settings).items() if k != "batch_size"}
+
+    def request(self, prompts, lengths, seed, **overrides) -> Request:
+        """Step 1 of a call: every argument checked before any compute."""
+        settings = self.settings(**overrides)
+        prompts = check_prompts(prompts)
+        frames = check_lengths(lengths, len(prompts))
+        check_seed(seed)
+        if frames is None and not self.predicts_lengths:
+            raise ValueError(f"the {self.prior_kind} needs lengths (it has no length "
+                             "predictor): pass lengths=")
+        return Request(prompts, frames, int(seed), settings)
+
+    def terminals(self, request: Request) -> Iterator[tuple[torch.Tensor, Terminal,
+                                                            torch.Tensor]]:
+        """Steps 2-5: (rows, terminal codes and decoder input, latent lengths) per batch."""
+        dev = self.device
+        # 2. encode the text (prompts and the null caption)
+        cond_all, uncond = encode_text(self.text_encoder, request.prompts, dev)
+        # 3. lengths from the user, or from the prior's length predictor
+        frames = request.frames if request.frames is not None else \
+            self.predict_lengths(cond_all)
+        latent = torch.tensor(frames, device=dev) // UNIT_FRAMES
+        count, size = len(request.prompts), request.settings.batch_size
+        for lo in range(0, count, size):
+            rows = torch.arange(lo, min(lo + size, count), device=dev)
+            # 4.-5. the prior's seeded draw for these prompts (subclass)
+            yield rows, self._sample(request, rows, cond_all.select(rows), uncond,
+                                     latent[rows]), latent[rows]
+
+    @torch.no_grad()
+    def __call__(self, prompts: list[str] | str, lengths=None, *, seed: int = 0,
+                 **settings) -> list[Motion]:
+        """Generate one `Motion` per prompt ("" = unconditional); see the subclass."""
+        # 1. check every input before any compute
+        request = self.request(prompts, lengths, seed, **settings)
+        source = "given" if request.frames is not None else "predicted"
+        motions: list[Motion] = []
+        # 2.-5. text, lengths, the prior's draw, per batch
+        for rows, end, latent in self.terminals(request):
+            # 6. frozen decoding, each motion at its own length
+            features = decode_at_lengths(self.tokenizer, end.decoder_input, latent)
+            # 7. typed output
+            for j, i in enumerate(rows.tolist()):
+                meta = {"seed": request.seed, "index": i, "length_source": source,
+                        **self.sampling_meta(request.settings)}
+                motions.append(make_motion(features[j], self.tokenizer, request.prompts[i],
+                                           end.codes[j, :int(latent[j])].cpu().numpy(), meta))
+        return motions
+
+    def generate_fn(self, captions: list[str], lengths: np.ndarray, seed: int,
+                    **settings) -> list[np.ndarray]:
+        """The evaluator's `generate_fn(captions, lengths (B,), seed) -> [(T_i, D) float32]`.
+
+        Unnormalised features; T_i is lengths[i] rounded down to a multiple of 4. Extra
+        keyword settings override the defaults.
+        """
+        motions = self(list(captions), [int(n) for n in np.asarray(lengths)], seed=int(seed),
+                       **settings)
+        return [m.features.astype(np.float32) for m in motions]
+
+    # -- saving and loading -----------------------------------------------------------------
+    @classmethod
+    def from_pretrained(cls, directory: str | Path, tokenizer=None, *,
+                        tokenizer_dir: str | Path | None = None,
+                        device: torch.device | str = "cpu"):
+        """Load a pipeline folder, or a prior folder (a trainer's output) plus its tokenizer.
+
+        Args:
+            directory: a `save_pretrained` folder, or a prior folder (then pass the tokenizer,
+                unless the prior records its folder).
+            tokenizer: an already loaded frozen tokenizer (checked by fingerprint).
+            tokenizer_dir: a tokenizer folder to load with `FrozenTokenizer.load`.
+        """
+        directory = Path(directory)
+        defaults, prior_dir = cls.settings_type(), directory
+        if (directory / MANIFEST).is_file():
+            art = read_artifact(directory, kind=PIPELINE_KIND, format=PIPELINE_FORMAT,
+                                writer="save_pretrained")
+            manifest = art.json(MANIFEST)
+            kind = art.field(manifest, "prior_kind", MANIFEST)
+            if kind != cls.prior_kind:
+                raise ValueError(f"{directory} is a pipeline of a {kind}; {cls.__name__} "
+                                 f"reads a pipeline of a {cls.prior_kind}")
+            prior_dir = directory / PRIOR_SUBDIR
+            defaults = art.config(cls.settings_type, manifest, "defaults", MANIFEST)
+            if tokenizer is None and tokenizer_dir is None:
+                tokenizer_dir = directory / TOKENIZER_SUBDIR
+        parts, info = cls._load_prior(prior_dir, device)
+        if tokenizer is None:
+            tokenizer_dir = tokenizer_dir or getattr(info, "tokenizer_dir", None)
+            if tokenizer_dir is None:
+                raise ValueError(f"{directory} is a {cls.prior_kind} folder that records no "
+                                 "tokenizer folder: pass tokenizer= or tokenizer_dir=")
+            from mogeflow.tokenizer.frozen import FrozenTokenizer
+            tokenizer = FrozenTokenizer.load(tokenizer_dir)
+        check_partners(info, tokenizer.fingerprint, None, f"the {cls.prior_kind} in {prior_dir}")
+        text_encoder = build_text_encoder(info.text, device)
+        pipe = cls(*parts, tokenizer, text_encoder, info, tokenizer_dir=tokenizer_dir,
+                   defaults=defaults)
+        return pipe.to(device)
+
+    def save_pretrained(self, directory: str | Path) -> Path:
+        """Write pipeline.json, prior/ and tokenizer/ (a copy of `tokenizer_dir`, or the
+        frozen tokenizer's own files), sealed, atomically."""
+        directory = Path(directory)
+        if self.tokenizer_dir is not None:
+            tokenizer_files = folder_files(self.tokenizer_dir)
+        elif hasattr(self.tokenizer, "artifact_files"):
+            from mogeflow.tokenizer.frozen import KIND, TOKENIZER_FORMAT
+            tokenizer_files = seal(self.tokenizer.artifact_files(), kind=KIND,
+                                   format=TOKENIZER_FORMAT)
+        else:
+            raise ValueError("save_pretrained needs the tokenizer's folder to copy: build the "
+                             "pipeline with tokenizer_dir= (from_pretrained sets it)")
+        prior = seal(self._prior_files(directory / TOKENIZER_SUBDIR), kind=self.prior_kind,
+                     format=self.prior_format)
+        manifest = {"prior_kind": self.prior_kind, "prior": PRIOR_SUBDIR,
+                    "tokenizer": TOKENIZER_SUBDIR,
+                    "tokenizer_fingerprint": self.info.tokenizer_fingerprint,
+                    "text": config_to_dict(self.info.text),
+                    "text_fingerprint": self.info.text_fingerprint,
+                    "defaults": asdict(self.defaults)}
+        files = {MANIFEST: json_file(manifest),
+                 **{f"{PRIOR_SUBDIR}/{k}": v for k, v in prior.items()},
+                 **{f"{TOKENIZER_SUBDIR}/{k}": v for k, v in tokenizer_files.items()}}
+        write_artifact(directory, files, kind=PIPELINE_KIND, format=PIPELINE_FORMAT)
+        return directory
+
+
+# ---------------------------------------------------------------------------- MoGeFlow
+class MoGeFlowPipeline(TextToMotionPipeline):
     """Text-to-motion with the MoGeFlow prior on a frozen tokenizer.
 
     Args:
@@ -108,98 +452,55 @@ class MoGeFlowPipeline:
         tokenizer_dir: the tokenizer's folder, copied by `save_pretrained`.
     """
 
+    prior_kind, prior_format = PRIOR_KIND, PRIOR_FORMAT
+    settings_type = SamplingSettings
+    predicts_lengths = True
+
     def __init__(self, prior: FlowPrior, space: CodeSpace, tokenizer, text_encoder: TextEncoder,
                  info: PriorInfo, *, tokenizer_dir: str | Path | None = None,
                  defaults: SamplingSettings | None = None) -> None:
-        check_fingerprint(info.tokenizer_fingerprint, tokenizer.fingerprint, what="tokenizer",
-                          expected_from="the prior", actual_from="the pipeline's tokenizer")
-        check_fingerprint(info.text_fingerprint, text_encoder.fingerprint, what="text encoder",
-                          expected_from="the prior", actual_from="the pipeline's text encoder")
-        self.prior, self.space, self.tokenizer = prior.eval(), space, tokenizer
-        self.text_encoder, self.info = text_encoder, info
-        self.tokenizer_dir = Path(tokenizer_dir) if tokenizer_dir is not None else None
-        self.defaults = defaults or SamplingSettings()
-        _check_settings(self.defaults)
+        super().__init__(tokenizer, text_encoder, info, tokenizer_dir=tokenizer_dir,
+                         defaults=defaults)
+        self.prior, self.space = prior.eval(), space
 
     @property
-    def device(self) -> torch.device:
-        return next(self.prior.parameters()).device
+    def module(self) -> torch.nn.Module:
+        return self.prior
 
     def to(self, device: torch.device | str) -> MoGeFlowPipeline:
-        self.prior.to(device)
         self.space.to(device)
-        self.text_encoder.to(device)
-        if hasattr(self.tokenizer, "to"):
-            self.tokenizer.to(device)
-        return self
+        return super().to(device)
 
-    # ------------------------------------------------------------------ saving and loading
     @classmethod
-    def from_pretrained(cls, directory: str | Path, *, tokenizer=None,
-                        tokenizer_dir: str | Path | None = None,
-                        device: torch.device | str = "cpu") -> MoGeFlowPipeline:
-        """Load a pipeline folder, or a prior folder (`train_flow`'s output) plus its tokenizer.
+    def _load_prior(cls, directory: Path, device) -> tuple[tuple, PriorInfo]:
+        prior, space, info = load_prior(directory, device=device)
+        return (prior, space), info
 
-        Args:
-            directory: a `save_pretrained` folder, or a prior folder (then pass the tokenizer).
-            tokenizer: an already loaded frozen tokenizer (checked by fingerprint).
-            tokenizer_dir: a tokenizer folder to load with `FrozenTokenizer.load`.
-        """
-        directory = Path(directory)
-        manifest_path = directory / "pipeline.json"
-        defaults = SamplingSettings()
-        prior_dir = directory
-        if manifest_path.is_file():
-            manifest = json.loads(manifest_path.read_text())
-            if manifest.get("format") != PIPELINE_FORMAT:
-                raise ValueError(f"{manifest_path} is not a {PIPELINE_FORMAT} manifest")
-            prior_dir = directory / manifest["prior"]
-            defaults = SamplingSettings(**manifest["defaults"])
-            if tokenizer is None and tokenizer_dir is None:
-                tokenizer_dir = directory / manifest["tokenizer"]
-        elif not (directory / "config.json").is_file():
-            raise FileNotFoundError(f"{directory} holds neither pipeline.json nor a prior "
-                                    "config.json; pass a save_pretrained or train_flow folder")
-        if tokenizer is None:
-            if tokenizer_dir is None:
-                tokenizer_dir = json.loads((prior_dir / "config.json").read_text()).get(
-                    "tokenizer_dir")
-            if tokenizer_dir is None:
-                raise ValueError(f"{directory} is a prior folder that records no tokenizer "
-                                 "folder: pass tokenizer= or tokenizer_dir=")
-            from mogeflow.tokenizer.frozen import FrozenTokenizer
-            tokenizer = FrozenTokenizer.load(tokenizer_dir)
-        _, _, info = load_prior(prior_dir, tokenizer_fingerprint=tokenizer.fingerprint)
-        text_encoder = build_text_encoder(info.text, device)
-        prior, space, info = load_prior(prior_dir, tokenizer_fingerprint=tokenizer.fingerprint,
-                                        text_fingerprint=text_encoder.fingerprint, device=device)
-        pipe = cls(prior, space, tokenizer, text_encoder, info, tokenizer_dir=tokenizer_dir,
-                   defaults=defaults)
-        return pipe.to(device)
+    def _prior_files(self, tokenizer_dir: Path | None) -> dict[str, bytes]:
+        return prior_files(self.prior, self.space, text_config=self.info.text,
+                           tokenizer_fingerprint=self.info.tokenizer_fingerprint,
+                           text_fingerprint=self.info.text_fingerprint, train=self.info.train,
+                           tokenizer_dir=tokenizer_dir)
 
-    def save_pretrained(self, directory: str | Path) -> Path:
-        """Write pipeline.json, prior/ and tokenizer/ (a copy of `tokenizer_dir`)."""
-        if self.tokenizer_dir is None:
-            raise ValueError("save_pretrained needs the tokenizer's folder to copy: build the "
-                             "pipeline with tokenizer_dir= (from_pretrained sets it)")
-        directory = Path(directory)
-        directory.mkdir(parents=True, exist_ok=True)
-        save_prior(directory / "prior", self.prior, self.space, text_config=self.info.text,
-                   tokenizer_fingerprint=self.info.tokenizer_fingerprint,
-                   text_fingerprint=self.info.text_fingerprint, train=self.info.train,
-                   tokenizer_dir=directory / "tokenizer")
-        target = directory / "tokenizer"
-        if target.resolve() != self.tokenizer_dir.resolve():
-            shutil.copytree(self.tokenizer_dir, target, dirs_exist_ok=True)
-        manifest = {"format": PIPELINE_FORMAT, "prior": "prior", "tokenizer": "tokenizer",
-                    "tokenizer_fingerprint": self.info.tokenizer_fingerprint,
-                    "text": config_to_dict(self.info.text),
-                    "text_fingerprint": self.info.text_fingerprint,
-                    "defaults": asdict(self.defaults)}
-        (directory / "pipeline.json").write_text(json.dumps(manifest, indent=2) + "\n")
-        return directory
+    def _check(self, settings: SamplingSettings) -> None:
+        _check_settings(settings)
 
-    # ------------------------------------------------------------------ generation
+    def predict_lengths(self, cond: TextEmbedding) -> list[int]:
+        return self.prior.length.predict(cond.pooled).tolist()
+
+    def _sample(self, request: Request, rows: torch.Tensor, cond: TextEmbedding,
+                uncond: TextEmbedding, latent: torch.Tensor) -> Terminal:
+        s = request.settings
+        # 4. seeded noise, per prompt
+        if request.noise is None:
+            request.noise = prompt_noise(self.prior.field.config, len(request.prompts),
+                                         request.seed)
+        x_0 = request.noise[rows.cpu(), :int(latent.max())].to(self.device)
+        # 5. integrate the guided ODE from t=0 to t=1; terminal projection
+        states = sample_states(self.prior.field, x_0, cond, uncond, latent, steps=s.steps,
+                               guidance=s.guidance, solver=s.solver)
+        return terminal_codes(states, self.space, self.tokenizer, s.terminal)
+
     @torch.no_grad()
     def __call__(self, prompts: list[str] | str, lengths=None, *, steps: int | None = None,
                  guidance: float | None = None, solver: str | None = None,
@@ -220,142 +521,116 @@ class MoGeFlowPipeline:
             `Motion`s with features (T, D) unnormalised, joints (T, J, 3), codes (T/4, P),
             text, and the sampling settings in `meta`.
         """
-        # 1. check every input before any compute
-        settings = replace(self.defaults, **{k: v for k, v in dict(
-            steps=steps, guidance=guidance, solver=solver, terminal=terminal,
-            batch_size=batch_size).items() if v is not None})
-        _check_settings(settings)
-        prompts = check_prompts(prompts)
-        frames = check_lengths(lengths, len(prompts))
-        if isinstance(seed, bool) or not isinstance(seed, Integral):
-            raise ValueError(f"seed must be an integer, got {seed!r}")
-        dev = self.device
-        # 2. encode the text (prompts and the null caption)
-        cond_all = self.text_encoder.encode(prompts).to(dev)
-        uncond = self.text_encoder.encode([UNCONDITIONAL]).to(dev)
-        # 3. lengths from the user, or from the length predictor
-        source = "given" if frames is not None else "predicted"
-        if frames is None:
-            frames = self.prior.length.predict(cond_all.pooled).tolist()
-        latent = torch.tensor(frames, device=dev) // UNIT_FRAMES
-        # 4. seeded noise, per prompt
-        cfg = self.prior.field.config
-        x_0 = seeded_noise(len(prompts), MAX_FRAMES // UNIT_FRAMES, cfg.num_groups,
-                           cfg.group_dim, int(seed))
-        motions: list[Motion] = []
-        for lo in range(0, len(prompts), settings.batch_size):
-            rows = torch.arange(lo, min(lo + settings.batch_size, len(prompts)), device=dev)
-            n = int(latent[rows].max())
-            # 5. integrate the guided ODE from t=0 to t=1
-            states = sample_states(self.prior.field, x_0[rows.cpu(), :n].to(dev),
-                                   cond_all.select(rows), uncond, latent[rows],
-                                   steps=settings.steps, guidance=settings.guidance,
-                                   solver=settings.solver)
-            # 6. terminal projection and frozen decoding
-            end = terminal_codes(states, self.space, self.tokenizer, settings.terminal)
-            features = self._decode(end.decoder_input, latent[rows])
-            # 7. typed output
-            for j, i in enumerate(rows.tolist()):
-                meta = {"seed": int(seed), "index": i, "length_source": source,
-                        **{k: getattr(settings, k) for k in ("steps", "guidance", "solver",
-                                                             "terminal")}}
-                motions.append(Motion.from_features(
-                    features[j], skeleton=self._skeleton, fps=self._fps, text=prompts[i],
-                    codes=end.codes[j, :int(latent[i])].cpu().numpy(), meta=meta))
-        return motions
+        return super().__call__(prompts, lengths, seed=seed, steps=steps, guidance=guidance,
+                                solver=solver, terminal=terminal, batch_size=batch_size)
 
-    def edit(self, motion: Motion, prompt: str, **options) -> Motion:
-        """Regenerate a time span (frames= or seconds=) and/or body-part groups (groups=) of
-        `motion`, keeping the rest on the source's path; see `mogeflow.flow.edit.edit`."""
-        return edit_motion(self, motion, prompt, **options)
+    # -- editing ----------------------------------------------------------------------------
+    def edit(self, motion: Motion, prompt: str, *, frames=None, seconds=None, groups=None,
+             strength: float = 1.0, steps: int | None = None, guidance: float | None = None,
+             solver: str | None = None, terminal: str | None = None, seed: int = 0,
+             splice: bool = False) -> Motion:
+        """Regenerate a time span and/or body-part groups of `motion`; keep the rest
+        (replacement guidance, `mogeflow.flow.edit`).
 
-    def continue_motion(self, motion: Motion, prompt: str, extra_seconds: float,
-                        **options) -> Motion:
-        """Extend `motion` by about `extra_seconds` after it (`at="end"`) or before it
-        (`at="start"`), generating only the new frames; see `mogeflow.flow.edit.continue_motion`."""
-        return continue_source(self, motion, prompt, extra_seconds, **options)
+        Args:
+            motion: the source `Motion` (features, or joints), at the pipeline's skeleton and
+                fps.
+            prompt: text for the whole edited motion ("" = unconditional), e.g. the source's
+                caption with the new part ("a person walks forward while waving both hands").
+            frames: (start, end) feature frames to regenerate, half-open; or
+                seconds=(start, end). Neither: every frame. Widened to whole latent frames.
+            groups: group names to regenerate (`tokenizer.group_names`), None = all.
+            strength: in (0, 1]; 1 regenerates from noise, less starts from the source's path
+                at t = 1 - strength (SDEdit).
+            steps, guidance, solver, terminal: as in the call (defaults: its defaults).
+            seed: the noise (the same as `pipeline(...)` draws for prompt 0 with this seed).
+            splice: False decodes the edited codes as they are (kept body parts may move a
+                little, since the decoder is shared); True takes every kept group's feature
+                dims in kept frames from the source's own features (`splice_kept`).
 
-    def _decode(self, decoder_input: torch.Tensor, latent: torch.Tensor) -> list[np.ndarray]:
-        """Decode each sample at its own length (no padding enters the decoder)."""
-        out: list[np.ndarray | None] = [None] * len(latent)
-        for n in sorted(set(latent.tolist())):
-            rows = (latent == n).nonzero().flatten()
-            feats = self.tokenizer.decode(decoder_input[rows, :n])
-            for j, r in enumerate(rows.tolist()):
-                out[r] = feats[j, :n * UNIT_FRAMES].float().cpu().numpy()
-        return out
-
-    @property
-    def _skeleton(self) -> str:
-        return self.tokenizer.skeleton.name
-
-    @property
-    def _fps(self) -> float:
-        return float(self.tokenizer.skeleton.fps)
-
-    def generate_fn(self, captions: list[str], lengths: np.ndarray, seed: int,
-                    **settings) -> list[np.ndarray]:
-        """The evaluator's `generate_fn(captions, lengths (B,), seed) -> [(T_i, D) float32]`.
-
-        Unnormalised features; T_i is lengths[i] rounded down to a multiple of 4. Extra
-        keyword settings (steps, guidance, solver, terminal) override the defaults.
+        Returns:
+            The edited `Motion` (frames: the source's, cropped to a multiple of 4); its codes
+            are the source's wherever kept, and `meta["edit"]` holds the region (frames,
+            latent frames, groups, seam boundaries), strength and the source's text.
         """
-        motions = self(list(captions), [int(n) for n in np.asarray(lengths)], seed=int(seed),
-                       **settings)
-        return [m.features.astype(np.float32) for m in motions]
+        # 1. check every input before any compute
+        settings = self._edit_settings(prompt, seed, splice, steps, guidance, solver, terminal)
+        strength = check_strength(strength)
+        features = source_features(motion, self.tokenizer)
+        total = len(motion.features) if motion.features is not None else motion.num_frames - 1
+        span = span_in_frames(total, self._fps, frames, seconds)
+        region = edit_region(len(features) // UNIT_FRAMES, self.tokenizer.group_names, span,
+                             groups)
+        # 2. the source's codes; 3.-6. regenerate the region
+        codes = self.tokenizer.encode(features[None])[0].cpu()
+        keep = ~region.mask()
+        out_features, out_codes = self._regenerate(codes, keep, prompt, settings, seed,
+                                                   strength)
+        if splice:
+            out_features = splice_kept(out_features, features, keep, self.tokenizer.groups)
+        info = {**region.to_dict(), "kind": "regenerate", "strength": strength,
+                "splice": splice, "source_text": motion.text}
+        return make_motion(out_features, self.tokenizer, prompt, out_codes,
+                           {"seed": int(seed), **self.sampling_meta(settings), "edit": info})
 
+    def continue_motion(self, motion: Motion, prompt: str, extra_seconds: float, *,
+                        at: str = "end", steps: int | None = None,
+                        guidance: float | None = None, solver: str | None = None,
+                        terminal: str | None = None, seed: int = 0,
+                        splice: bool = False) -> Motion:
+        """Extend `motion` by about `extra_seconds` (whole latent frames, rounded up) before
+        (`at="start"`, a prefix) or after it (`at="end"`, a continuation), generating only
+        the new frames; the source's frames are kept (all groups). The total must stay within
+        the prior's 196 frames. `splice=True` keeps the source's own features in its frames
+        (see `edit`). `meta["edit"]` records the new span and the seam."""
+        # 1. check every input before any compute
+        settings = self._edit_settings(prompt, seed, splice, steps, guidance, solver, terminal)
+        features = source_features(motion, self.tokenizer)
+        n = len(features) // UNIT_FRAMES
+        region, offset = continuation_region(n, extra_seconds, self._fps, at,
+                                             self.tokenizer.group_names)
+        # 2. the source's codes, placed; 3.-6. generate the new frames
+        codes = torch.full((region.num_latent, self.tokenizer.num_groups), -1, dtype=torch.long)
+        codes[offset:offset + n] = self.tokenizer.encode(features[None])[0].cpu()
+        keep = ~region.mask()
+        out_features, out_codes = self._regenerate(codes, keep, prompt, settings, seed, 1.0)
+        lo, hi = offset * UNIT_FRAMES, (offset + n) * UNIT_FRAMES
+        if splice:
+            # the new frames fade in from the source's edge frame, held
+            placed = np.pad(features, ((lo, len(out_features) - hi), (0, 0)), mode="edge")
+            out_features = splice_kept(out_features, placed, keep, self.tokenizer.groups)
+        info = {**region.to_dict(), "kind": f"continue_{at}", "strength": 1.0,
+                "splice": splice, "source_frames": [lo, hi], "source_text": motion.text}
+        return make_motion(out_features, self.tokenizer, prompt, out_codes,
+                           {"seed": int(seed), **self.sampling_meta(settings), "edit": info})
 
-def motion_statistics(motions: list[Motion]) -> dict[str, float]:
-    """Evaluator-free summaries of generated motions: mean root speed (m/s), mean of each
-    motion's largest per-frame joint step (m), mean distinct codes per group."""
-    from mogeflow.motion.physics import joint_jumps, mean_root_speed
+    def _edit_settings(self, prompt, seed, splice, steps, guidance, solver, terminal
+                       ) -> SamplingSettings:
+        if not isinstance(splice, bool):
+            raise ValueError(f"splice must be True or False, got {splice!r}")
+        if not isinstance(prompt, str):
+            raise ValueError(f"prompt must be a string ('' = unconditional), got "
+                             f"{type(prompt).__name__}")
+        check_seed(seed)
+        return self.settings(steps=steps, guidance=guidance, solver=solver, terminal=terminal)
 
-    return {
-        "root_speed": float(np.mean([mean_root_speed(m.joints, skeleton=m.skeleton)
-                                     for m in motions])),
-        "max_joint_step": float(np.mean([joint_jumps(m.joints, m.skeleton).max_step
-                                         for m in motions])),
-        "distinct_codes": float(np.mean([np.mean([len(np.unique(m.codes[:, g]))
-                                                  for g in range(m.codes.shape[1])])
-                                         for m in motions])),
-    }
-
-
-def sampling_sweep(pipe: MoGeFlowPipeline, prompts: list[str], lengths=None, *,
-                   steps=(10, 25, 50), guidance=(1.0, 2.0, 4.0, 8.0), terminals=("nearest",
-                   "continuous"), solver: str = "euler", seed: int = 0,
-                   score=motion_statistics) -> list[dict]:
-    """One row per (steps, guidance, terminal): the settings, ms per motion and `score`'s
-    metrics of the generated motions (`score(motions) -> dict`, e.g. an evaluator's)."""
-    rows = []
-    for n in steps:
-        for s in guidance:
-            for mode in terminals:
-                start = time.perf_counter()
-                motions = pipe(prompts, lengths, steps=n, guidance=s, solver=solver,
-                               terminal=mode, seed=seed)
-                ms = 1000 * (time.perf_counter() - start) / len(motions)
-                rows.append({"steps": n, "guidance": s, "terminal": mode, "solver": solver,
-                             "ms_per_motion": ms, **score(motions)})
-    return rows
-
-
-def evaluation_hook(tokenizer, text_encoder: TextEncoder, dataset, *, split: str = "val",
-                    evaluator=None, steps: int = 10, guidance: float = 4.0, seed: int = 0):
-    """A `train_flow(evaluate=...)` hook: quick R@3 and FID of the EMA prior on `split` with the
-    frozen evaluator (one repeat, no MultiModality), reported as `val_R@3` / `val_FID`."""
-    from mogeflow.eval.protocol import evaluate
-
-    def hook(prior: FlowPrior, space: CodeSpace, step: int) -> dict[str, float]:
-        info = PriorInfo(field=prior.field.config, text=text_encoder.config,
-                         tokenizer_fingerprint=tokenizer.fingerprint,
-                         text_fingerprint=text_encoder.fingerprint, fingerprint="", train={})
-        pipe = MoGeFlowPipeline(prior, space, tokenizer, text_encoder, info)
-        result = evaluate(lambda c, lengths, s: pipe.generate_fn(c, lengths, s, steps=steps,
-                                                                 guidance=guidance),
-                          dataset, split=split, repeats=1, seed=seed, evaluator=evaluator,
-                          name="prior", mm_prompts=0, include_real=False, progress=False)
-        summary = result.summary()["prior"]
-        return {"val_R@3": summary["R@3"].mean, "val_FID": summary["FID"].mean}
-
-    return hook
+    @torch.no_grad()
+    def _regenerate(self, codes: torch.Tensor, keep: torch.Tensor, prompt: str,
+                    settings: SamplingSettings, seed: int, strength: float
+                    ) -> tuple[np.ndarray, np.ndarray]:
+        """codes (T', P) (any value where not kept), keep (T', P) -> (features (4T', D),
+        codes (T', P) int64), with the call's shared steps around `flow.edit.regenerate`."""
+        dev, n = self.device, codes.shape[0]
+        # 3. encode the text
+        cond, uncond = encode_text(self.text_encoder, [prompt], dev)
+        # 4. seeded noise (prompt 0's)
+        x_0 = prompt_noise(self.prior.field.config, 1, seed)[:, :n].to(dev)
+        # 5. the guided ODE with the kept region on the source's path
+        end = regenerate(self.prior.field, self.space, self.tokenizer, x_0, codes[None].to(dev),
+                         keep[None].to(dev), cond, uncond, steps=settings.steps,
+                         guidance=settings.guidance, solver=settings.solver,
+                         terminal=settings.terminal, strength=strength)
+        # 6. frozen decoding
+        features = decode_at_lengths(self.tokenizer, end.decoder_input,
+                                     torch.tensor([n], device=dev))[0]
+        return features, end.codes[0].cpu().numpy().astype(np.int64)

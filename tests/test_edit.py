@@ -6,19 +6,13 @@ import pytest
 import torch
 from flow_fakes import FakeTextEncoder
 
-from mogeflow.flow.edit import (
-    ReplacementField,
-    continue_motion,
-    edit,
-    replacement_states,
-    seam_spike,
-    source_codes,
-)
+from mogeflow.eval.seams import seam_spike
+from mogeflow.flow.edit import ReplacementField, replacement_states
 from mogeflow.flow.model import preset_config
 from mogeflow.flow.prior import load_prior
 from mogeflow.flow.train import CodeCaptionSet, FlowTrainConfig, train_flow
 from mogeflow.motion.motion import Motion
-from mogeflow.pipeline import MoGeFlowPipeline
+from mogeflow.pipeline import MoGeFlowPipeline, source_codes
 from mogeflow.text.encoders import TextEmbedding
 
 STEPS = 4
@@ -106,7 +100,7 @@ def test_group_edit_keeps_the_other_groups_codes(pipe, source, tiny_tokenizer):
 
 
 def test_span_edit_keeps_frames_outside_and_widens_to_latent_frames(pipe, source):
-    out = edit(pipe, source, "a person jumps", frames=(41, 79), steps=STEPS, seed=2)
+    out = pipe.edit(source, "a person jumps", frames=(41, 79), steps=STEPS, seed=2)
     src = source_codes(pipe, source)
     info = out.meta["edit"]
     assert info["latent"] == [10, 20] and info["frames"] == [40, 80]
@@ -114,13 +108,13 @@ def test_span_edit_keeps_frames_outside_and_widens_to_latent_frames(pipe, source
     np.testing.assert_array_equal(out.codes[:10], src[:10])
     np.testing.assert_array_equal(out.codes[20:], src[20:])
     assert (out.codes[10:20] != src[10:20]).any()
-    by_seconds = edit(pipe, source, "a person jumps", seconds=(2.05, 3.95), steps=STEPS, seed=2)
+    by_seconds = pipe.edit(source, "a person jumps", seconds=(2.05, 3.95), steps=STEPS, seed=2)
     np.testing.assert_array_equal(by_seconds.codes, out.codes)
 
 
 def test_editing_everything_is_generation(pipe, source):
     n = len(source.features) // 4 * 4
-    out = edit(pipe, source, "a person runs", steps=STEPS, guidance=3.0, seed=5)
+    out = pipe.edit(source, "a person runs", steps=STEPS, guidance=3.0, seed=5)
     generated, = pipe(["a person runs"], [n], steps=STEPS, guidance=3.0, seed=5)
     np.testing.assert_array_equal(out.codes, generated.codes)
     np.testing.assert_allclose(out.features, generated.features, atol=1e-5)
@@ -136,7 +130,7 @@ def test_strength_starts_from_the_source(linear_pipe, source):
     region = slice(8, 24)
 
     def same(strength, seed):
-        out = edit(pipe, source, "a person kicks", frames=(32, 96), strength=strength,
+        out = pipe.edit(source, "a person kicks", frames=(32, 96), strength=strength,
                    steps=10, seed=seed)
         return float((out.codes[region] == src[region]).mean())
 
@@ -147,9 +141,9 @@ def test_strength_starts_from_the_source(linear_pipe, source):
 
 def test_same_seed_same_edit(pipe, source):
     kwargs = dict(groups=pipe.tokenizer.group_names[-1:], frames=(20, 100), steps=STEPS)
-    a = edit(pipe, source, "someone claps", seed=3, **kwargs)
-    b = edit(pipe, source, "someone claps", seed=3, **kwargs)
-    c = edit(pipe, source, "someone claps", seed=4, **kwargs)
+    a = pipe.edit(source, "someone claps", seed=3, **kwargs)
+    b = pipe.edit(source, "someone claps", seed=3, **kwargs)
+    c = pipe.edit(source, "someone claps", seed=4, **kwargs)
     np.testing.assert_array_equal(a.features, b.features)
     assert not np.array_equal(a.codes, c.codes)
 
@@ -158,12 +152,9 @@ def test_same_seed_same_edit(pipe, source):
 def test_continuation_adds_frames_and_keeps_the_source(pipe, source, at):
     src = source_codes(pipe, source)
     n = len(src)
-    out = continue_motion(pipe, source, "then the person turns left", 1.1, at=at, steps=STEPS,
-                          seed=0)
+    out = pipe.continue_motion(source, "then the person turns left", 1.1, at=at, steps=STEPS,
+                               seed=0)
     assert out.num_frames == 4 * (n + 6)  # 22 frames -> 6 latent frames
-    via_pipeline = pipe.continue_motion(source, "then the person turns left", 1.1, at=at,
-                                        steps=STEPS, seed=0)
-    np.testing.assert_array_equal(via_pipeline.codes, out.codes)
     kept = slice(0, n) if at == "end" else slice(6, 6 + n)
     np.testing.assert_array_equal(out.codes[kept], src)
     assert out.meta["edit"]["boundaries"] == [4 * n if at == "end" else 24]
@@ -210,20 +201,20 @@ def test_bad_edit_input(pipe, source, kwargs, match, monkeypatch):
 
     monkeypatch.setattr(pipe.tokenizer, "encode", no_compute)
     with pytest.raises(ValueError, match=match):
-        edit(pipe, source, "a person waves", **kwargs)
+        pipe.edit(source, "a person waves", **kwargs)
 
 
 def test_bad_source_and_prompt(pipe, source):
     with pytest.raises(ValueError, match="Motion"):
-        edit(pipe, source.joints, "a person waves")
+        pipe.edit(source.joints, "a person waves")
     with pytest.raises(ValueError, match="prompt"):
-        edit(pipe, source, None)
+        pipe.edit(source, None)
     short = Motion.from_features(source.features[:30])
     with pytest.raises(ValueError, match="30 frames"):
-        edit(pipe, short, "a person waves")
+        pipe.edit(short, "a person waves")
     fast = Motion(joints=source.joints, features=source.features, fps=30.0)
     with pytest.raises(ValueError, match="fps"):
-        edit(pipe, fast, "a person waves")
+        pipe.edit(fast, "a person waves")
 
 
 @pytest.mark.parametrize("extra, at, match", [
@@ -232,7 +223,7 @@ def test_bad_source_and_prompt(pipe, source):
 ])
 def test_bad_continuation(pipe, source, extra, at, match):
     with pytest.raises(ValueError, match=match):
-        continue_motion(pipe, source, "then walks", extra, at=at)
+        pipe.continue_motion(source, "then walks", extra, at=at)
 
 
 def _gif_frame_count(output) -> int:
@@ -337,11 +328,11 @@ def test_edit_panel_continues_a_motion(panel_parts, pipe):
 
 def test_span_of_an_uncropped_clip(pipe, source):
     odd = Motion.from_features(source.features[:122])  # encoded: the first 120 frames
-    out = edit(pipe, odd, "a person jumps", frames=(100, 122), steps=STEPS, seed=0)
+    out = pipe.edit(odd, "a person jumps", frames=(100, 122), steps=STEPS, seed=0)
     assert out.num_frames == 120 and out.meta["edit"]["latent"] == [25, 30]
     assert out.meta["edit"]["boundaries"] == [100]
     with pytest.raises(ValueError, match="not encoded"):
-        edit(pipe, odd, "a person jumps", frames=(120, 122))
+        pipe.edit(odd, "a person jumps", frames=(120, 122))
 
 
 def test_splice_keeps_the_kept_body_parts_exactly(pipe, source, tiny_tokenizer):
@@ -349,8 +340,8 @@ def test_splice_keeps_the_kept_body_parts_exactly(pipe, source, tiny_tokenizer):
     edited = [n for n, joints in zip(part.names, part.joints, strict=True) if 0 not in joints]
     kept_joints = sorted(j for n, joints in zip(part.names, part.joints, strict=True)
                          if n not in edited for j in joints)
-    plain = edit(pipe, source, "a person waves", groups=edited[:2], steps=STEPS, seed=1)
-    spliced = edit(pipe, source, "a person waves", groups=edited[:2], steps=STEPS, seed=1,
+    plain = pipe.edit(source, "a person waves", groups=edited[:2], steps=STEPS, seed=1)
+    spliced = pipe.edit(source, "a person waves", groups=edited[:2], steps=STEPS, seed=1,
                    splice=True)
     np.testing.assert_array_equal(spliced.codes, plain.codes)
     cropped = Motion.from_features(source.features[:plain.num_frames])
@@ -360,10 +351,10 @@ def test_splice_keeps_the_kept_body_parts_exactly(pipe, source, tiny_tokenizer):
                            atol=1e-3)
     dims = [d for i, n in enumerate(part.names) if n in edited[:2] for d in part.dims[i]]
     np.testing.assert_array_equal(spliced.features[:, dims], plain.features[:, dims])
-    longer = continue_motion(pipe, source, "then walks", 0.4, steps=STEPS, splice=True)
+    longer = pipe.continue_motion(source, "then walks", 0.4, steps=STEPS, splice=True)
     np.testing.assert_array_equal(longer.features[:plain.num_frames], cropped.features)
     with pytest.raises(ValueError, match="splice"):
-        edit(pipe, source, "a person waves", splice="yes")
+        pipe.edit(source, "a person waves", splice="yes")
 
 
 def test_splice_fades_into_an_edited_span(pipe, source, tiny_tokenizer):
@@ -371,8 +362,8 @@ def test_splice_fades_into_an_edited_span(pipe, source, tiny_tokenizer):
     group = part.names[-1]
     dims = part.dims[-1]
     kwargs = dict(frames=(40, 80), groups=[group], steps=STEPS, seed=2)
-    plain = edit(pipe, source, "a person waves", **kwargs)
-    spliced = edit(pipe, source, "a person waves", splice=True, **kwargs)
+    plain = pipe.edit(source, "a person waves", **kwargs)
+    spliced = pipe.edit(source, "a person waves", splice=True, **kwargs)
     src = source.features[:plain.num_frames]
     for frame, w in ((40, 0.2), (43, 0.8), (76, 0.8), (79, 0.2), (44, 1.0), (60, 1.0)):
         np.testing.assert_allclose(spliced.features[frame, dims],

@@ -67,7 +67,7 @@ def test_training_reports_quick_r3_and_fid_with_the_frozen_evaluator(tmp_path):
     from mogeflow.data import load_dataset
     from mogeflow.eval.evaluator import EvaluatorConfig
     from mogeflow.eval.train_evaluator import EvaluatorTrainConfig, train_evaluator
-    from mogeflow.pipeline import evaluation_hook
+    from mogeflow.eval.training_hook import evaluation_hook
     from mogeflow.training import read_jsonl
 
     dataset = load_dataset("builtin", size="tiny", progress=False)

@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from mogeflow.artifact import FINGERPRINT_FILE
 from mogeflow.baselines.masked import MaskedPriorPipeline, MaskedTrainConfig, train_masked
 from mogeflow.baselines.rvq_flow import rvq_flow_pipeline
 from mogeflow.configs import config_to_dict
@@ -34,7 +35,7 @@ from mogeflow.flow.model import count_parameters
 from mogeflow.flow.train import CodeCaptionSet, FlowTrainConfig, train_flow
 from mogeflow.pipeline import MoGeFlowPipeline
 from mogeflow.tokenizer.config import TrainConfig, train_preset
-from mogeflow.tokenizer.frozen import FINGERPRINT_FILE, FrozenTokenizer
+from mogeflow.tokenizer.frozen import FrozenTokenizer
 from mogeflow.tokenizer.residual_vq import ResidualVQ
 from mogeflow.tokenizer.train import FROZEN_DIR, train_tokenizer
 

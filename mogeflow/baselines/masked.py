@@ -14,14 +14,14 @@ of [MASK]; cross-entropy on the masked tokens only. Sampling: `decode_iterativel
 guidance on the logits; the frozen decoder decodes the codes.
 
 On disk (`save_masked_prior` / `load_masked_prior`):
-    config.json         format, architecture, text encoder, partner fingerprints, training
+    config.json         architecture, text encoder, partner fingerprints, training
     model.safetensors   the EMA weights
+    fingerprint.json    kind, format and the files' sha256 (`mogeflow.artifact`)
 """
 
 from __future__ import annotations
 
 import copy
-import json
 from dataclasses import dataclass, field, fields, replace
 from numbers import Integral, Real
 from pathlib import Path
@@ -29,8 +29,8 @@ from pathlib import Path
 import numpy as np
 import torch
 import torch.nn.functional as F
-from safetensors.torch import load_file, save_file
 
+from mogeflow.artifact import json_file, safetensors_file, write_artifact
 from mogeflow.baselines.masked_model import MaskedCodeTransformer, MaskedTransformerConfig
 from mogeflow.baselines.masking import (
     GuidedLogits,
@@ -38,15 +38,21 @@ from mogeflow.baselines.masking import (
     sample_seed,
     training_mask,
 )
-from mogeflow.configs import config_from_dict, config_to_dict
-from mogeflow.fingerprint import check_fingerprint, fingerprint_files
+from mogeflow.configs import config_to_dict
+from mogeflow.fingerprint import check_fingerprint
 from mogeflow.flow.length import MAX_FRAMES, UNIT_FRAMES
-from mogeflow.flow.prior import check_partners, read_prior_folder
-from mogeflow.flow.sample import frame_mask
+from mogeflow.flow.prior import CONFIG_FILE, WEIGHTS_FILE, check_partners, read_prior_folder
+from mogeflow.flow.sample import Terminal, frame_mask
 from mogeflow.flow.train import CodeCaptionSet, FlowTrainConfig
-from mogeflow.pipeline import check_lengths, check_prompts
+from mogeflow.pipeline import Request, TextToMotionPipeline
 from mogeflow.text.cache import CaptionEmbeddingCache
-from mogeflow.text.encoders import UNCONDITIONAL, TextEncoder, TextEncoderConfig, build_text_encoder
+from mogeflow.text.encoders import (
+    UNCONDITIONAL,
+    TextEmbedding,
+    TextEncoder,
+    TextEncoderConfig,
+    build_text_encoder,
+)
 from mogeflow.training import (
     EMA,
     GlobalBatchSampler,
@@ -58,7 +64,8 @@ from mogeflow.training import (
     set_lr,
 )
 
-MASKED_FORMAT = "mogeflow-masked-prior-1"
+MASKED_KIND = "masked-prior"
+MASKED_FORMAT = "mogeflow-masked-prior-2"
 CHECKPOINT = "checkpoint.pt"
 HISTORY = "history.jsonl"
 PRIOR_DIR = "prior"
@@ -268,41 +275,46 @@ class MaskedPriorInfo:
     train: dict
 
 
+def masked_prior_files(model: MaskedCodeTransformer, *, text_config: TextEncoderConfig,
+                       tokenizer_fingerprint: str, text_fingerprint: str,
+                       train: dict | None = None) -> dict[str, bytes]:
+    """The files of a masked-prior folder (see module docstring), unsealed."""
+    config = {"model": config_to_dict(model.config), "text": config_to_dict(text_config),
+              "tokenizer_fingerprint": tokenizer_fingerprint,
+              "text_fingerprint": text_fingerprint, "train": train or {}}
+    return {CONFIG_FILE: json_file(config), WEIGHTS_FILE: safetensors_file(model.state_dict())}
+
+
 def save_masked_prior(directory: str | Path, model: MaskedCodeTransformer, *,
                       text_config: TextEncoderConfig, tokenizer_fingerprint: str,
                       text_fingerprint: str, train: dict | None = None) -> Path:
-    """Write `model`'s weights (pass the EMA copy) and config into `directory`."""
-    directory = Path(directory)
-    directory.mkdir(parents=True, exist_ok=True)
-    tmp = directory / ".model.safetensors.tmp"
-    save_file({k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()},
-              str(tmp))
-    tmp.replace(directory / "model.safetensors")
-    config = {"format": MASKED_FORMAT, "model": config_to_dict(model.config),
-              "text": config_to_dict(text_config), "tokenizer_fingerprint": tokenizer_fingerprint,
-              "text_fingerprint": text_fingerprint, "train": train or {}}
-    (directory / "config.json").write_text(json.dumps(config, indent=2) + "\n")
-    return directory
+    """Write `model`'s weights (pass the EMA copy) and config into `directory`, atomically."""
+    files = masked_prior_files(model, text_config=text_config,
+                               tokenizer_fingerprint=tokenizer_fingerprint,
+                               text_fingerprint=text_fingerprint, train=train)
+    write_artifact(directory, files, kind=MASKED_KIND, format=MASKED_FORMAT)
+    return Path(directory)
 
 
 def load_masked_prior(directory: str | Path, *, tokenizer_fingerprint: str | None = None,
                       text_fingerprint: str | None = None, device: torch.device | str = "cpu"
                       ) -> tuple[MaskedCodeTransformer, MaskedPriorInfo]:
-    """Read a masked-prior folder; refuse it (`FingerprintMismatch`) for another tokenizer or
-    text encoder than it was trained with."""
-    directory = Path(directory)
-    config, weights, config_path = read_prior_folder(
-        directory, MASKED_FORMAT, "train_masked / save_masked_prior", kind="masked-prior")
-    info = MaskedPriorInfo(model=config_from_dict(MaskedTransformerConfig, config["model"]),
-                           text=config_from_dict(TextEncoderConfig, config["text"]),
-                           tokenizer_fingerprint=config["tokenizer_fingerprint"],
-                           text_fingerprint=config["text_fingerprint"],
-                           fingerprint=fingerprint_files([weights, config_path]),
-                           train=config["train"])
+    """Read a masked-prior folder (every byte verified); refuse it (`FingerprintMismatch`) for
+    another tokenizer or text encoder than it was trained with."""
+    art, config, tensors = read_prior_folder(directory, kind=MASKED_KIND, format=MASKED_FORMAT,
+                                             writer="train_masked / save_masked_prior")
+    info = MaskedPriorInfo(model=art.config(MaskedTransformerConfig, config, "model",
+                                            CONFIG_FILE),
+                           text=art.config(TextEncoderConfig, config, "text", CONFIG_FILE),
+                           tokenizer_fingerprint=art.field(config, "tokenizer_fingerprint",
+                                                           CONFIG_FILE),
+                           text_fingerprint=art.field(config, "text_fingerprint", CONFIG_FILE),
+                           fingerprint=art.fingerprint,
+                           train=art.field(config, "train", CONFIG_FILE))
     check_partners(info, tokenizer_fingerprint, text_fingerprint,
                    f"the masked prior in {directory}")
     model = MaskedCodeTransformer(info.model)
-    model.load_state_dict(load_file(str(weights)))
+    art.load_state(model, tensors, WEIGHTS_FILE)
     return model.eval().requires_grad_(False).to(device), info
 
 
@@ -327,8 +339,12 @@ class MaskedSampling:
                 raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
 
 
-class MaskedPriorPipeline:
-    """Text -> codes (iterative decoding with guidance) -> frozen decoder -> raw features.
+class MaskedPriorPipeline(TextToMotionPipeline):
+    """Text -> codes (iterative decoding with guidance) -> frozen decoder -> `Motion`s.
+
+    The call, `generate_fn`, `save_pretrained` / `from_pretrained` are `MoGeFlowPipeline`'s
+    (`TextToMotionPipeline`); only the draw differs. The masked prior has no length
+    predictor: every call needs lengths.
 
     Args:
         model: the trained `MaskedCodeTransformer` (EMA weights).
@@ -336,80 +352,56 @@ class MaskedPriorPipeline:
         text_encoder: the frozen text encoder it was trained with (checked by fingerprint).
     """
 
-    def __init__(self, model: MaskedCodeTransformer, tokenizer, text_encoder: TextEncoder,
-                 info: MaskedPriorInfo, defaults: MaskedSampling | None = None) -> None:
-        check_fingerprint(info.tokenizer_fingerprint, tokenizer.fingerprint, what="tokenizer",
-                          expected_from="the masked prior",
-                          actual_from="the pipeline's tokenizer")
-        check_fingerprint(info.text_fingerprint, text_encoder.fingerprint, what="text encoder",
-                          expected_from="the masked prior",
-                          actual_from="the pipeline's text encoder")
-        self.model, self.tokenizer, self.text_encoder, self.info = (model.eval(), tokenizer,
-                                                                    text_encoder, info)
-        self.defaults = defaults or MaskedSampling()
-        self.defaults.check()
+    prior_kind, prior_format = MASKED_KIND, MASKED_FORMAT
+    settings_type = MaskedSampling
 
-    @classmethod
-    def from_pretrained(cls, directory: str | Path, tokenizer, *,
-                        device: torch.device | str = "cpu",
-                        defaults: MaskedSampling | None = None) -> MaskedPriorPipeline:
-        """Load a masked-prior folder for `tokenizer` (a `FrozenTokenizer`)."""
-        _, info = load_masked_prior(directory, tokenizer_fingerprint=tokenizer.fingerprint)
-        encoder = build_text_encoder(info.text, device)
-        model, info = load_masked_prior(directory, tokenizer_fingerprint=tokenizer.fingerprint,
-                                        text_fingerprint=encoder.fingerprint, device=device)
-        return cls(model, tokenizer, encoder, info, defaults)
+    def __init__(self, model: MaskedCodeTransformer, tokenizer, text_encoder: TextEncoder,
+                 info: MaskedPriorInfo, defaults: MaskedSampling | None = None, *,
+                 tokenizer_dir: str | Path | None = None) -> None:
+        super().__init__(tokenizer, text_encoder, info, tokenizer_dir=tokenizer_dir,
+                         defaults=defaults)
+        self.model = model.eval()
 
     @property
-    def device(self) -> torch.device:
-        return next(self.model.parameters()).device
+    def module(self) -> torch.nn.Module:
+        return self.model
+
+    @classmethod
+    def _load_prior(cls, directory: Path, device) -> tuple[tuple, MaskedPriorInfo]:
+        model, info = load_masked_prior(directory, device=device)
+        return (model,), info
+
+    def _prior_files(self, tokenizer_dir: Path | None) -> dict[str, bytes]:
+        return masked_prior_files(self.model, text_config=self.info.text,
+                                  tokenizer_fingerprint=self.info.tokenizer_fingerprint,
+                                  text_fingerprint=self.info.text_fingerprint,
+                                  train=self.info.train)
+
+    def _check(self, settings: MaskedSampling) -> None:
+        settings.check()
+
+    def _sample(self, request: Request, rows: torch.Tensor, cond: TextEmbedding,
+                uncond: TextEmbedding, latent: torch.Tensor) -> Terminal:
+        s, cfg = request.settings, self.model.config
+        # 4.-5. guided iterative decoding; prompt i's draws depend only on (seed, i)
+        logits = GuidedLogits(self.model, cond, uncond, s.guidance, frame_mask(latent))
+        generators = [torch.Generator().manual_seed(sample_seed(request.seed, i))
+                      for i in rows.tolist()]
+        codes = decode_iteratively(logits, latent, num_groups=cfg.num_groups,
+                                   num_codes=cfg.num_codes, steps=s.steps,
+                                   generators=generators, max_frames=MAX_FRAMES // UNIT_FRAMES,
+                                   temperature=s.temperature)
+        return Terminal(codes, codes)
 
     @torch.no_grad()
     def sample_codes(self, prompts: list[str], lengths, *, seed: int = 0,
                      **settings) -> list[np.ndarray]:
-        """(T_i / 4, P) int64 codes per prompt; prompt i's draw depends only on (seed, i).
+        """(T_i / 4, P) int64 codes per prompt, without decoding them.
 
         lengths: frames per prompt (40..196, rounded down to a multiple of 4).
         settings: override `MaskedSampling` fields (steps, guidance, temperature, batch_size).
         """
-        s = replace(self.defaults, **settings)
-        s.check()
-        prompts = check_prompts(prompts)
-        frames = check_lengths(lengths, len(prompts))
-        if frames is None:
-            raise ValueError("the masked prior needs lengths (it has no length predictor)")
-        if isinstance(seed, bool) or not isinstance(seed, Integral):
-            raise ValueError(f"seed must be an integer, got {seed!r}")
-        dev, cfg = self.device, self.model.config
-        cond_all = self.text_encoder.encode(prompts).to(dev)
-        uncond = self.text_encoder.encode([UNCONDITIONAL]).to(dev)
-        latent = torch.tensor(frames, device=dev) // UNIT_FRAMES
-        out = []
-        for lo in range(0, len(prompts), s.batch_size):
-            rows = torch.arange(lo, min(lo + s.batch_size, len(prompts)), device=dev)
-            lengths_b = latent[rows]
-            logits = GuidedLogits(self.model, cond_all.select(rows), uncond, s.guidance,
-                                  frame_mask(lengths_b))
-            generators = [torch.Generator().manual_seed(sample_seed(int(seed), i))
-                          for i in rows.tolist()]
-            codes = decode_iteratively(logits, lengths_b, num_groups=cfg.num_groups,
-                                       num_codes=cfg.num_codes, steps=s.steps,
-                                       generators=generators,
-                                       max_frames=MAX_FRAMES // UNIT_FRAMES,
-                                       temperature=s.temperature)
-            out += [codes[j, :int(n)].cpu().numpy() for j, n in enumerate(lengths_b.tolist())]
-        return out
-
-    def generate_fn(self, captions: list[str], lengths: np.ndarray, seed: int,
-                    **settings) -> list[np.ndarray]:
-        """The evaluator's `generate_fn(captions, lengths (B,), seed) -> [(T_i, D) float32]`:
-        unnormalised features, T_i = lengths[i] rounded down to a multiple of 4."""
-        codes = self.sample_codes(list(captions), [int(n) for n in np.asarray(lengths)],
-                                  seed=int(seed), **settings)
-        out: list[np.ndarray | None] = [None] * len(codes)
-        for n in sorted({len(c) for c in codes}):
-            rows = [i for i, c in enumerate(codes) if len(c) == n]
-            feats = self.tokenizer.decode(torch.from_numpy(np.stack([codes[i] for i in rows])))
-            for j, i in enumerate(rows):
-                out[i] = feats[j].float().cpu().numpy().astype(np.float32)
-        return out
+        request = self.request(prompts, lengths, seed, **settings)
+        return [end.codes[j, :int(n)].cpu().numpy()
+                for _, end, latent in self.terminals(request)
+                for j, n in enumerate(latent.tolist())]

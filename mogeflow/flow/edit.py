@@ -15,6 +15,10 @@ straight line to x_1^src (Euler, Heun and midpoint alike) and are set to it at t
 terminal codes are the source's codes exactly. This is a wrapper around the vector field,
 handed to the existing `sample_states` / `integrate`; there is no second ODE loop.
 
+This module works on tensors and frozen parts (the field, the code space, the tokenizer);
+`MoGeFlowPipeline.edit` / `.continue_motion` check the user's input, encode the source and the
+prompt with the pipeline's shared steps and call `regenerate` here.
+
 Strength (SDEdit-style). With strength s in (0, 1], integration starts at t_0 = 1 - s from the
 source's interpolant x_{t_0}^src everywhere (the edited region included) and runs to t = 1 in
 ceil(steps * s) uniform steps (the same step size as a full run). s = 1 starts from pure
@@ -40,18 +44,17 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from numbers import Integral, Real
+from numbers import Real
 
 import numpy as np
 import torch
 from scipy.ndimage import distance_transform_edt
 
-from mogeflow.flow.length import MAX_FRAMES, MIN_FRAMES, UNIT_FRAMES
-from mogeflow.flow.sample import check_terminal, sample_states, seeded_noise, terminal_codes
-from mogeflow.flow.solvers import check_solver
-from mogeflow.motion.features import features_from_joints
-from mogeflow.motion.motion import Motion
-from mogeflow.text.encoders import UNCONDITIONAL
+from mogeflow.flow.codespace import CodeSpace
+from mogeflow.flow.length import MAX_FRAMES, UNIT_FRAMES
+from mogeflow.flow.path import RectifiedPath
+from mogeflow.flow.sample import Terminal, sample_states, terminal_codes
+from mogeflow.text.encoders import TextEmbedding
 
 SIDES = ("end", "start")
 SPLICE_BLEND = 4  # frames over which a spliced edit fades from the source into the new part
@@ -87,10 +90,10 @@ class ReplacementField:
         x_0, x_1, keep = (v.repeat(reps, *[1] * (v.dim() - 1))
                           for v in (self.x_0, self.x_1, self.keep))
         t = self.t_start + (1.0 - self.t_start) * s
-        tb = t.view(-1, 1, 1, 1).to(x.dtype)
-        x = torch.where(keep, (1 - tb) * x_0 + tb * x_1, x)
+        source = RectifiedPath().sample(x_0, x_1, t)
+        x = torch.where(keep, source.x_t, x)
         v = self.field(x, t, **conditions)
-        return (1.0 - self.t_start) * torch.where(keep, x_1 - x_0, v)
+        return (1.0 - self.t_start) * torch.where(keep, source.dx_t, v)
 
 
 @torch.no_grad()
@@ -105,7 +108,7 @@ def replacement_states(field, x_0: torch.Tensor, x_1: torch.Tensor, keep: torch.
     """
     t_start = 1.0 - strength
     replaced = ReplacementField(field, x_0, x_1, keep, t_start)
-    start = (1 - t_start) * x_0 + t_start * x_1
+    start = RectifiedPath.interpolate(x_0, x_1, t_start)
     states = sample_states(replaced, start, cond, uncond, latent_lengths,
                            steps=max(1, math.ceil(steps * strength - 1e-9)),
                            guidance=guidance, solver=solver)
@@ -226,61 +229,8 @@ def edit_region(num_latent: int, group_names: list[str], span: tuple[int, int] |
     return EditRegion(num_latent, latent, names, index, len(group_names))
 
 
-# ---------------------------------------------------------------------------- the source
-def source_features(motion: Motion, tokenizer) -> np.ndarray:
-    """(T, D) raw features of `motion` (computed from its joints when it has none), checked
-    against the tokenizer's skeleton and cropped to a multiple of 4 frames."""
-    if not isinstance(motion, Motion):
-        raise ValueError(f"the source must be a mogeflow Motion, got {type(motion).__name__}; "
-                         "build one with Motion.from_features or Motion.from_joints")
-    skel = tokenizer.skeleton
-    if motion.skeleton != skel.name:
-        raise ValueError(f"the source motion is on the {motion.skeleton!r} skeleton; this "
-                         f"pipeline's tokenizer reads {skel.name!r}")
-    if abs(motion.fps - skel.fps) > 1e-6:
-        raise ValueError(f"the source motion runs at {motion.fps:g} fps; this pipeline works "
-                         f"at {skel.fps:g} fps: resample it first")
-    features = (motion.features if motion.features is not None
-                else features_from_joints(motion.joints, skel.name))
-    frames = len(features) // UNIT_FRAMES * UNIT_FRAMES
-    if not MIN_FRAMES <= frames <= MAX_FRAMES:
-        raise ValueError(f"the source motion has {len(features)} frames; editing needs "
-                         f"{MIN_FRAMES}..{MAX_FRAMES} (the prior's lengths)")
-    return np.asarray(features[:frames], dtype=np.float32)
-
-
-def source_codes(pipeline, motion: Motion) -> np.ndarray:
-    """(T', P) int64 codes of `motion` under the pipeline's frozen tokenizer."""
-    features = source_features(motion, pipeline.tokenizer)
-    return pipeline.tokenizer.encode(features[None])[0].cpu().numpy().astype(np.int64)
-
-
-# ---------------------------------------------------------------------------- settings
-def _settings(pipeline, steps, guidance, solver, terminal) -> dict:
-    d = pipeline.defaults
-    s = {"steps": d.steps if steps is None else steps,
-         "guidance": d.guidance if guidance is None else guidance,
-         "solver": d.solver if solver is None else solver,
-         "terminal": d.terminal if terminal is None else terminal}
-    check_solver(s["solver"], s["steps"])
-    check_terminal(s["terminal"])
-    g = s["guidance"]
-    if isinstance(g, bool) or not isinstance(g, Real) or not math.isfinite(g) or g < 0:
-        raise ValueError(f"guidance must be a finite number >= 0, got {g!r}")
-    return s
-
-
-def _check_common(prompt, seed, splice) -> None:
-    if not isinstance(splice, bool):
-        raise ValueError(f"splice must be True or False, got {splice!r}")
-    if not isinstance(prompt, str):
-        raise ValueError(f"prompt must be a string ('' = unconditional), got "
-                         f"{type(prompt).__name__}")
-    if isinstance(seed, bool) or not isinstance(seed, Integral):
-        raise ValueError(f"seed must be an integer, got {seed!r}")
-
-
-def _check_strength(strength) -> float:
+def check_strength(strength) -> float:
+    """An edit's strength, checked: a number in (0, 1]."""
     if isinstance(strength, bool) or not isinstance(strength, Real) or \
             not 0 < strength <= 1:
         raise ValueError(f"strength must be a number in (0, 1] (1 = regenerate from noise), "
@@ -288,36 +238,60 @@ def _check_strength(strength) -> float:
     return float(strength)
 
 
-# ---------------------------------------------------------------------------- editing
+def continuation_region(num_latent: int, extra_seconds, fps: float, at: str,
+                        group_names: list[str]) -> tuple[EditRegion, int]:
+    """(region of the new latent frames, latent offset of the source) when `num_latent`
+    latent frames are extended by `extra_seconds` (rounded up to whole latent frames) before
+    (`at="start"`) or after (`at="end"`) them; every group of the new frames is edited."""
+    if at not in SIDES:
+        raise ValueError(f"at must be one of {list(SIDES)}, got {at!r}")
+    if isinstance(extra_seconds, bool) or not isinstance(extra_seconds, Real) or \
+            not math.isfinite(extra_seconds) or extra_seconds <= 0:
+        raise ValueError(f"extra_seconds must be a positive number of seconds, got "
+                         f"{extra_seconds!r}")
+    extra = math.ceil(round(extra_seconds * fps, 6) / UNIT_FRAMES)
+    room = MAX_FRAMES // UNIT_FRAMES - num_latent
+    if extra > room:
+        raise ValueError(f"extending {num_latent * UNIT_FRAMES} frames by {extra_seconds:g} s "
+                         f"({extra * UNIT_FRAMES} frames) exceeds the prior's {MAX_FRAMES} "
+                         f"frames; at most {room * UNIT_FRAMES / fps:g} s can be added")
+    total = num_latent + extra
+    latent = (0, extra) if at == "start" else (num_latent, total)
+    region = EditRegion(total, latent, tuple(group_names), tuple(range(len(group_names))),
+                        len(group_names))
+    return region, extra if at == "start" else 0
+
+
+# ---------------------------------------------------------------------------- regeneration
 @torch.no_grad()
-def _regenerate(pipeline, codes: torch.Tensor, keep: torch.Tensor, prompt: str, settings: dict,
-                seed: int, strength: float) -> tuple[np.ndarray, np.ndarray]:
-    """codes (T', P) (any value where not kept), keep (T', P) -> (features (4T', D), codes)."""
-    dev = pipeline.device
-    tok, space, field = pipeline.tokenizer, pipeline.space, pipeline.prior.field
-    n, p = codes.shape
-    codes, keep = codes[None].to(dev), keep[None].to(dev)
+def regenerate(field, space: CodeSpace, tokenizer, x_0: torch.Tensor, codes: torch.Tensor,
+               keep: torch.Tensor, cond: TextEmbedding, uncond: TextEmbedding, *, steps: int,
+               guidance: float, solver: str, terminal: str, strength: float = 1.0) -> Terminal:
+    """Regenerate the entries of `codes` that are not kept; the rest stay the source's.
+
+    Args:
+        field: the vector field; space: its `CodeSpace`; tokenizer: the frozen tokenizer.
+        x_0: (B, T', P, D) noise; codes: (B, T', P) source codes (any value where not kept,
+            e.g. -1 in new frames); keep: (B, T', P) bool, True where the source is kept.
+        cond, uncond: text embeddings of the prompts (B rows) and of "".
+
+    Returns:
+        `Terminal` whose codes equal `codes` wherever kept and whose decoder input holds the
+        source's exact code embeddings there (continuous terminal) or the codes (nearest).
+    """
+    n = codes.shape[1]
     held = codes.clamp_min(0)
-    x_1 = space.endpoints(tok, held)
-    cfg = field.config
-    x_0 = seeded_noise(1, MAX_FRAMES // UNIT_FRAMES, cfg.num_groups, cfg.group_dim,
-                       int(seed))[:, :n].to(dev)
-    cond = pipeline.text_encoder.encode([prompt]).to(dev)
-    uncond = pipeline.text_encoder.encode([UNCONDITIONAL]).to(dev)
+    x_1 = space.endpoints(tokenizer, held)
     states = replacement_states(field, x_0, x_1, keep, cond, uncond,
-                                torch.tensor([n], device=dev), steps=settings["steps"],
-                                guidance=settings["guidance"], solver=settings["solver"],
-                                strength=strength)
-    end = terminal_codes(states, space, tok, settings["terminal"])
+                                torch.full((len(codes),), n, device=codes.device), steps=steps,
+                                guidance=guidance, solver=solver, strength=strength)
+    end = terminal_codes(states, space, tokenizer, terminal)
     # kept codes are the source's by construction; setting them guards against projection ties
-    out = torch.where(keep, held, end.codes.to(dev))
-    if settings["terminal"] == "nearest":
-        decoder_input = out
-    else:
-        exact = tok.embed(held).to(end.decoder_input.dtype)
-        decoder_input = torch.where(keep[..., None], exact, end.decoder_input)
-    features = tok.decode(decoder_input)[0, :n * UNIT_FRAMES].float().cpu().numpy()
-    return features, out[0].cpu().numpy().astype(np.int64)
+    out = torch.where(keep, held, end.codes.to(held.device))
+    if terminal == "nearest":
+        return Terminal(out, out)
+    exact = tokenizer.embed(held).to(end.decoder_input.dtype)
+    return Terminal(out, torch.where(keep[..., None], exact, end.decoder_input))
 
 
 def splice_kept(decoded: np.ndarray, source: np.ndarray, keep: torch.Tensor, groups,
@@ -343,144 +317,3 @@ def splice_kept(decoded: np.ndarray, source: np.ndarray, keep: torch.Tensor, gro
         w = np.where(edited, np.minimum(depth / (blend + 1), 1.0), 0.0)
         weight[:, dims] = np.maximum(weight[:, dims], w[:, None])
     return (weight * decoded + (1 - weight) * source).astype(np.float32)
-
-def _motion(pipeline, features: np.ndarray, codes: np.ndarray, prompt: str, settings: dict,
-            seed: int, edit: dict) -> Motion:
-    skel = pipeline.tokenizer.skeleton
-    return Motion.from_features(features, skeleton=skel.name, fps=float(skel.fps), text=prompt,
-                                codes=codes, meta={"seed": int(seed), **settings, "edit": edit})
-
-
-def edit(pipeline, motion: Motion, prompt: str, *, frames=None, seconds=None, groups=None,
-         strength: float = 1.0, steps: int | None = None, guidance: float | None = None,
-         solver: str | None = None, terminal: str | None = None, seed: int = 0,
-         splice: bool = False) -> Motion:
-    """Regenerate a time span and/or body-part groups of `motion`; keep the rest.
-
-    Args:
-        pipeline: a `MoGeFlowPipeline` (its frozen tokenizer, prior, text encoder, defaults).
-        motion: the source `Motion` (features, or joints), at the pipeline's skeleton and fps.
-        prompt: text for the whole edited motion ("" = unconditional), e.g. the source's
-            caption with the new part ("a person walks forward while waving both hands").
-        frames: (start, end) feature frames to regenerate, half-open; or seconds=(start, end).
-            Neither: every frame. Widened to whole latent frames (4 frames).
-        groups: group names to regenerate (`pipeline.tokenizer.group_names`), None = all.
-        strength: in (0, 1]; 1 regenerates from noise, less starts from the source's path at
-            t = 1 - strength (SDEdit).
-        steps, guidance, solver, terminal: as in the pipeline call (defaults: its defaults).
-        seed: the noise (the same as `pipeline(...)` draws for prompt 0 with this seed).
-        splice: False decodes the edited codes as they are (kept body parts may move a little,
-            since the decoder is shared); True takes every kept group's feature dims in kept
-            frames from the source's own features (`splice_kept`): kept parts are exactly the
-            source's, at the cost of a possible seam where kept and edited parts meet.
-
-    Returns:
-        The edited `Motion` (frames: the source's, cropped to a multiple of 4); its codes are
-        the source's codes wherever kept, and `meta["edit"]` holds the region (frames, latent
-        frames, groups, seam boundaries), strength and the source's text.
-    """
-    _check_common(prompt, seed, splice)
-    strength = _check_strength(strength)
-    settings = _settings(pipeline, steps, guidance, solver, terminal)
-    features = source_features(motion, pipeline.tokenizer)
-    total = len(motion.features) if motion.features is not None else motion.num_frames - 1
-    span = span_in_frames(total, float(pipeline.tokenizer.skeleton.fps), frames, seconds)
-    names = pipeline.tokenizer.group_names
-    region = edit_region(len(features) // UNIT_FRAMES, names, span, groups)
-    codes = pipeline.tokenizer.encode(features[None])[0].cpu()
-    keep = ~region.mask()
-    out_features, out_codes = _regenerate(pipeline, codes, keep, prompt, settings, int(seed),
-                                          strength)
-    if splice:
-        out_features = splice_kept(out_features, features, keep, pipeline.tokenizer.groups)
-    info = {**region.to_dict(), "kind": "regenerate", "strength": strength,
-            "splice": bool(splice), "source_text": motion.text}
-    return _motion(pipeline, out_features, out_codes, prompt, settings, seed, info)
-
-
-def continue_motion(pipeline, motion: Motion, prompt: str, extra_seconds: float, *,
-                    at: str = "end", steps: int | None = None, guidance: float | None = None,
-                    solver: str | None = None, terminal: str | None = None,
-                    seed: int = 0, splice: bool = False) -> Motion:
-    """Extend `motion` by about `extra_seconds` (whole latent frames, rounded up) before
-    (`at="start"`, a prefix) or after it (`at="end"`, a continuation), generating only the
-    new frames; the source's frames are kept (all groups). The total must stay within the
-    prior's 196 frames. `splice=True` keeps the source's own features in its frames (see
-    `edit`). `meta["edit"]` records the new span and the seam."""
-    _check_common(prompt, seed, splice)
-    if at not in SIDES:
-        raise ValueError(f"at must be one of {list(SIDES)}, got {at!r}")
-    if isinstance(extra_seconds, bool) or not isinstance(extra_seconds, Real) or \
-            not math.isfinite(extra_seconds) or extra_seconds <= 0:
-        raise ValueError(f"extra_seconds must be a positive number of seconds, got "
-                         f"{extra_seconds!r}")
-    settings = _settings(pipeline, steps, guidance, solver, terminal)
-    features = source_features(motion, pipeline.tokenizer)
-    fps = float(pipeline.tokenizer.skeleton.fps)
-    n = len(features) // UNIT_FRAMES
-    extra = math.ceil(round(extra_seconds * fps, 6) / UNIT_FRAMES)
-    room = MAX_FRAMES // UNIT_FRAMES - n
-    if extra > room:
-        raise ValueError(f"extending {len(features)} frames by {extra_seconds:g} s "
-                         f"({extra * UNIT_FRAMES} frames) exceeds the prior's {MAX_FRAMES} "
-                         f"frames; at most {room * UNIT_FRAMES / fps:g} s can be added")
-    offset = extra if at == "start" else 0
-    codes = torch.full((n + extra, pipeline.tokenizer.num_groups), -1, dtype=torch.long)
-    codes[offset:offset + n] = pipeline.tokenizer.encode(features[None])[0].cpu()
-    region = EditRegion(n + extra, (0, extra) if at == "start" else (n, n + extra),
-                        tuple(pipeline.tokenizer.group_names),
-                        tuple(range(pipeline.tokenizer.num_groups)),
-                        pipeline.tokenizer.num_groups)
-    keep = ~region.mask()
-    out_features, out_codes = _regenerate(pipeline, codes, keep, prompt, settings, int(seed),
-                                          1.0)
-    if splice:
-        # the new frames fade in from the source's edge frame, held
-        lo, hi = offset * UNIT_FRAMES, (offset + n) * UNIT_FRAMES
-        placed = np.pad(features, ((lo, len(out_features) - hi), (0, 0)), mode="edge")
-        out_features = splice_kept(out_features, placed, keep, pipeline.tokenizer.groups)
-    info = {**region.to_dict(), "kind": f"continue_{at}", "strength": 1.0,
-            "splice": bool(splice),
-            "source_frames": [offset * UNIT_FRAMES, (offset + n) * UNIT_FRAMES],
-            "source_text": motion.text}
-    return _motion(pipeline, out_features, out_codes, prompt, settings, seed, info)
-
-
-# ---------------------------------------------------------------------------- seam quality
-def _joints(m) -> np.ndarray:
-    j = m.joints if isinstance(m, Motion) else np.asarray(m)
-    if j.ndim != 3 or j.shape[-1] != 3:
-        raise ValueError(f"expected a Motion or (T, J, 3) joints, got shape {j.shape}")
-    return j.astype(np.float64)
-
-
-def seam_spike(source, edited, boundary_frames, window: int = 1) -> np.ndarray:
-    """Joint speed across each seam relative to the source's own frame-to-frame speed.
-
-    The speed of a frame step is its largest joint displacement (m/frame). At a boundary b
-    (the first frame after a seam) the edited motion's largest step among steps b - window ..
-    b + window (step k goes from frame k-1 to k) is divided by the median step of the
-    source. About 1: the seam moves like the source does; much more: a visible jump.
-
-    Args:
-        source, edited: Motions or (T, J, 3) joints (they may differ in length).
-        boundary_frames: frames of `edited` where kept and edited regions meet, e.g.
-            `edited.meta["edit"]["boundaries"]`.
-
-    Returns:
-        (len(boundary_frames),) ratios.
-    """
-    src, out = _joints(source), _joints(edited)
-    ref = float(np.median(np.linalg.norm(np.diff(src, axis=0), axis=-1).max(-1)))
-    if ref <= 0:
-        raise ValueError("the source motion does not move (median frame step 0): a seam "
-                         "spike relative to it is undefined")
-    steps = np.linalg.norm(np.diff(out, axis=0), axis=-1).max(-1)   # step k-1 -> k at k-1
-    ratios = []
-    for b in boundary_frames:
-        if not 0 < int(b) < len(out):
-            raise ValueError(f"boundary frame {b} is outside the edited motion's 1.."
-                             f"{len(out) - 1}")
-        lo, hi = max(1, int(b) - window), min(len(out) - 1, int(b) + window)
-        ratios.append(float(steps[lo - 1:hi].max()) / ref)
-    return np.array(ratios)

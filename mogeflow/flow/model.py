@@ -41,6 +41,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from mogeflow.flow.path import RectifiedPath
+
 VELOCITY_HEADS = ("linear", "codebook")
 
 
@@ -281,8 +283,7 @@ class FlowField(nn.Module):
         out = torch.stack([head(h) for head in self.group_out], dim=2)
         if self.config.velocity_head == "codebook":
             x1_hat = torch.einsum("btpk,pkd->btpd", out.softmax(-1), self.codebooks.to(out.dtype))
-            remaining = (1 - t).clamp_min(self.config.min_remaining_time)
-            out = (x1_hat - x) / remaining[:, None, None, None]
+            out = RectifiedPath.velocity_toward(x1_hat, x, t, self.config.min_remaining_time)
         return out * frame_mask[..., None, None]
 
 

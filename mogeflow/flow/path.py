@@ -36,5 +36,21 @@ class RectifiedPath:
             raise ValueError(f"x_0 {tuple(x_0.shape)} and x_1 {tuple(x_1.shape)} differ in shape")
         if t.shape != x_0.shape[:1]:
             raise ValueError(f"t must be (B,) = ({x_0.shape[0]},), got {tuple(t.shape)}")
-        tb = t.view(-1, *([1] * (x_0.dim() - 1))).to(x_0.dtype)
-        return PathSample(x_0=x_0, x_1=x_1, t=t, x_t=(1 - tb) * x_0 + tb * x_1, dx_t=x_1 - x_0)
+        return PathSample(x_0=x_0, x_1=x_1, t=t, x_t=self.interpolate(x_0, x_1, t),
+                          dx_t=x_1 - x_0)
+
+    @staticmethod
+    def interpolate(x_0: torch.Tensor, x_1: torch.Tensor, t: torch.Tensor | float
+                    ) -> torch.Tensor:
+        """x_t = (1 - t) x_0 + t x_1 for x_0, x_1 (B, ...) and t (B,) or one time."""
+        if isinstance(t, torch.Tensor):
+            t = t.view(-1, *([1] * (x_0.dim() - 1))).to(x_0.dtype)
+        return (1 - t) * x_0 + t * x_1
+
+    @staticmethod
+    def velocity_toward(x_1_hat: torch.Tensor, x_t: torch.Tensor, t: torch.Tensor,
+                        min_remaining: float) -> torch.Tensor:
+        """(x_1_hat - x_t) / (1 - t): the path's velocity at x_t when its endpoint is
+        x_1_hat; x (B, ...), t (B,), with 1 - t floored at `min_remaining` (no blow-up at 1)."""
+        remaining = (1 - t).clamp_min(min_remaining).to(x_t.dtype)
+        return (x_1_hat - x_t) / remaining.view(-1, *([1] * (x_t.dim() - 1)))

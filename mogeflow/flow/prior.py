@@ -1,29 +1,31 @@
 """The trained prior as one module (vector field + length predictor) and its folder on disk.
 
-A prior folder holds `config.json` (architecture, text encoder, partner fingerprints) and
+A prior folder holds `config.json` (architecture, text encoder, partner fingerprints),
 `model.safetensors` (the EMA weights used for sampling, plus the codebook statistics it was
-trained with). Loading it against a tokenizer or text encoder other than the ones it was
-trained with raises `FingerprintMismatch` naming both.
+trained with) and `fingerprint.json` (`mogeflow.artifact`: a changed byte in either file
+refuses to load, naming the file). Loading it against a tokenizer or text encoder other
+than the ones it was trained with raises `FingerprintMismatch` naming both.
 """
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
 import torch
-from safetensors.torch import load_file, save_file
 from torch import nn
 
-from mogeflow.configs import config_from_dict, config_to_dict
-from mogeflow.fingerprint import check_fingerprint, fingerprint_files
+from mogeflow.artifact import Artifact, json_file, read_artifact, safetensors_file, write_artifact
+from mogeflow.configs import config_to_dict
+from mogeflow.fingerprint import check_fingerprint
 from mogeflow.flow.codespace import CodeSpace
 from mogeflow.flow.length import LengthPredictor
 from mogeflow.flow.model import FlowField, FlowFieldConfig
 from mogeflow.text.encoders import TextEncoderConfig
 
-PRIOR_FORMAT = "mogeflow-prior-1"
+PRIOR_KIND = "prior"
+PRIOR_FORMAT = "mogeflow-prior-2"
+CONFIG_FILE, WEIGHTS_FILE = "config.json", "model.safetensors"
 
 
 class FlowPrior(nn.Module):
@@ -57,46 +59,45 @@ class PriorInfo:
     tokenizer_dir: str | None = None
 
 
+def prior_files(prior: FlowPrior, space: CodeSpace, *, text_config: TextEncoderConfig,
+                tokenizer_fingerprint: str, text_fingerprint: str, train: dict | None = None,
+                tokenizer_dir: str | Path | None = None) -> dict[str, bytes]:
+    """The files of a prior folder (see module docstring), unsealed."""
+    tensors = {**prior.state_dict(),
+               **{f"code_space.{k}": v for k, v in space.state_dict().items()}}
+    config = {"field": config_to_dict(prior.field.config), "text": config_to_dict(text_config),
+              "tokenizer_fingerprint": tokenizer_fingerprint,
+              "text_fingerprint": text_fingerprint, "train": train or {},
+              "tokenizer_dir": str(Path(tokenizer_dir).resolve()) if tokenizer_dir else None}
+    return {CONFIG_FILE: json_file(config), WEIGHTS_FILE: safetensors_file(tensors)}
+
+
 def save_prior(directory: str | Path, prior: FlowPrior, space: CodeSpace, *,
                text_config: TextEncoderConfig, tokenizer_fingerprint: str,
                text_fingerprint: str, train: dict | None = None,
                tokenizer_dir: str | Path | None = None) -> Path:
-    """Write `prior`'s weights (pass the EMA copy) and config into `directory`.
+    """Write `prior`'s weights (pass the EMA copy) and config into `directory`, atomically.
 
     `tokenizer_dir` records where the tokenizer lives, so the folder alone can be opened by
     `MoGeFlowPipeline.from_pretrained` (the tokenizer is still checked by fingerprint).
     """
-    directory = Path(directory)
-    directory.mkdir(parents=True, exist_ok=True)
-    tensors = {k: v.detach().cpu().contiguous() for k, v in prior.state_dict().items()}
-    tensors.update({f"code_space.{k}": v.cpu() for k, v in space.state_dict().items()})
-    tmp = directory / ".model.safetensors.tmp"
-    save_file(tensors, str(tmp))
-    tmp.replace(directory / "model.safetensors")
-    config = {"format": PRIOR_FORMAT, "field": config_to_dict(prior.field.config),
-              "text": config_to_dict(text_config), "tokenizer_fingerprint": tokenizer_fingerprint,
-              "text_fingerprint": text_fingerprint, "train": train or {},
-              "tokenizer_dir": str(Path(tokenizer_dir).resolve()) if tokenizer_dir else None}
-    (directory / "config.json").write_text(json.dumps(config, indent=2) + "\n")
-    return directory
+    files = prior_files(prior, space, text_config=text_config,
+                        tokenizer_fingerprint=tokenizer_fingerprint,
+                        text_fingerprint=text_fingerprint, train=train,
+                        tokenizer_dir=tokenizer_dir)
+    write_artifact(directory, files, kind=PRIOR_KIND, format=PRIOR_FORMAT)
+    return Path(directory)
 
 
-def read_prior_folder(directory: Path, fmt: str, writer: str, kind: str = "prior"
-                      ) -> tuple[dict, Path, Path]:
-    """(config dict, weights path, config path) of a prior folder of format `fmt`.
+def read_prior_folder(directory: str | Path, *, kind: str, format: str, writer: str
+                      ) -> tuple[Artifact, dict, dict[str, torch.Tensor]]:
+    """(verified artifact, parsed config.json, model.safetensors tensors) of a prior folder.
 
-    Shared by every prior kept as config.json + model.safetensors (the flow prior, the masked
-    baseline); `kind` and `writer` name the folder and what writes it, for the error message.
+    The one reader of every prior kept as config.json + model.safetensors (the flow prior,
+    the masked baseline); `kind`, `format` and `writer` say which one is expected.
     """
-    config_path, weights = directory / "config.json", directory / "model.safetensors"
-    for path in (config_path, weights):
-        if not path.is_file():
-            raise FileNotFoundError(f"{path} is missing: {directory} is not a {kind} folder "
-                                    f"written by {writer}")
-    config = json.loads(config_path.read_text())
-    if config.get("format") != fmt:
-        raise ValueError(f"{config_path} is not a {fmt} config")
-    return config, weights, config_path
+    art = read_artifact(directory, kind=kind, format=format, writer=writer)
+    return art, art.json(CONFIG_FILE), art.tensors(WEIGHTS_FILE)
 
 
 def check_partners(info, tokenizer_fingerprint: str | None, text_fingerprint: str | None,
@@ -113,22 +114,22 @@ def check_partners(info, tokenizer_fingerprint: str | None, text_fingerprint: st
 def load_prior(directory: str | Path, *, tokenizer_fingerprint: str | None = None,
                text_fingerprint: str | None = None, device: torch.device | str = "cpu"
                ) -> tuple[FlowPrior, CodeSpace, PriorInfo]:
-    """Read a prior folder; check it against the tokenizer and text encoder it will run with."""
-    directory = Path(directory)
-    config, weights, config_path = read_prior_folder(directory, PRIOR_FORMAT,
-                                                     "save_prior / train_flow")
-    info = PriorInfo(field=config_from_dict(FlowFieldConfig, config["field"]),
-                     text=config_from_dict(TextEncoderConfig, config["text"]),
-                     tokenizer_fingerprint=config["tokenizer_fingerprint"],
-                     text_fingerprint=config["text_fingerprint"],
-                     fingerprint=fingerprint_files([weights, config_path]),
-                     train=config["train"], tokenizer_dir=config.get("tokenizer_dir"))
+    """Read a prior folder (every byte verified); check it against the tokenizer and text
+    encoder it will run with."""
+    art, config, tensors = read_prior_folder(directory, kind=PRIOR_KIND, format=PRIOR_FORMAT,
+                                             writer="save_prior / train_flow")
+    info = PriorInfo(field=art.config(FlowFieldConfig, config, "field", CONFIG_FILE),
+                     text=art.config(TextEncoderConfig, config, "text", CONFIG_FILE),
+                     tokenizer_fingerprint=art.field(config, "tokenizer_fingerprint",
+                                                     CONFIG_FILE),
+                     text_fingerprint=art.field(config, "text_fingerprint", CONFIG_FILE),
+                     fingerprint=art.fingerprint, train=art.field(config, "train", CONFIG_FILE),
+                     tokenizer_dir=config.get("tokenizer_dir"))
     check_partners(info, tokenizer_fingerprint, text_fingerprint, f"the prior in {directory}")
-    tensors = load_file(str(weights))
     space_state = {k.split(".", 1)[1]: tensors.pop(k) for k in list(tensors)
                    if k.startswith("code_space.")}
     space = CodeSpace([torch.zeros(2, info.field.group_dim)] * info.field.num_groups)
-    space.load_state_dict(space_state)
+    art.load_state(space, space_state, WEIGHTS_FILE)
     prior = FlowPrior(info.field)
-    prior.load_state_dict(tensors)
+    art.load_state(prior, tensors, WEIGHTS_FILE)
     return prior.eval().requires_grad_(False).to(device), space.to(device), info

@@ -15,30 +15,33 @@ On disk (`save(dir)` / `load(dir)`):
     partition.json          the joint groups (PartVQ only)
     fingerprint.json        sha256 of every file above and of them all: the tokenizer's
                             fingerprint; `load` refuses a folder whose files do not match
+                            (`mogeflow.artifact`, as for every saved artifact)
+
+Code exports (`export_codes` / `load_codes`) are sealed the same way, as one `.npz` archive
+(readable by `numpy.load`) of .npy arrays plus their fingerprint.json.
 """
 
 from __future__ import annotations
 
-import json
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
-from safetensors.torch import load as load_safetensors
-from safetensors.torch import save as save_safetensors
 from tqdm.auto import tqdm
 
-from mogeflow.configs import config_from_dict, config_to_dict
-from mogeflow.data.normalization import Normalizer
-from mogeflow.fingerprint import (
-    FingerprintMismatch,
-    check_fingerprint,
-    fingerprint_bytes,
-    fingerprint_json,
-    short,
+from mogeflow.artifact import (
+    content_fingerprint,
+    json_file,
+    npy_file,
+    read_artifact,
+    safetensors_file,
+    write_artifact,
 )
+from mogeflow.configs import config_to_dict
+from mogeflow.data.normalization import Normalizer
+from mogeflow.fingerprint import check_fingerprint, short
 from mogeflow.motion.skeleton import get_skeleton
 from mogeflow.tokenizer.base import CodebookTokenizer
 from mogeflow.tokenizer.config import TokenizerConfig
@@ -47,8 +50,10 @@ from mogeflow.tokenizer.partvq import PartVQ
 from mogeflow.tokenizer.residual_vq import ResidualVQ
 
 PAD_CODE = -1
-FINGERPRINT_FILE = "fingerprint.json"
-CODES_FORMAT = "mogeflow-codes-1"
+KIND = "frozen tokenizer"
+TOKENIZER_FORMAT = "mogeflow-tokenizer-2"
+CODES_KIND = "code export"
+CODES_FORMAT = "mogeflow-codes-2"
 
 
 def build_tokenizer(config: TokenizerConfig, partition: Partition | None) -> CodebookTokenizer:
@@ -229,46 +234,32 @@ class FrozenTokenizer:
                              f"{self.downsample}; pad (and pass lengths) or crop")
 
     # ------------------------------------------------------------------ artifact
-    def _payload(self) -> dict[str, bytes]:
-        state = {k: v.detach().cpu().contiguous() for k, v in self.model.state_dict().items()}
-        meta = {"format": "mogeflow-tokenizer-1", "config": config_to_dict(self.config),
+    def artifact_files(self) -> dict[str, bytes]:
+        """The artifact's files (see module docstring), without their fingerprint record."""
+        meta = {"config": config_to_dict(self.config),
                 "dataset_fingerprint": self.dataset_fingerprint,
                 "normalization": self.normalizer.variant}
         stats = {"mean": torch.from_numpy(np.asarray(self.normalizer.mean, np.float32)),
                  "std": torch.from_numpy(np.asarray(self.normalizer.std, np.float32))}
-        files = {"config.json": (json.dumps(meta, indent=2, sort_keys=True) + "\n").encode(),
-                 "weights.safetensors": save_safetensors(state),
-                 "normalization.safetensors": save_safetensors(stats)}
+        files = {"config.json": json_file(meta),
+                 "weights.safetensors": safetensors_file(self.model.state_dict()),
+                 "normalization.safetensors": safetensors_file(stats)}
         if self.partition is not None:
-            files[PARTITION_FILE] = (json.dumps(self.partition.to_dict(), sort_keys=True)
-                                     + "\n").encode()
+            files[PARTITION_FILE] = json_file(self.partition.to_dict())
         return files
-
-    @staticmethod
-    def _content_fingerprint(files: dict[str, bytes]) -> tuple[str, dict[str, str]]:
-        per_file = {name: fingerprint_bytes(data) for name, data in files.items()}
-        return fingerprint_json(per_file), per_file
 
     @property
     def fingerprint(self) -> str:
         """sha256 over the artifact's files (config, weights, normalisation, partition)."""
         if self._fingerprint is None:
-            self._fingerprint = self._content_fingerprint(self._payload())[0]
+            self._fingerprint = content_fingerprint(self.artifact_files())[0]
         return self._fingerprint
 
     def save(self, directory: str | Path) -> Path:
-        """Write the artifact folder (see module docstring); returns it."""
-        directory = Path(directory)
-        directory.mkdir(parents=True, exist_ok=True)
-        files = self._payload()
-        fp, per_file = self._content_fingerprint(files)
-        for name, data in files.items():
-            (directory / name).write_bytes(data)
-        record = {"fingerprint": fp, "files": per_file,
-                  "dataset_fingerprint": self.dataset_fingerprint}
-        (directory / FINGERPRINT_FILE).write_text(json.dumps(record, indent=2) + "\n")
-        self._fingerprint = fp
-        return directory
+        """Write the artifact folder (see module docstring) atomically; returns it."""
+        self._fingerprint = write_artifact(directory, self.artifact_files(), kind=KIND,
+                                           format=TOKENIZER_FORMAT)
+        return Path(directory)
 
     @classmethod
     def load(cls, directory: str | Path, device: str | torch.device = "cpu",
@@ -276,43 +267,29 @@ class FrozenTokenizer:
         """Read a folder written by `save`, verifying every file against fingerprint.json.
 
         Raises `FingerprintMismatch` when a file was altered (naming it), or when
-        `expected_fingerprint` is given and differs (e.g. a prior built on another tokenizer).
+        `expected_fingerprint` is given and differs (e.g. a prior built on another tokenizer);
+        `ArtifactError` when a file is corrupt or from another mogeflow version.
         """
-        directory = Path(directory)
-        record_path = directory / FINGERPRINT_FILE
-        if not record_path.is_file():
-            raise FileNotFoundError(f"{directory} is not a frozen tokenizer folder (no "
-                                    f"{FINGERPRINT_FILE}); write one with FrozenTokenizer.save")
-        record = json.loads(record_path.read_text())
-        files = {}
-        for name in record["files"]:
-            path = directory / name
-            if not path.is_file():
-                raise FileNotFoundError(f"frozen tokenizer {directory} is missing {name}")
-            files[name] = path.read_bytes()
-        fp, per_file = cls._content_fingerprint(files)
-        altered = sorted(n for n in per_file if per_file[n] != record["files"][n])
-        if altered or fp != record["fingerprint"]:
-            what = ", ".join(altered) if altered else "the file list"
-            raise FingerprintMismatch(
-                f"frozen tokenizer {directory} was altered after saving: {what} no longer "
-                f"match {FINGERPRINT_FILE}. Restore the original files or save the tokenizer "
-                "again.")
+        art = read_artifact(directory, kind=KIND, format=TOKENIZER_FORMAT,
+                            writer="FrozenTokenizer.save")
         if expected_fingerprint is not None:
-            check_fingerprint(expected_fingerprint, fp, what="tokenizer",
+            check_fingerprint(expected_fingerprint, art.fingerprint, what="tokenizer",
                               expected_from="the caller", actual_from=str(directory))
-        meta = json.loads(files["config.json"])
-        config = config_from_dict(TokenizerConfig, meta["config"])
-        partition = (Partition.from_dict(json.loads(files[PARTITION_FILE]),
-                                         source=str(directory / PARTITION_FILE))
-                     if PARTITION_FILE in files else None)
+        meta = art.json("config.json")
+        config = art.config(TokenizerConfig, meta, "config", "config.json")
+        partition = (Partition.from_dict(art.json(PARTITION_FILE),
+                                         source=art.where(PARTITION_FILE))
+                     if art.has(PARTITION_FILE) else None)
         model = build_tokenizer(config, partition)
-        model.load_state_dict(load_safetensors(files["weights.safetensors"]))
-        stats = load_safetensors(files["normalization.safetensors"])
+        art.load_state(model, art.tensors("weights.safetensors"), "weights.safetensors")
+        stats = art.tensors("normalization.safetensors")
+        for key in ("mean", "std"):
+            art.field(stats, key, "normalization.safetensors")
         normalizer = Normalizer(mean=stats["mean"].numpy(), std=stats["std"].numpy(),
-                                variant=meta["normalization"])
-        out = cls(model.to(device), normalizer, partition, meta["dataset_fingerprint"])
-        out._fingerprint = fp
+                                variant=art.field(meta, "normalization", "config.json"))
+        out = cls(model.to(device), normalizer, partition,
+                  art.field(meta, "dataset_fingerprint", "config.json"))
+        out._fingerprint = art.fingerprint
         return out
 
     # ------------------------------------------------------------------ code export
@@ -325,6 +302,8 @@ class FrozenTokenizer:
         The file records this tokenizer's and the dataset's fingerprints; read it with
         `load_codes`.
         """
+        if Path(path).suffix != ".npz":
+            raise ValueError(f"a code export is an .npz archive; got the path {path}")
         check_fingerprint(self.dataset_fingerprint, dataset.fingerprint, what="dataset",
                           expected_from=f"tokenizer {short(self.fingerprint)}",
                           actual_from=f"dataset {dataset.name}")
@@ -346,15 +325,15 @@ class FrozenTokenizer:
                 bar.update(len(chunk))
         bar.close()
         offsets = np.concatenate([[0], np.cumsum(steps)]).astype(np.int64)
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        np.savez(path, format=np.array(CODES_FORMAT), names=np.array([s.name for s in samples]),
-                 codes=np.concatenate(codes_of), offsets=offsets,
-                 frames=steps * self.downsample, split=np.array(split),
-                 tokenizer_fingerprint=np.array(self.fingerprint),
-                 dataset_fingerprint=np.array(dataset.fingerprint),
-                 group_names=np.array(self.group_names))
-        return path
+        arrays = {"names": np.array([s.name for s in samples]),
+                  "codes": np.concatenate(codes_of), "offsets": offsets,
+                  "frames": steps * self.downsample, "split": np.array(split),
+                  "tokenizer_fingerprint": np.array(self.fingerprint),
+                  "dataset_fingerprint": np.array(dataset.fingerprint),
+                  "group_names": np.array(self.group_names)}
+        write_artifact(path, {f"{k}.npy": npy_file(v) for k, v in arrays.items()},
+                       kind=CODES_KIND, format=CODES_FORMAT)
+        return Path(path)
 
 
 @dataclass
@@ -377,20 +356,21 @@ class CodeExport:
 
 
 def load_codes(path: str | Path, tokenizer: FrozenTokenizer | None = None) -> CodeExport:
-    """Read an export; with `tokenizer`, refuse one written by a different tokenizer."""
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"code export {path} does not exist")
-    with np.load(path, allow_pickle=False) as z:
-        if str(z["format"]) != CODES_FORMAT:
-            raise ValueError(f"{path} is not a mogeflow code export ({CODES_FORMAT})")
-        offsets, flat = z["offsets"], z["codes"].astype(np.int64)
-        out = CodeExport(names=[str(n) for n in z["names"]],
-                         codes=[flat[a:b] for a, b in zip(offsets[:-1], offsets[1:], strict=True)],
-                         frames=z["frames"], split=str(z["split"]),
-                         tokenizer_fingerprint=str(z["tokenizer_fingerprint"]),
-                         dataset_fingerprint=str(z["dataset_fingerprint"]),
-                         group_names=[str(n) for n in z["group_names"]])
+    """Read an export (verified against its fingerprint record); with `tokenizer`, refuse one
+    written by a different tokenizer."""
+    art = read_artifact(path, kind=CODES_KIND, format=CODES_FORMAT,
+                        writer="FrozenTokenizer.export_codes")
+    z = {name[:-len(".npy")]: art.array(name) for name in art.files}
+    for key in ("names", "codes", "offsets", "frames", "split", "tokenizer_fingerprint",
+                "dataset_fingerprint", "group_names"):
+        art.field(z, key, f"{key}.npy")
+    offsets, flat = z["offsets"], z["codes"].astype(np.int64)
+    out = CodeExport(names=[str(n) for n in z["names"]],
+                     codes=[flat[a:b] for a, b in zip(offsets[:-1], offsets[1:], strict=True)],
+                     frames=z["frames"], split=str(z["split"]),
+                     tokenizer_fingerprint=str(z["tokenizer_fingerprint"]),
+                     dataset_fingerprint=str(z["dataset_fingerprint"]),
+                     group_names=[str(n) for n in z["group_names"]])
     if tokenizer is not None:
         check_fingerprint(out.tokenizer_fingerprint, tokenizer.fingerprint, what="tokenizer",
                           expected_from=f"code export {path}", actual_from="the given tokenizer")
