@@ -278,8 +278,9 @@ def read_artifact(path: str | Path, *, kind: str, format: str, writer: str) -> A
     altered = sorted(n for n in per_file if per_file[n] != listed[n])
     if altered or fp != record["fingerprint"]:
         what = ", ".join(altered) if altered else f"the file list of {FINGERPRINT_FILE}"
+        verb = "matches" if len(altered) <= 1 else "match"
         raise FingerprintMismatch(
-            f"{kind} fingerprint check failed for {path}: {what} no longer match "
+            f"{kind} fingerprint check failed for {path}: {what} no longer {verb} "
             f"{FINGERPRINT_FILE} (changed or corrupted after it was written). Restore the "
             f"original files or write the {kind} again with {writer}.")
     return Artifact(path, kind, found_format, files, fp)
@@ -304,11 +305,10 @@ def _folder_reader(path: Path, kind: str, writer: str):
 
 def _archive_reader(path: Path, kind: str, writer: str):
     try:
-        archive = zipfile.ZipFile(path)
-    except (zipfile.BadZipFile, OSError) as e:
+        with zipfile.ZipFile(path) as archive:
+            members = {n: archive.read(n) for n in archive.namelist()}
+    except (zipfile.BadZipFile, OSError, EOFError) as e:
         raise ArtifactError(f"{path} is corrupt: not a readable {kind} archive ({e})") from None
-    with archive:
-        members = {n: archive.read(n) for n in archive.namelist()}
     if FINGERPRINT_FILE not in members:
         raise ArtifactError(f"{path} holds no {FINGERPRINT_FILE}: it is not a {kind} written "
                             f"by this mogeflow version (an earlier one wrote none); write it "
