@@ -249,3 +249,32 @@ def test_bad_sampling_input_is_refused(trained, kwargs, match):
     args = {"lengths": [60], **kwargs}
     with pytest.raises(ValueError, match=match):
         trained["pipe"].sample_codes(["walk"], **args)
+
+
+def test_the_call_returns_motions_and_the_folder_round_trips(trained, tiny_tokenizer, tmp_path,
+                                                             monkeypatch):
+    """The masked pipeline shares MoGeFlowPipeline's call and folder (TextToMotionPipeline)."""
+    from mogeflow.motion.motion import Motion
+    from mogeflow.pipeline import MoGeFlowPipeline
+
+    pipe = trained["pipe"]
+    motions = pipe(["walk forward", "jump"], [48, 81], seed=2, steps=3)
+    assert all(isinstance(m, Motion) for m in motions)
+    assert [m.num_frames for m in motions] == [48, 80]
+    codes = pipe.sample_codes(["walk forward", "jump"], [48, 81], seed=2, steps=3)
+    for m, c in zip(motions, codes, strict=True):
+        np.testing.assert_array_equal(m.codes, c)
+        assert m.meta["steps"] == 3 and m.meta["length_source"] == "given"
+    pipe.save_pretrained(tmp_path / "pipe")
+    # the prior was trained with the fake text encoder; rebuild that one, not MiniLM
+    encoder = pipe.text_encoder
+    monkeypatch.setattr("mogeflow.pipeline.build_text_encoder", lambda config, device: encoder)
+    again = MaskedPriorPipeline.from_pretrained(tmp_path / "pipe")
+    assert again.tokenizer.fingerprint == tiny_tokenizer.fingerprint
+    back = again(["walk forward", "jump"], [48, 81], seed=2, steps=3)
+    for a, b in zip(motions, back, strict=True):
+        np.testing.assert_array_equal(a.codes, b.codes)
+    with pytest.raises(ValueError, match="pipeline of a masked-prior"):
+        MoGeFlowPipeline.from_pretrained(tmp_path / "pipe")
+    with pytest.raises(ValueError, match="needs lengths"):
+        pipe(["walk forward"])
