@@ -6,7 +6,7 @@ argument checks, the numbered call, decoding, `Motion`s, `generate_fn` and the f
 The steps of a call are small functions (`encode_text`, `prompt_noise`, `decode_at_lengths`,
 `make_motion`, `source_features`) that `__call__`, `edit` and `continue_motion` share.
 
-On disk (`save_pretrained` / `from_pretrained`), every file sealed by `mogeflow.artifact`:
+On disk (`save_pretrained` / `from_pretrained`), every file sealed by `mogeflow.fingerprint`:
     pipeline.json     the prior's kind, partner fingerprints, default sampling settings
     prior/            the prior folder (config.json + model.safetensors + fingerprint.json)
     tokenizer/        the frozen tokenizer folder (as `FrozenTokenizer.load` reads it)
@@ -31,15 +31,15 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from mogeflow.artifact import (
+from mogeflow.configs import config_to_dict
+from mogeflow.fingerprint import (
+    check_fingerprint,
     folder_files,
     json_file,
     read_artifact,
     seal,
     write_artifact,
 )
-from mogeflow.configs import config_to_dict
-from mogeflow.fingerprint import check_fingerprint
 from mogeflow.flow.codespace import CodeSpace
 from mogeflow.flow.edit import (
     check_strength,

@@ -1,4 +1,4 @@
-"""Every saved artifact verifies its own bytes on load (mogeflow.artifact), table-driven over
+"""Every saved artifact verifies its own bytes on load (mogeflow.fingerprint), table-driven over
 every kind: a flipped weight byte, an edited config, a corrupted safetensors/npy header and a
 corrupted or foreign fingerprint record each give a clear error naming the file."""
 
@@ -16,18 +16,18 @@ import numpy as np
 import pytest
 import torch
 
-from mogeflow.artifact import (
-    FINGERPRINT_FILE,
-    ArtifactError,
-    content_fingerprint,
-    read_artifact,
-    write_artifact,
-)
 from mogeflow.baselines.masked import load_masked_prior, save_masked_prior
 from mogeflow.baselines.masked_model import MaskedCodeTransformer, MaskedTransformerConfig
 from mogeflow.eval.evaluator import EvaluatorConfig, TextMotionEvaluator
 from mogeflow.eval.words import WordVectors
-from mogeflow.fingerprint import FingerprintMismatch
+from mogeflow.fingerprint import (
+    FINGERPRINT_FILE,
+    ArtifactError,
+    FingerprintMismatch,
+    content_fingerprint,
+    read_artifact,
+    write_artifact,
+)
 from mogeflow.flow.codespace import CodeSpace
 from mogeflow.flow.model import preset_config
 from mogeflow.flow.prior import FlowPrior, PriorInfo, load_prior, save_prior
@@ -261,7 +261,7 @@ def test_a_failed_write_leaves_the_old_artifact(tmp_path, monkeypatch):
         raise OSError("disk full")
 
     with monkeypatch.context() as m:
-        m.setattr("mogeflow.artifact.os.replace", crash)
+        m.setattr("mogeflow.fingerprint.os.replace", crash)
         with pytest.raises(OSError, match="disk full"):
             write_artifact(target, {"a.json": b"[1]\n"}, kind="thing", format="thing-1")
     assert read_artifact(target, kind="thing", format="thing-1", writer="x").fingerprint == first

@@ -23,14 +23,13 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from mogeflow.artifact import FINGERPRINT_FILE
 from mogeflow.baselines.masked import MaskedPriorPipeline, MaskedTrainConfig, train_masked
 from mogeflow.baselines.rvq_flow import rvq_flow_pipeline
 from mogeflow.configs import config_to_dict
 from mogeflow.eval.attributes import attribute_accuracy
 from mogeflow.eval.protocol import REAL_ROW, Reconstruction, evaluate, tokenizer_reconstruction
 from mogeflow.eval.train_evaluator import EvaluatorTrainConfig, load_evaluator
-from mogeflow.fingerprint import fingerprint_json, short
+from mogeflow.fingerprint import FINGERPRINT_FILE, fingerprint_json, short
 from mogeflow.flow.model import count_parameters
 from mogeflow.flow.train import CodeCaptionSet, FlowTrainConfig, train_flow
 from mogeflow.pipeline import MoGeFlowPipeline

@@ -16,7 +16,7 @@ guidance on the logits; the frozen decoder decodes the codes.
 On disk (`save_masked_prior` / `load_masked_prior`):
     config.json         architecture, text encoder, partner fingerprints, training
     model.safetensors   the EMA weights
-    fingerprint.json    kind, format and the files' sha256 (`mogeflow.artifact`)
+    fingerprint.json    kind, format and the files' sha256 (`mogeflow.fingerprint`)
 """
 
 from __future__ import annotations
@@ -30,7 +30,6 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from mogeflow.artifact import json_file, safetensors_file, write_artifact
 from mogeflow.baselines.masked_model import MaskedCodeTransformer, MaskedTransformerConfig
 from mogeflow.baselines.masking import (
     GuidedLogits,
@@ -39,7 +38,7 @@ from mogeflow.baselines.masking import (
     training_mask,
 )
 from mogeflow.configs import config_to_dict
-from mogeflow.fingerprint import check_fingerprint
+from mogeflow.fingerprint import check_fingerprint, json_file, safetensors_file, write_artifact
 from mogeflow.flow.length import MAX_FRAMES, UNIT_FRAMES
 from mogeflow.flow.prior import CONFIG_FILE, WEIGHTS_FILE, check_partners, read_prior_folder
 from mogeflow.flow.sample import Terminal, frame_mask

@@ -23,7 +23,7 @@ width, E embedding width.
 A `TextMotionEvaluator` bundles the three encoders with the word vectors and the feature
 normalisation, and records the fingerprint of the dataset it was trained on.
 `load_official_evaluator` reads the published checkpoint; `TextMotionEvaluator.save/load` handle
-evaluators trained here (safetensors + config JSON, sealed by `mogeflow.artifact`).
+evaluators trained here (safetensors + config JSON, sealed by `mogeflow.fingerprint`).
 """
 
 from __future__ import annotations
@@ -37,7 +37,6 @@ import torch
 from torch import nn
 from torch.nn.utils.rnn import pack_padded_sequence
 
-from mogeflow.artifact import json_file, read_artifact, safetensors_file, write_artifact
 from mogeflow.configs import config_to_dict
 from mogeflow.eval.words import MAX_TEXT_TOKENS, POS_CLASSES, WordVectors
 from mogeflow.fingerprint import (
@@ -45,6 +44,10 @@ from mogeflow.fingerprint import (
     check_fingerprint,
     fingerprint_arrays,
     fingerprint_json,
+    json_file,
+    read_artifact,
+    safetensors_file,
+    write_artifact,
 )
 
 CONTACT_DIMS = 4
@@ -300,7 +303,7 @@ class TextMotionEvaluator(nn.Module):
 
     def save(self, folder: str | Path, extra: dict | None = None) -> Path:
         """Write ``evaluator.safetensors`` and ``evaluator.json`` (config, fingerprints, extra),
-        sealed by ``fingerprint.json`` (`mogeflow.artifact`), atomically."""
+        sealed by ``fingerprint.json`` (`mogeflow.fingerprint`), atomically."""
         meta = {"config": config_to_dict(self.config), "fingerprint": self.fingerprint,
                 "dataset_fingerprint": self.dataset_fingerprint,
                 "words": {"source": self.words.source, "fingerprint": self.words.fingerprint},

@@ -2,7 +2,7 @@
 
 A prior folder holds `config.json` (architecture, text encoder, partner fingerprints),
 `model.safetensors` (the EMA weights used for sampling, plus the codebook statistics it was
-trained with) and `fingerprint.json` (`mogeflow.artifact`: a changed byte in either file
+trained with) and `fingerprint.json` (`mogeflow.fingerprint`: a changed byte in either file
 refuses to load, naming the file). Loading it against a tokenizer or text encoder other
 than the ones it was trained with raises `FingerprintMismatch` naming both.
 """
@@ -15,9 +15,15 @@ from pathlib import Path
 import torch
 from torch import nn
 
-from mogeflow.artifact import Artifact, json_file, read_artifact, safetensors_file, write_artifact
 from mogeflow.configs import config_to_dict
-from mogeflow.fingerprint import check_fingerprint
+from mogeflow.fingerprint import (
+    Artifact,
+    check_fingerprint,
+    json_file,
+    read_artifact,
+    safetensors_file,
+    write_artifact,
+)
 from mogeflow.flow.codespace import CodeSpace
 from mogeflow.flow.length import LengthPredictor
 from mogeflow.flow.model import FlowField, FlowFieldConfig

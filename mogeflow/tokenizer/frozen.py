@@ -15,7 +15,7 @@ On disk (`save(dir)` / `load(dir)`):
     partition.json          the joint groups (PartVQ only)
     fingerprint.json        sha256 of every file above and of them all: the tokenizer's
                             fingerprint; `load` refuses a folder whose files do not match
-                            (`mogeflow.artifact`, as for every saved artifact)
+                            (`mogeflow.fingerprint`, as for every saved artifact)
 
 Code exports (`export_codes` / `load_codes`) are sealed the same way, as one `.npz` archive
 (readable by `numpy.load`) of .npy arrays plus their fingerprint.json.
@@ -31,17 +31,18 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from mogeflow.artifact import (
+from mogeflow.configs import config_to_dict
+from mogeflow.data.normalization import Normalizer
+from mogeflow.fingerprint import (
+    check_fingerprint,
     content_fingerprint,
     json_file,
     npy_file,
     read_artifact,
     safetensors_file,
+    short,
     write_artifact,
 )
-from mogeflow.configs import config_to_dict
-from mogeflow.data.normalization import Normalizer
-from mogeflow.fingerprint import check_fingerprint, short
 from mogeflow.motion.skeleton import get_skeleton
 from mogeflow.tokenizer.base import CodebookTokenizer
 from mogeflow.tokenizer.config import TokenizerConfig
