@@ -12,6 +12,9 @@ attribute checks measured from joint positions.
 - `mogeflow.eval.metrics`: the metric functions on embeddings.
 - `mogeflow.eval.attributes`: `attribute_report`, `dataset_attribute_report`.
 - `mogeflow.eval.words`: GloVe word vectors and the 15-class POS one-hot.
+- `mogeflow.eval.sweep`: `sampling_sweep` over (steps, guidance, terminal), `motion_statistics`.
+- `mogeflow.eval.training_hook`: `evaluation_hook`, quick R@3 / FID during `train_flow`.
+- `mogeflow.eval.seams`: `seam_spike`, how visible an edit's seams are.
 
 Nothing is imported here, so ``python -m mogeflow.eval.train_evaluator`` runs the module
 once (importing it from the package first would make runpy warn).

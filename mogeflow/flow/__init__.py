@@ -10,7 +10,8 @@ One concept per module, joined by one contract, `model(x, t, **conditions)`:
 - `length`: the text-conditioned length predictor (40..196 frames, multiples of 4);
 - `prior`: `FlowPrior` (field + length predictor), `save_prior` / `load_prior`;
 - `train`: `train_flow`, `FlowTrainConfig`, `CodeCaptionSet` (and `python -m mogeflow.flow.train`);
-- `sample`: seeded noise, the guided ODE and the `nearest` / `continuous` terminals.
+- `sample`: seeded noise, the guided ODE and the `nearest` / `continuous` terminals;
+- `edit`: the replacement field (kept regions on the source's path) and the edit spans.
 
 `mogeflow.pipeline.MoGeFlowPipeline` puts them together with the tokenizer and text encoder.
 """

@@ -5,8 +5,8 @@ generated motion) and a mode. "regenerate": a time span in seconds, the body-par
 regenerate (the tokenizer's partition), a strength; "continue after" / "prefix before": how many
 seconds to add (all groups of the new frames are generated). Then a prompt and whether to splice
 the kept parts' features from the source (exact kept parts); Edit shows the source and the
-edited motion side by side (`mogeflow.flow.edit` does the work, through
-`MoGeFlowPipeline.edit` and `MoGeFlowPipeline.continue_motion`). Shown on its own or as
+edited motion side by side (`MoGeFlowPipeline.edit` and `MoGeFlowPipeline.continue_motion`
+do the work, with `mogeflow.flow.edit`'s replacement field). Shown on its own or as
 a tab beside the sampler (`EditPanel.with_sampler`). Every failure ends as a readable status
 message, never as a traceback inside the widget.
 """
