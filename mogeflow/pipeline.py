@@ -23,6 +23,7 @@ length predictor choose from the text.
 from __future__ import annotations
 
 import math
+from abc import ABC, abstractmethod
 from collections.abc import Iterator
 from dataclasses import asdict, dataclass, fields, replace
 from numbers import Integral, Real
@@ -229,7 +230,7 @@ class Request:
 
 
 # ---------------------------------------------------------------------------- the base
-class TextToMotionPipeline:
+class TextToMotionPipeline(ABC):
     """What every prior over a frozen tokenizer shares: checks, the call, I/O on disk.
 
     A subclass names its prior folder (`prior_kind`, `prior_format`) and settings type, reads
@@ -262,28 +263,31 @@ class TextToMotionPipeline:
 
     # -- what a subclass supplies -----------------------------------------------------------
     @property
+    @abstractmethod
     def module(self) -> torch.nn.Module:
         """The prior's network (its device is the pipeline's)."""
-        raise NotImplementedError
 
     @classmethod
+    @abstractmethod
     def _load_prior(cls, directory: Path, device) -> tuple[tuple, object]:
         """(constructor arguments before the tokenizer, info) of a verified prior folder."""
-        raise NotImplementedError
 
+    @abstractmethod
     def _prior_files(self, tokenizer_dir: Path | None) -> dict[str, bytes]:
-        raise NotImplementedError
+        """The prior folder's files, unsealed (`tokenizer_dir`: where the tokenizer will be)."""
 
+    @abstractmethod
     def _check(self, settings) -> None:
-        raise NotImplementedError
+        """Refuse bad sampling settings (ValueError naming the setting)."""
 
+    @abstractmethod
     def _sample(self, request: Request, rows: torch.Tensor, cond: TextEmbedding,
                 uncond: TextEmbedding, latent: torch.Tensor) -> Terminal:
         """Steps 4-5 for one batch: codes (b, T', P) and the decoder's input."""
-        raise NotImplementedError
 
     def predict_lengths(self, cond: TextEmbedding) -> list[int]:
-        raise NotImplementedError
+        """Frames per prompt from the text (priors with `predicts_lengths` only)."""
+        raise ValueError(f"the {self.prior_kind} has no length predictor: pass lengths=")
 
     # -- devices ----------------------------------------------------------------------------
     @property
