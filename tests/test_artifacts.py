@@ -286,3 +286,29 @@ def test_a_record_cannot_name_files_outside_the_artifact(tmp_path):
     (tmp_path / "t" / FINGERPRINT_FILE).write_text(json.dumps(record))
     with pytest.raises(ArtifactError, match="not a relative path"):
         read_artifact(tmp_path / "t", kind="thing", format="thing-1", writer="x")
+
+
+def test_a_config_or_weights_of_another_version_are_named(broken):
+    def new_setting(data: bytes) -> bytes:
+        config = json.loads(data)
+        config["field"]["attention_window"] = 16
+        return json.dumps(config).encode()
+
+    path = broken("prior", "config.json", new_setting, reseal=True)
+    with pytest.raises(ArtifactError, match=r"config.json: its 'field' settings .*"
+                                            "attention_window.*another mogeflow version"):
+        load_prior(path)
+
+
+def test_weights_that_do_not_fit_the_config_are_named(broken):
+    def drop_a_tensor(data: bytes) -> bytes:
+        from safetensors.torch import load, save
+
+        tensors = load(data)
+        tensors.pop(sorted(k for k in tensors if not k.startswith("code_space."))[0])
+        return save(tensors)
+
+    path = broken("prior", "model.safetensors", drop_a_tensor, reseal=True)
+    with pytest.raises(ArtifactError, match="model.safetensors does not fit the model.*another "
+                                            "mogeflow version"):
+        load_prior(path)
