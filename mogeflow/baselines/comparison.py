@@ -29,13 +29,13 @@ from mogeflow.configs import config_to_dict
 from mogeflow.eval.attributes import attribute_accuracy
 from mogeflow.eval.protocol import REAL_ROW, Reconstruction, evaluate, tokenizer_reconstruction
 from mogeflow.eval.train_evaluator import EvaluatorTrainConfig, load_evaluator
-from mogeflow.fingerprint import fingerprint_json, short
+from mogeflow.fingerprint import FINGERPRINT_FILE, fingerprint_json, short
 from mogeflow.flow.code_captions import code_caption_sets
 from mogeflow.flow.model import count_parameters
 from mogeflow.flow.train import FlowTrainConfig, train_flow
 from mogeflow.pipeline import MoGeFlowPipeline
 from mogeflow.tokenizer.config import TrainConfig, train_preset
-from mogeflow.tokenizer.frozen import FINGERPRINT_FILE, FrozenTokenizer
+from mogeflow.tokenizer.frozen import FrozenTokenizer
 from mogeflow.tokenizer.residual_vq import ResidualVQ
 from mogeflow.tokenizer.train import FROZEN_DIR, train_tokenizer
 

@@ -41,6 +41,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from mogeflow.flow.path import RectifiedPath
+
 VELOCITY_HEADS = ("linear", "codebook")
 
 
@@ -291,8 +293,7 @@ class FlowField(nn.Module):
         if self.config.velocity_head == "linear":
             return out * frame_mask[..., None, None], None
         x1_hat = torch.einsum("btpk,pkd->btpd", out.softmax(-1), self.codebooks.to(out.dtype))
-        remaining = (1 - t).clamp_min(self.config.min_remaining_time)
-        velocity = (x1_hat - x) / remaining[:, None, None, None]
+        velocity = RectifiedPath.velocity_toward(x1_hat, x, t, self.config.min_remaining_time)
         return velocity * frame_mask[..., None, None], out
 
 
