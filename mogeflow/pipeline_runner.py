@@ -184,10 +184,25 @@ class NotebookFailed(RuntimeError):
     """A cell of a chained notebook raised; the message names notebook, cell and error."""
 
 
+def _artifact_formats() -> dict[str, str | int]:
+    """The on-disk formats the chain writes: a run folder written in older formats is rerun,
+    not reused (its artifacts would be refused downstream)."""
+    from mogeflow.baselines.masked import MASKED_FORMAT
+    from mogeflow.data.clip_table import CACHE_FORMAT
+    from mogeflow.eval.evaluator import EVALUATOR_FORMAT, INPUT_HANDLING
+    from mogeflow.flow.prior import PRIOR_FORMAT
+    from mogeflow.pipeline import PIPELINE_FORMAT
+    from mogeflow.tokenizer.frozen import CODES_FORMAT, TOKENIZER_FORMAT
+
+    return {"masked": MASKED_FORMAT, "clips": CACHE_FORMAT, "evaluator": EVALUATOR_FORMAT,
+            "evaluator_inputs": INPUT_HANDLING, "prior": PRIOR_FORMAT,
+            "pipeline": PIPELINE_FORMAT, "codes": CODES_FORMAT, "tokenizer": TOKENIZER_FORMAT}
+
+
 def _stamp(notebook: Path, params: dict, upstream: list[str]) -> str:
     source = notebook.read_bytes()
     return fingerprint_json({"source": fingerprint_bytes(source), "params": params,
-                             "upstream": upstream})
+                             "upstream": upstream, "formats": _artifact_formats()})
 
 
 def _failure_message(name: str, exc: Exception) -> str:

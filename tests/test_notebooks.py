@@ -129,3 +129,15 @@ def test_ablation_priors_open_as_pipelines(tiny_chain):
         pipe = MoGeFlowPipeline.from_pretrained(result["artifacts"][key])
         motion, = pipe(["a person walks forward"], [40], steps=2, seed=0)
         assert motion.joints.shape == (40, 22, 3)
+
+
+def test_a_new_artifact_format_invalidates_the_chain_stamp(monkeypatch):
+    """A run folder written in an older artifact format is rerun, not reused."""
+    from mogeflow import pipeline_runner
+    from mogeflow.flow import prior
+
+    notebook = Path(__file__).parents[1] / "notebooks" / "03_flow_training.ipynb"
+    before = pipeline_runner._stamp(notebook, {"steps": 30}, ["abc"])
+    assert pipeline_runner._stamp(notebook, {"steps": 30}, ["abc"]) == before
+    monkeypatch.setattr(prior, "PRIOR_FORMAT", "mogeflow-prior-999")
+    assert pipeline_runner._stamp(notebook, {"steps": 30}, ["abc"]) != before
