@@ -5,6 +5,8 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 
+from mogeflow.motion.skeleton import get_skeleton
+
 TOKENIZER_KINDS = ("partvq", "rvq")
 
 
@@ -92,13 +94,17 @@ PRESETS = tuple(_PRESETS)
 
 
 def train_preset(name: str, **overrides) -> TrainConfig:
-    """A `TrainConfig` preset; `overrides` replace top-level fields (and `kind` the model's)."""
+    """A `TrainConfig` preset; `overrides` replace top-level fields, `kind` the model's, and
+    `skeleton` ("humanml3d", "kit" or a Skeleton) the model's skeleton and feature width."""
     if name not in _PRESETS:
         raise ValueError(f"unknown tokenizer preset {name!r}; choose from {list(PRESETS)}")
     spec = dict(_PRESETS[name])
     model = dict(spec.pop("tokenizer"))
     if "kind" in overrides:
         model["kind"] = overrides.pop("kind")
+    if "skeleton" in overrides:
+        skeleton = get_skeleton(overrides.pop("skeleton"))
+        model.update(skeleton=skeleton.name, feature_dim=skeleton.feature_dim)
     if "tokenizer" in overrides:
         model.update(dataclasses.asdict(overrides.pop("tokenizer")))
     return TrainConfig(tokenizer=TokenizerConfig(**model), **{**spec, **overrides})
