@@ -26,7 +26,7 @@ import torch
 from mogeflow.baselines.masked import MaskedPriorPipeline, MaskedTrainConfig, train_masked
 from mogeflow.baselines.rvq_flow import rvq_flow_pipeline
 from mogeflow.configs import config_to_dict
-from mogeflow.eval.attributes import attribute_accuracy
+from mogeflow.eval.attributes import attribute_accuracy, no_ground_truth_note
 from mogeflow.eval.protocol import REAL_ROW, Reconstruction, evaluate, tokenizer_reconstruction
 from mogeflow.eval.train_evaluator import EvaluatorTrainConfig, load_evaluator
 from mogeflow.fingerprint import fingerprint_json, short
@@ -276,7 +276,12 @@ def run_comparison(preset: str | ComparisonPreset = "tiny", *, dataset=None,
     for key, fn in fns.items():
         attributes[key] = attribute_accuracy(dataset, "test", fn, seed)
     splits = {"test": {**test.to_dict(), "attributes": attributes, "ms_per_motion": ms}}
-    if "real" in dataset.splits:
+    if not attributes[REAL_ROW]["checks"]:
+        splits["test"]["notes"].append(no_ground_truth_note(dataset, "test"))
+    if "real" not in dataset.splits:
+        splits["test"]["notes"].append(f"{dataset.name} has no real subset (real.txt, which "
+                                       "only the built-in corpus has): no real-mocap rows")
+    else:
         n_real = len(dataset.split("real"))
         batch = min(32, n_real)
         real = evaluate({ROWS[k]: v[0] for k, v in reconstructions.items()}, dataset,

@@ -21,9 +21,11 @@ motion is shorter or longer). Attributes, by action:
 Thresholds are module constants, calibrated on the real (procedural ground-truth) test motions
 of the built-in ``small`` corpus, where the overall score is >= 0.95 (bench/results/
 eval_attributes.json). Real motion-capture clips carry only an action label and are not
-checked. Foot skating and ground penetration (`mogeflow.motion.physics`) are reported beside.
+checked. Foot skating and ground penetration (`mogeflow.motion.physics`) are reported beside;
+they need only joints, so a dataset without ground truth (a HumanML3D or KIT-ML folder) gets
+them for all its whole clips, and a note instead of checks.
 
-Shapes: T frames, J = 22 joints, metres, Y up.
+Shapes: T frames, J = 22 joints, metres, Y up (physics: any skeleton, in its unit).
 """
 
 from __future__ import annotations
@@ -39,7 +41,7 @@ from mogeflow.eval.protocol import Reconstruction
 from mogeflow.motion import joints_from_features
 from mogeflow.motion.kinematics import facing_direction
 from mogeflow.motion.physics import foot_skating, ground_penetration
-from mogeflow.motion.skeleton import HUMANML3D
+from mogeflow.motion.skeleton import HUMANML3D, Skeleton, get_skeleton
 
 PELVIS, L_KNEE, R_KNEE, HEAD = 0, 4, 5, 15
 L_SHOULDER, R_SHOULDER, L_WRIST, R_WRIST = 16, 17, 20, 21
@@ -90,11 +92,15 @@ class AttributeCheck:
 
 @dataclass
 class AttributeReport:
-    """All checks of a set of motions, with physical metrics."""
+    """All checks of a set of motions, with physical metrics.
+
+    `note` says why there are no checks when the motions have no ground truth.
+    """
 
     checks: list[AttributeCheck]
     physics: dict[str, float] = field(default_factory=dict)
     unchecked: list[str] = field(default_factory=list)
+    note: str | None = None
 
     def per_attribute(self) -> dict[str, float]:
         """Attribute -> share of its checks that passed."""
@@ -118,11 +124,22 @@ class AttributeReport:
         return [c for c in self.checks if not c.ok]
 
     def to_dict(self) -> dict:
-        return {"overall": self.overall, "per_attribute": self.per_attribute(),
-                "checks_per_attribute": self.counts(), "physics": self.physics,
-                "unchecked_clips": self.unchecked}
+        return {"overall": self.overall if self.checks else None,
+                "per_attribute": self.per_attribute(), "checks_per_attribute": self.counts(),
+                "physics": self.physics,
+                "unchecked_clips": self.unchecked, "note": self.note}
+
+    def headline(self) -> str:
+        """One line: the overall pass rate and its number of checks (if any), and physics."""
+        physics = ", ".join(f"{k} {v:.4g}" for k, v in self.physics.items())
+        if not self.checks:
+            return f"no attribute checks; physics: {physics}"
+        return f"overall {self.overall:.3f} over {len(self.checks)} checks; physics: {physics}"
 
     def table(self) -> str:
+        """Markdown accuracy per attribute; the note alone when there were no checks."""
+        if not self.checks and self.note:
+            return self.note
         lines = ["| attribute | accuracy | checks |", "|---|---|---|"]
         counts = self.counts()
         for a, acc in self.per_attribute().items():
@@ -387,35 +404,73 @@ def check_clip(joints: np.ndarray, attributes: dict) -> list[AttributeCheck]:
     return checks
 
 
-def physics_summary(joint_clips: list[np.ndarray]) -> dict[str, float]:
-    """Mean foot skating (m/frame while in contact, feet below 5 cm) and ground penetration."""
-    skating = [foot_skating(j, max_height=0.05).mean_slide for j in joint_clips if len(j) > 2]
-    penetration = [ground_penetration(j) for j in joint_clips]
+def physics_summary(joint_clips: list[np.ndarray], skeleton: str | Skeleton = "humanml3d"
+                    ) -> dict[str, float]:
+    """Mean foot skating (m/frame while in contact, feet below 5 cm) and ground penetration.
+
+    Args:
+        joint_clips: (T_i, J, 3) joints of each clip, in the skeleton's unit.
+    """
+    skeleton = get_skeleton(skeleton)
+    if not joint_clips:
+        raise ValueError("physics_summary needs at least one joint clip, got none")
+    skating = [foot_skating(j, skeleton, max_height=0.05).mean_slide for j in joint_clips
+               if len(j) > 2]
+    penetration = [ground_penetration(j, skeleton) for j in joint_clips]
     return {"foot_skating_m_per_frame": float(np.mean(skating)) if skating else float("nan"),
             "ground_penetration_min_m": float(np.min([p.min_height for p in penetration])),
             "frames_below_floor": float(np.mean([p.frames_below for p in penetration]))}
 
 
-def attribute_report(motions: list[np.ndarray], attributes: list[dict | None]) -> AttributeReport:
+def attribute_report(motions: list[np.ndarray], attributes: list[dict | None],
+                     skeleton: str | Skeleton = "humanml3d", names: list[str] | None = None
+                     ) -> AttributeReport:
     """Check motions against their clips' ground truth.
 
     Args:
-        motions: per clip either (T, 22, 3) joints or (T, 263) unnormalised features.
+        motions: per clip either (T, J, 3) joints or (T, D) unnormalised features of
+            `skeleton` (checks need the 22-joint HumanML3D skeleton; physics any).
         attributes: the matching ground truth dicts; None (no attributes file) or real-mocap
             clips are listed in `unchecked`.
+        names: clip names for `unchecked` where the ground truth names none (default: index).
     """
     if len(motions) != len(attributes):
         raise ValueError(f"{len(motions)} motions but {len(attributes)} attribute records")
+    if names is not None and len(names) != len(motions):
+        raise ValueError(f"{len(motions)} motions but {len(names)} names")
+    skeleton = get_skeleton(skeleton)
     joint_clips, checks, unchecked = [], [], []
     for i, (m, attr) in enumerate(zip(motions, attributes, strict=True)):
         m = np.asarray(m)
-        joints = m if m.ndim == 3 else joints_from_features(m.astype(np.float32))
+        joints = m if m.ndim == 3 else joints_from_features(m.astype(np.float32), skeleton)
         joint_clips.append(np.asarray(joints, np.float64))
         found = check_clip(joints, attr) if attr is not None else []
         if not found:
-            unchecked.append(attr.get("name", str(i)) if attr else str(i))
+            fallback = names[i] if names is not None else str(i)
+            unchecked.append(attr.get("name", fallback) if attr else fallback)
         checks += found
-    return AttributeReport(checks, physics_summary(joint_clips), unchecked)
+    return AttributeReport(checks, physics_summary(joint_clips, skeleton), unchecked)
+
+
+def ground_truth_clips(dataset, split: str = "test") -> tuple[list, list[dict | None]]:
+    """The whole-clip samples of a split that attribute checks cover, with their ground truth.
+
+    These are the clips with an attributes/NAME.json that are not real motion capture; when
+    the split has none (any HumanML3D or KIT-ML folder), every whole-clip sample, each with
+    None, so the physics measures still cover the split.
+    """
+    samples = [s for s in dataset.split(split) if s.start == 0 and s.name == s.clip]
+    attrs = [dataset.attributes(s.clip) for s in samples]
+    keep = [i for i, a in enumerate(attrs) if a is not None and not a.get("real")]
+    if not keep:
+        return samples, [None] * len(samples)
+    return [samples[i] for i in keep], [attrs[i] for i in keep]
+
+
+def no_ground_truth_note(dataset, split: str) -> str:
+    """The one line said when a split has no clip with attribute ground truth."""
+    return (f"attribute checks are not available for {dataset.name}: no clip of its {split!r} "
+            "split has ground truth (attributes/NAME.json, which only the built-in corpus has)")
 
 
 def dataset_attribute_report(dataset, split: str = "test", generate_fn=None, seed: int = 0
@@ -424,12 +479,13 @@ def dataset_attribute_report(dataset, split: str = "test", generate_fn=None, see
 
     With `generate_fn` (see `mogeflow.eval.protocol.GenerateFn`), each clip's first caption
     and length are generated in batches of 32 with seeds seed, seed+1, ...; a
-    `Reconstruction` rebuilds the real clips instead.
+    `Reconstruction` rebuilds the real clips instead. Without ground truth in the split
+    (see `ground_truth_clips`) the report has physics only, and says so in `note`.
     """
-    samples = [s for s in dataset.split(split) if s.start == 0 and s.name == s.clip]
-    attrs = [dataset.attributes(s.clip) for s in samples]
-    keep = [i for i, a in enumerate(attrs) if a is not None and not a.get("real")]
-    samples, attrs = [samples[i] for i in keep], [attrs[i] for i in keep]
+    samples, attrs = ground_truth_clips(dataset, split)
+    if not samples:
+        raise ValueError(f"split {split!r} of {dataset.name} has no whole-clip sample to "
+                         "measure; every sample is a sub-span or outside the length policy")
     if generate_fn is None:
         motions = [s.features for s in samples]
     elif isinstance(generate_fn, Reconstruction):
@@ -440,12 +496,20 @@ def dataset_attribute_report(dataset, split: str = "test", generate_fn=None, see
             batch = samples[b:b + 32]
             motions += generate_fn([s.captions[0].text for s in batch],
                                    np.array([s.length for s in batch]), seed + b // 32)
-    return attribute_report(motions, attrs)
+    report = attribute_report(motions, attrs, dataset.skeleton, [s.clip for s in samples])
+    if all(a is None for a in attrs):
+        report.note = f"{no_ground_truth_note(dataset, split)}; physics measures only"
+    return report
 
 
 def attribute_accuracy(dataset, split: str = "test", generate_fn=None, seed: int = 0) -> dict:
     """`dataset_attribute_report`'s overall pass rate with its 95% binomial half-width:
-    {"mean", "half_width", "checks"} (the table cell of the comparison and flow benches)."""
+    {"mean", "half_width", "checks"} (the table cell of the comparison and flow benches).
+
+    A split without ground truth gives {nan, nan, 0} without generating anything.
+    """
+    if all(a is None for a in ground_truth_clips(dataset, split)[1]):
+        return {"mean": float("nan"), "half_width": float("nan"), "checks": 0}
     report = dataset_attribute_report(dataset, split, generate_fn, seed=seed)
     n, p = len(report.checks), report.overall
     half = 1.96 * math.sqrt(p * (1 - p) / n) if n else float("nan")

@@ -1,8 +1,9 @@
 """Physical plausibility checks on joint positions, for data and for generated motion alike.
 
-Every function takes joints (T, J, 3) in metres, Y up (a HumanML3D skeleton unless another is
-given) and returns plain numbers or small dataclasses, so tests, benchmarks and the evaluation
-can threshold them as they see fit. Speeds use the skeleton's frame rate (20 fps for HumanML3D).
+Every function takes joints (T, J, 3) in the skeleton's unit, Y up (a HumanML3D skeleton in
+metres unless another is given; KIT-ML joints are millimetres) and returns plain numbers or
+small dataclasses in metres, so tests, benchmarks and the evaluation threshold every dataset
+alike. Speeds use the skeleton's frame rate (20 fps for HumanML3D, 12.5 for KIT-ML).
 
 Conventions the bend checks rely on: the left hip minus the right hip points to the body's
 left, and the body faces `up x (right - left)`, as the HumanML3D facing rule defines it.
@@ -51,7 +52,7 @@ def bone_length_drift(joints: np.ndarray, skeleton: str | Skeleton = "humanml3d"
                       ) -> BoneLengthDrift:
     """(T, J, 3) -> the spread of every bone's length over the frames."""
     skeleton = get_skeleton(skeleton)
-    lengths = skeleton.bone_lengths_of(_joints(joints, skeleton))
+    lengths = skeleton.bone_lengths_of(_joints(joints, skeleton)) * skeleton.unit_scale
     spread = lengths.max(0) - lengths.min(0)
     rel = spread / np.maximum(lengths.mean(0), 1e-9)
     worst = int(np.argmax(rel))
@@ -69,9 +70,9 @@ class GroundPenetration:
 
 def ground_penetration(joints: np.ndarray, skeleton: str | Skeleton = "humanml3d",
                        tolerance: float = -0.02) -> GroundPenetration:
-    """(T, J, 3) -> how far the body goes below the floor plane y = 0."""
+    """(T, J, 3) -> how far the body goes below the floor plane y = 0 (`tolerance` in metres)."""
     skeleton = get_skeleton(skeleton)
-    heights = _joints(joints, skeleton)[..., 1]
+    heights = _joints(joints, skeleton)[..., 1] * skeleton.unit_scale
     lowest = heights.min(axis=1)
     return GroundPenetration(float(lowest.min()), float((lowest < tolerance).mean()))
 
@@ -103,6 +104,7 @@ def foot_skating(joints: np.ndarray, skeleton: str | Skeleton = "humanml3d",
             contact threshold).
         max_height: if given, a joint only counts as in contact when it is also at most this
             high (metres), the usual extra condition for generated motion.
+    Contacts are judged in the skeleton's unit (its `contact_threshold`); slides are metres.
     """
     skeleton = get_skeleton(skeleton)
     joints = _joints(joints, skeleton, min_frames=2)
@@ -116,9 +118,9 @@ def foot_skating(joints: np.ndarray, skeleton: str | Skeleton = "humanml3d",
                          f"for {len(joints)} frames, got {contacts.shape}")
     feet = list(skeleton.left_foot) + list(skeleton.right_foot)
     step = joints[1:, feet] - joints[:-1, feet]
-    slide = np.linalg.norm(step[..., [0, 2]], axis=-1)
+    slide = np.linalg.norm(step[..., [0, 2]], axis=-1) * skeleton.unit_scale
     if max_height is not None:
-        contacts = contacts & (joints[:-1, feet, 1] <= max_height)
+        contacts = contacts & (joints[:-1, feet, 1] * skeleton.unit_scale <= max_height)
     if not contacts.any():
         return FootSkating(0.0, 0.0, 0.0)
     flagged = slide[contacts]
