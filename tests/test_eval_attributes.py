@@ -165,3 +165,10 @@ def test_dataset_report_on_real_and_reconstructed_clips(tmp_path, pose):
     frozen = dataset_attribute_report(ds, "test", generate_fn=Reconstruction(in_place))
     assert frozen.per_attribute()["travel direction"] == 0.0
     assert frozen.per_attribute()["speed class"] == pytest.approx(1 / 3)  # "slowly" survives
+
+
+def test_physics_summary_of_no_clips_says_so():
+    from mogeflow.eval.attributes import physics_summary
+
+    with pytest.raises(ValueError, match="at least one joint clip, got none"):
+        physics_summary([])

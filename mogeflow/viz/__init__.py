@@ -11,7 +11,7 @@ sampler app.
 """
 
 from mogeflow.viz.backend import get_renderer, pyvista_status
-from mogeflow.viz.export import to_bvh, to_gif, to_mp4, to_npy
+from mogeflow.viz.export import export_formats, to_bvh, to_gif, to_mp4, to_npy
 from mogeflow.viz.generators import MotionSource, SampleRequest, as_source, open_source
 from mogeflow.viz.loading import dataset_motions, load_motion
 from mogeflow.viz.matplotlib_renderer import MatplotlibRenderer
@@ -25,7 +25,8 @@ from mogeflow.viz.widgets import SamplerApp
 __all__ = [
     "CameraView", "JointGroups", "MatplotlibRenderer", "MotionSource", "RenderStyle", "Renderer",
     "RetrievalGenerator", "SampleRequest", "SamplerApp", "animation_display", "as_motion",
-    "as_source", "camera_views", "dataset_motions", "get_renderer", "load_motion", "open_source",
+    "as_source", "camera_views", "dataset_motions", "export_formats", "get_renderer",
+    "load_motion", "open_source",
     "project", "pyvista_status", "show", "skeleton_colours", "to_bvh", "to_gif", "to_mp4",
     "to_npy",
 ]

@@ -26,6 +26,23 @@ def to_bvh(motion, path: str | Path) -> Path:
     return write_bvh(path, m.joints, fps=m.fps)
 
 
+def export_formats(motion, stem: str | Path, *, renderer: Renderer | None = None, step: int = 1
+                   ) -> tuple[list[Path], list[str]]:
+    """Write STEM.bvh, STEM.mp4 and STEM.npy: the written files, and one line for each format
+    this motion's skeleton has no writer for (BVH: HumanML3D only, so not KIT-ML)."""
+    m = as_motion(motion)
+    stem = Path(stem)
+    written, skipped = [], []
+    if get_skeleton(m.skeleton).name == "humanml3d":
+        written.append(to_bvh(m, stem.with_suffix(".bvh")))
+    else:
+        skipped.append(f"BVH export is not available for the {m.skeleton!r} skeleton (it writes "
+                       "the 22-joint SMPL hierarchy); MP4 and NPY only")
+    written.append(to_mp4(m, stem.with_suffix(".mp4"), renderer=renderer, step=step))
+    written.append(to_npy(m, stem.with_suffix(".npy")))
+    return written, skipped
+
+
 def _renderer(renderer: Renderer | None) -> Renderer:
     return renderer if renderer is not None else get_renderer()
 
