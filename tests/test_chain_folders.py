@@ -81,6 +81,10 @@ def test_attribute_accuracy_without_ground_truth_generates_nothing(humanml3d_fol
 def test_builtin_report_still_checks_its_synthetic_clips(builtin_tiny):
     report = dataset_attribute_report(builtin_tiny, "test")
     assert report.note is None and len(report.checks) > 100 and report.overall > 0.9
+    assert report.headline().startswith(f"overall {report.overall:.3f} over "
+                                        f"{len(report.checks)} checks; physics: ")
+    assert report.table().endswith(f"| **overall** | {report.overall:.3f} | "
+                                   f"{len(report.checks)} |")
     assert not set(report.unchecked) & set(builtin_tiny.real_names)
 
 
