@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from mogeflow.motion.skeleton import get_skeleton
 from mogeflow.viz.backend import get_renderer
 from mogeflow.viz.renderer import Renderer
 from mogeflow.viz.scene import as_motion
