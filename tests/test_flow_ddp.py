@@ -21,6 +21,7 @@ def _config():
 
 def _worker(rank: int, world: int, port: int, out: str, cache: str) -> None:
     sys.path.insert(0, str(HERE))
+    from ddp_group import leave_group
     from flow_fakes import FakeTextEncoder, FakeTokenizer, code_caption_set
 
     torch.set_num_threads(1)
@@ -31,6 +32,7 @@ def _worker(rank: int, world: int, port: int, out: str, cache: str) -> None:
         train_flow(tok, code_caption_set(tok, 24), code_caption_set(tok, 8, seed=1), _config(),
                    out, text_encoder=FakeTextEncoder(), cache_dir=cache, device="cpu",
                    progress=False)
+        leave_group()
     finally:
         from mogeflow.training import shutdown_distributed
         shutdown_distributed()

@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
 
 import pytest
 import torch
 import torch.multiprocessing as mp
+from ddp_group import join_group, leave_group
 from tokenizer_data import make_folder
 
 from mogeflow.data import load_dataset
@@ -55,33 +55,23 @@ def test_resume_is_bit_identical(folder, tmp_path):
                         progress=False)
 
 
-def _join_group(rank: int, world: int, rendezvous: str) -> None:
-    """torchrun's environment plus a file rendezvous (no TCP port that another test could
-    take between choosing and binding it); init_distributed then finds the group joined."""
-
-    import torch.distributed as dist
-
-    os.environ.update(RANK=str(rank), WORLD_SIZE=str(world), LOCAL_RANK=str(rank))
-    dist.init_process_group("gloo", init_method=f"file://{rendezvous}", rank=rank,
-                            world_size=world)
-
-
 def _ddp_worker(rank: int, world: int, rendezvous: str, folder: str, cache: str, out: str,
                 cfg) -> None:
-    _join_group(rank, world, rendezvous)
+    join_group(rank, world, rendezvous)
     torch.set_num_threads(1)
     train_tokenizer(load_dataset(folder, cache_dir=cache, progress=False), cfg, out,
                     device="cpu", progress=False)
-    tok_train.T.shutdown_distributed()
+    leave_group()
 
 
 def test_ddp_two_processes_match_one(folder, tmp_path):
     cfg = dataclasses.replace(train_preset("tiny"), steps=6, val_every=6, ckpt_every=6)
     one = train_tokenizer(_dataset(folder, tmp_path / "cache"), cfg, tmp_path / "one",
                           device="cpu", progress=False)
-    mp.spawn(_ddp_worker, nprocs=2, join=True,
-             args=(2, str(tmp_path / "rendezvous"), str(folder), str(tmp_path / "cache"),
-                   str(tmp_path / "two"), cfg))
+    # fork: the workers inherit the loaded modules instead of importing them again
+    mp.start_processes(_ddp_worker, nprocs=2, start_method="fork",
+                       args=(2, str(tmp_path / "rendezvous"), str(folder),
+                             str(tmp_path / "cache"), str(tmp_path / "two"), cfg))
     two = FrozenTokenizer.load(tmp_path / "two" / "tokenizer")
     a, b = one.tokenizer.model.state_dict(), two.model.state_dict()
     for k in a:

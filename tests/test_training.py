@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import torch
 import torch.multiprocessing as mp
+from ddp_group import join_group, leave_group
 
 from mogeflow import training as T
 from mogeflow.configs import config_from_dict, load_config, save_config
@@ -139,20 +140,8 @@ def test_load_checkpoint_errors(tmp_path):
                           optimizer=torch.optim.SGD(model.parameters(), lr=1.0))
 
 
-def _join_group(rank: int, world: int, rendezvous: str) -> None:
-    """torchrun's environment plus a file rendezvous (no TCP port that another test could
-    take between choosing and binding it); init_distributed then finds the group joined."""
-    import os
-
-    import torch.distributed as dist
-
-    os.environ.update(RANK=str(rank), WORLD_SIZE=str(world), LOCAL_RANK=str(rank))
-    dist.init_process_group("gloo", init_method=f"file://{rendezvous}", rank=rank,
-                            world_size=world)
-
-
 def _ddp_worker(rank: int, world: int, rendezvous: str, out) -> None:
-    _join_group(rank, world, rendezvous)
+    join_group(rank, world, rendezvous)
     torch.set_num_threads(1)
     ctx = T.init_distributed("cpu")
     torch.manual_seed(0)
@@ -171,7 +160,8 @@ def _ddp_worker(rank: int, world: int, rendezvous: str, out) -> None:
     if ctx.is_main:
         torch.save({"w": T.unwrap(model).weight.detach().clone(), "loss": mean_loss,
                     "gathered": gathered}, out)
-    T.shutdown_distributed()
+    del model, opt, loss
+    leave_group()
 
 
 def test_ddp_two_processes_match_one(tmp_path):
@@ -187,8 +177,9 @@ def test_ddp_two_processes_match_one(tmp_path):
         loss.backward()
         opt.step()
     out = tmp_path / "ddp.pt"
-    mp.spawn(_ddp_worker, args=(2, str(tmp_path / "rendezvous"), str(out)), nprocs=2,
-             join=True)
+    # fork: the workers inherit the loaded modules instead of importing them again
+    mp.start_processes(_ddp_worker, args=(2, str(tmp_path / "rendezvous"), str(out)), nprocs=2,
+                       start_method="fork")
     got = torch.load(out, weights_only=True)
     assert torch.allclose(got["w"], model.weight.detach(), atol=1e-6)
     assert torch.equal(got["gathered"], torch.tensor([0.0, 1.0]))
