@@ -210,9 +210,9 @@ def test_features_reject_wrong_shapes(shape):
 def test_features_reject_nan_and_short_clips():
     joints = random_motion(0)
     joints[5, 3, 1] = np.nan
-    with pytest.raises(ValueError, match="NaN or inf at frames \\[5\\]"):
+    with pytest.raises(ValueError, match="NaN or inf at frame 5 "):
         features_from_joints(joints)
-    with pytest.raises(ValueError, match="at least 2 frames"):
+    with pytest.raises(ValueError, match="has 1 frame; at least 2 are needed"):
         features_from_joints(random_motion(0)[:1])
 
 
@@ -223,7 +223,7 @@ def test_unknown_skeleton_and_wrong_feature_width():
         joints_from_features(np.zeros((10, 251)))
     with pytest.raises(ValueError, match=r"lengths must have shape \(B,\)"):
         joints_from_features(torch.zeros(2, 10, 263), lengths=torch.tensor([3]))
-    with pytest.raises(ValueError, match="Motion.joints"):
+    with pytest.raises(ValueError, match=r"Motion: joints must have shape \(T, 22, 3\)"):
         Motion(joints=np.zeros((5, 21, 3)))
 
 

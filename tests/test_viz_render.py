@@ -184,9 +184,14 @@ def test_bad_inputs_are_refused_with_what_is_wrong(walk):
         as_motion(np.zeros((10, 21, 3)))
     bad = walk.joints.copy()
     bad[5, 3] = np.nan
+    with pytest.raises(ValueError, match=r"joints has NaN or inf at frame 5 "):
+        Motion(joints=bad)
+    # a Motion edited after construction is still refused by the renderer
+    edited = Motion(joints=walk.joints.copy())
+    edited.joints[5, 3] = np.nan
     renderer = MatplotlibRenderer(width=SIZE, height=SIZE)
     with pytest.raises(ValueError, match=r"NaN or inf joints at frames \[5\]"):
-        renderer.still(Motion(joints=bad))
+        renderer.still(edited)
     with pytest.raises(IndexError, match="outside the motion"):
         renderer.frames(walk, frames=[500])
     with pytest.raises(ValueError, match=r"leaves joints \[21\] in no group"):

@@ -21,6 +21,7 @@ import numpy as np
 import torch
 
 from mogeflow.motion import rotations as R
+from mogeflow.motion.checks import check_bones, check_motion_array
 from mogeflow.motion.kinematics import (
     facing_direction,
     inverse_kinematics,
@@ -50,20 +51,16 @@ class FeatureSlices:
                    slice(rot_end, vel_end), slice(vel_end, vel_end + 4))
 
 
-def _check_joints(joints: np.ndarray, skeleton: Skeleton) -> np.ndarray:
-    joints = np.asarray(joints)
-    if joints.ndim != 3 or joints.shape[1:] != (skeleton.num_joints, 3):
-        raise ValueError(
-            f"joints must have shape (T, {skeleton.num_joints}, 3) for skeleton "
-            f"{skeleton.name!r}, got {joints.shape}"
-        )
-    if joints.shape[0] < 2:
-        raise ValueError(f"need at least 2 frames to compute features, got {joints.shape[0]}")
-    if not np.isfinite(joints).all():
-        bad = np.unique(np.nonzero(~np.isfinite(joints))[0])
-        raise ValueError(f"joints contain NaN or inf at frames {bad[:10].tolist()}"
-                         f"{' ...' if len(bad) > 10 else ''}")
-    return joints.astype(np.float64)
+def _check_joints(joints, skeleton: Skeleton, clip: str | None) -> np.ndarray:
+    joints = check_motion_array(joints, name="joints", trailing=(skeleton.num_joints, 3),
+                                min_frames=2, clip=clip,
+                                hint="interpolate over the gaps of the capture or cut them out "
+                                     "before computing features")
+    if isinstance(joints, torch.Tensor):
+        joints = joints.detach().cpu().numpy()
+    joints = joints.astype(np.float64)
+    check_bones(joints, skeleton, clip=clip)
+    return joints
 
 
 def canonicalize_joints(
@@ -73,14 +70,17 @@ def canonicalize_joints(
     retarget: bool = True,
     target_offsets: np.ndarray | None = None,
     official_ik: bool = True,
+    clip: str | None = None,
 ) -> np.ndarray:
     """(T, J, 3) -> the clip as the feature procedure sees it, (T, J, 3) float64.
 
     Retarget to the uniform skeleton (optional), put the lowest joint of the clip on the
-    floor, move frame 0's root to the origin in x/z and turn frame 0 to face +Z.
+    floor, move frame 0's root to the origin in x/z and turn frame 0 to face +Z. `clip`
+    names the clip in error messages. Refuses (ValueError) fewer than 2 frames, NaN/inf,
+    a zero-length bone and a body with no height.
     """
     skeleton = get_skeleton(skeleton)
-    positions = _check_joints(joints, skeleton)
+    positions = _check_joints(joints, skeleton, clip)
     if retarget:
         positions = retarget_to_uniform_skeleton(positions, skeleton,
                                                  target_offsets=target_offsets,
@@ -108,6 +108,7 @@ def features_from_joints(
     retarget: bool = True,
     target_offsets: np.ndarray | None = None,
     official_ik: bool = True,
+    clip: str | None = None,
 ) -> np.ndarray:
     """The full HumanML3D procedure: joint positions (T, J, 3) -> features (T-1, D) float32.
 
@@ -118,10 +119,15 @@ def features_from_joints(
         target_offsets: (J, 3) uniform-skeleton offsets; default the skeleton's own.
         official_ik: reproduce the official IK's quirks (default; existing statistics and
             checkpoints expect them). See `mogeflow.motion.kinematics`.
+        clip: the clip or file name, for error messages.
+
+    Raises ValueError for fewer than 2 frames, NaN/inf joints, a zero-length bone or a body
+    with no height, naming the clip, the frames or the bone.
     """
     skeleton = get_skeleton(skeleton)
     positions = canonicalize_joints(joints, skeleton, retarget=retarget,
-                                    target_offsets=target_offsets, official_ik=official_ik)
+                                    target_offsets=target_offsets, official_ik=official_ik,
+                                    clip=clip)
     contacts = foot_contacts(positions, skeleton)
 
     local_rot = inverse_kinematics(positions, skeleton, smooth_forward=True, official=official_ik)
@@ -146,16 +152,17 @@ def features_from_joints(
         cont6d[:-1],
         local_velocity.reshape(len(positions) - 1, -1),
         contacts,
-    ], axis=-1)
-    return features.astype(np.float32)
+    ], axis=-1).astype(np.float32)
+    return check_motion_array(features, name="computed features",
+                              trailing=(skeleton.feature_dim,), clip=clip,
+                              hint="the joints passed every check, so please report this clip")
 
 
-def _check_features(features: torch.Tensor, skeleton: Skeleton) -> None:
-    if features.ndim < 2 or features.shape[-1] != skeleton.feature_dim:
-        raise ValueError(
-            f"features must have shape (..., T, {skeleton.feature_dim}) for skeleton "
-            f"{skeleton.name!r}, got {tuple(features.shape)}"
-        )
+def _check_features(features, skeleton: Skeleton, clip: str | None = None
+                    ) -> np.ndarray | torch.Tensor:
+    return check_motion_array(features, name="features", trailing=(skeleton.feature_dim,),
+                              batched=True, clip=clip,
+                              hint="they cannot describe a motion: regenerate or reconvert them")
 
 
 def root_from_features(features: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -182,16 +189,19 @@ def joints_from_features(
     features: torch.Tensor | np.ndarray,
     skeleton: str | Skeleton = "humanml3d",
     lengths: torch.Tensor | np.ndarray | None = None,
+    *,
+    clip: str | None = None,
 ) -> torch.Tensor | np.ndarray:
     """Recover joint positions from the ric dims: (..., T, D) -> (..., T, J, 3).
 
-    Batched and differentiable in torch (numpy in, numpy out). With `lengths` (B,), frames at
-    or past each sequence's length are zeroed, so padding never leaks into a loss or a plot.
+    Batched and differentiable in torch (numpy or a list in, numpy out). With `lengths` (B,),
+    frames at or past each sequence's length are zeroed, so padding never leaks into a loss or
+    a plot. Refuses (ValueError) 0 frames and NaN/inf features, naming `clip` and the frames.
     """
     skeleton = get_skeleton(skeleton)
+    features = _check_features(features, skeleton, clip)
     as_numpy = isinstance(features, np.ndarray)
     x = torch.from_numpy(features) if as_numpy else features
-    _check_features(x, skeleton)
     heading, root = root_from_features(x)
     j = skeleton.num_joints
     ric = x[..., 4:4 + 3 * (j - 1)].reshape(x.shape[:-1] + (j - 1, 3))
@@ -226,8 +236,7 @@ def mirror(features: np.ndarray | torch.Tensor,
     For a rotation, reflection conjugates the matrix: M R M with M = diag(-1, 1, 1).
     """
     skeleton = get_skeleton(skeleton)
-    _check_features(torch.as_tensor(features[..., :1, :]) if isinstance(features, np.ndarray)
-                    else features, skeleton)
+    features = _check_features(features, skeleton)
     s = FeatureSlices.for_skeleton(skeleton)
     j = skeleton.num_joints
     perm = skeleton.mirror_permutation()

@@ -30,6 +30,7 @@ import torch
 from scipy.ndimage import gaussian_filter1d
 
 from mogeflow.motion import rotations as R
+from mogeflow.motion.checks import check_bones
 from mogeflow.motion.skeleton import Skeleton
 
 Array = np.ndarray | torch.Tensor
@@ -165,8 +166,10 @@ def retarget_to_uniform_skeleton(
     """(T, J, 3) joints -> the same motion on the uniform skeleton's bone lengths.
 
     Rotations come from IK on the source; the root path is scaled by the ratio of leg
-    lengths (the two `skeleton.leg_joints` bones) so feet keep their stride.
+    lengths (the two `skeleton.leg_joints` bones) so feet keep their stride. A zero-length
+    bone or a body with no height is refused (ValueError naming the bone) before the division.
     """
+    check_bones(joints, skeleton)
     if target_offsets is None:
         target_offsets = skeleton.rest_offsets
     source_offsets = offsets_from_joints(joints[0], skeleton)

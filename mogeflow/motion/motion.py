@@ -8,8 +8,17 @@ from pathlib import Path
 
 import numpy as np
 
+from mogeflow.motion.checks import check_motion_array
 from mogeflow.motion.features import features_from_joints, joints_from_features
 from mogeflow.motion.skeleton import get_skeleton
+
+
+def _label(meta: dict, text: str | None) -> str:
+    """The clip, file or prompt a motion is, for error messages."""
+    for key in ("source", "clip", "name"):
+        if meta.get(key):
+            return f"Motion {meta[key]}"
+    return f"Motion for {text!r}" if text else "Motion"
 
 
 @dataclass
@@ -37,32 +46,42 @@ class Motion:
     def __post_init__(self) -> None:
         skel = get_skeleton(self.skeleton)
         self.skeleton = skel.name
-        self.joints = np.asarray(self.joints)
-        if self.joints.ndim != 3 or self.joints.shape[1:] != (skel.num_joints, 3):
-            raise ValueError(f"Motion.joints must be (T, {skel.num_joints}, 3) for skeleton "
-                             f"{skel.name!r}, got {self.joints.shape}")
-        if self.features is not None:
-            self.features = np.asarray(self.features)
-            if self.features.ndim != 2 or self.features.shape[1] != skel.feature_dim:
-                raise ValueError(f"Motion.features must be (T, {skel.feature_dim}), "
-                                 f"got {self.features.shape}")
+        self._check_arrays()
         if self.fps <= 0:
             raise ValueError(f"Motion.fps must be positive, got {self.fps}")
+
+    def _check_arrays(self) -> None:
+        """Shapes, at least one frame, finite values: at construction and before writing."""
+        skel = get_skeleton(self.skeleton)
+        hint = "a Motion holds only finite values: fix or drop those frames"
+        clip = _label(self.meta, self.text)
+        self.joints = np.asarray(check_motion_array(
+            self.joints, name="joints", trailing=(skel.num_joints, 3), clip=clip, hint=hint))
+        if self.features is not None:
+            self.features = np.asarray(check_motion_array(
+                self.features, name="features", trailing=(skel.feature_dim,), clip=clip,
+                hint=hint))
 
     @classmethod
     def from_features(cls, features: np.ndarray, **kwargs) -> Motion:
         """Build from (T, D) features; joints are recovered from them."""
-        features = np.asarray(features, dtype=np.float32)
-        skeleton = kwargs.get("skeleton", "humanml3d")
-        joints = joints_from_features(features.astype(np.float64), skeleton).astype(np.float32)
+        skeleton = get_skeleton(kwargs.get("skeleton", "humanml3d"))
+        clip = _label(kwargs.get("meta") or {}, kwargs.get("text"))
+        features = np.asarray(check_motion_array(
+            features, name="features", trailing=(skeleton.feature_dim,), clip=clip,
+            hint="they cannot describe a motion: regenerate or reconvert them"),
+            dtype=np.float32)
+        joints = joints_from_features(features.astype(np.float64), skeleton,
+                                      clip=clip).astype(np.float32)
         return cls(joints=joints, features=features, **kwargs)
 
     @classmethod
     def from_joints(cls, joints: np.ndarray, **kwargs) -> Motion:
         """Build from (T, J, 3) joints; features are computed by the HumanML3D procedure."""
         skeleton = kwargs.get("skeleton", "humanml3d")
-        return cls(joints=np.asarray(joints, dtype=np.float32),
-                   features=features_from_joints(joints, skeleton), **kwargs)
+        features = features_from_joints(joints, skeleton,
+                                        clip=_label(kwargs.get("meta") or {}, kwargs.get("text")))
+        return cls(joints=np.asarray(joints, dtype=np.float32), features=features, **kwargs)
 
     @property
     def num_frames(self) -> int:
@@ -76,6 +95,7 @@ class Motion:
     def save(self, path: str | Path) -> Path:
         """Write an .npz holding every field; `Motion.load` reads it back."""
         path = Path(path)
+        self._check_arrays()
         arrays = {"joints": self.joints}
         if self.features is not None:
             arrays["features"] = self.features
@@ -96,20 +116,25 @@ class Motion:
                 raise ValueError(f"{path} is not a mogeflow Motion file (needs 'header' and "
                                  f"'joints', has {sorted(data.files)})")
             header = json.loads(str(data["header"]))
-            return cls(joints=data["joints"],
-                       features=data["features"] if "features" in data else None,
-                       codes=data["codes"] if "codes" in data else None,
-                       fps=header["fps"], skeleton=header["skeleton"], text=header["text"],
-                       meta=header.get("meta", {}))
+            try:
+                return cls(joints=data["joints"],
+                           features=data["features"] if "features" in data else None,
+                           codes=data["codes"] if "codes" in data else None,
+                           fps=header["fps"], skeleton=header["skeleton"], text=header["text"],
+                           meta=header.get("meta", {}))
+            except ValueError as err:
+                raise ValueError(f"{path}: {err}") from None
 
     def to_npy(self, path: str | Path) -> Path:
         """Write the (T, J, 3) joints as .npy, the layout of MoMask's generation output."""
         path = Path(path)
+        self._check_arrays()
         np.save(path, self.joints.astype(np.float32))
         return path
 
     def to_bvh(self, path: str | Path) -> Path:
         """Write a BVH on the 22-joint SMPL hierarchy (HumanML3D skeleton), for Blender."""
+        self._check_arrays()
         from mogeflow.viz.export import to_bvh
 
         return to_bvh(self, path)
