@@ -16,25 +16,23 @@ length predictor choose from the text.
 from __future__ import annotations
 
 import json
-import math
 import shutil
 import time
 from dataclasses import asdict, dataclass, replace
-from numbers import Integral, Real
 from pathlib import Path
 
 import numpy as np
 import torch
 
+from mogeflow.checks import check_lengths, check_prompts, check_sampling, check_seed
 from mogeflow.configs import config_to_dict
 from mogeflow.fingerprint import check_fingerprint
 from mogeflow.flow.codespace import CodeSpace
 from mogeflow.flow.edit import continue_motion as continue_source
 from mogeflow.flow.edit import edit as edit_motion
-from mogeflow.flow.length import MAX_FRAMES, MIN_FRAMES, UNIT_FRAMES
+from mogeflow.flow.length import MAX_FRAMES, UNIT_FRAMES
 from mogeflow.flow.prior import FlowPrior, PriorInfo, load_prior, save_prior
-from mogeflow.flow.sample import check_terminal, sample_states, seeded_noise, terminal_codes
-from mogeflow.flow.solvers import check_solver
+from mogeflow.flow.sample import sample_states, seeded_noise, terminal_codes
 from mogeflow.motion.motion import Motion
 from mogeflow.text.encoders import UNCONDITIONAL, TextEncoder, build_text_encoder
 
@@ -52,49 +50,9 @@ class SamplingSettings:
     batch_size: int = 32
 
 
-def check_prompts(prompts) -> list[str]:
-    if isinstance(prompts, str):
-        return [prompts]
-    if prompts is None or not isinstance(prompts, (list, tuple)):
-        raise ValueError(f"prompts must be a string or a list of strings, got "
-                         f"{type(prompts).__name__}")
-    if not prompts:
-        raise ValueError("prompts is empty; pass at least one prompt ('' = unconditional)")
-    bad = [(i, type(p).__name__) for i, p in enumerate(prompts) if not isinstance(p, str)]
-    if bad:
-        raise ValueError(f"every prompt must be a string ('' for unconditional); got "
-                         f"{', '.join(f'prompts[{i}]: {t}' for i, t in bad[:5])}")
-    return list(prompts)
-
-
-def check_lengths(lengths, count: int) -> list[int] | None:
-    if lengths is None:
-        return None
-    if isinstance(lengths, Integral):
-        lengths = [int(lengths)] * count
-    lengths = list(np.asarray(lengths).reshape(-1).tolist()) if not isinstance(
-        lengths, (list, tuple)) else list(lengths)
-    if len(lengths) != count:
-        raise ValueError(f"lengths has {len(lengths)} entries for {count} prompts")
-    out = []
-    for i, n in enumerate(lengths):
-        if isinstance(n, bool) or not isinstance(n, Integral | float) or n != int(n):
-            raise ValueError(f"lengths[{i}] = {n!r} is not a whole number of frames")
-        if not MIN_FRAMES <= n <= MAX_FRAMES:
-            raise ValueError(f"lengths[{i}] = {n} frames is outside {MIN_FRAMES}..{MAX_FRAMES}")
-        out.append(int(n) // UNIT_FRAMES * UNIT_FRAMES)
-    return out
-
-
 def _check_settings(s: SamplingSettings) -> None:
-    check_solver(s.solver, s.steps)
-    check_terminal(s.terminal)
-    if isinstance(s.guidance, bool) or not isinstance(s.guidance, Real) or \
-            not math.isfinite(s.guidance) or s.guidance < 0:
-        raise ValueError(f"guidance must be a finite number >= 0, got {s.guidance!r}")
-    if isinstance(s.batch_size, bool) or not isinstance(s.batch_size, Integral) or \
-            s.batch_size < 1:
-        raise ValueError(f"batch_size must be an integer >= 1, got {s.batch_size!r}")
+    check_sampling(steps=s.steps, guidance=s.guidance, solver=s.solver, terminal=s.terminal,
+                   batch_size=s.batch_size)
 
 
 class MoGeFlowPipeline:
@@ -227,8 +185,7 @@ class MoGeFlowPipeline:
         _check_settings(settings)
         prompts = check_prompts(prompts)
         frames = check_lengths(lengths, len(prompts))
-        if isinstance(seed, bool) or not isinstance(seed, Integral):
-            raise ValueError(f"seed must be an integer, got {seed!r}")
+        seed = check_seed(seed)
         dev = self.device
         # 2. encode the text (prompts and the null caption)
         cond_all = self.text_encoder.encode(prompts).to(dev)

@@ -23,7 +23,6 @@ from __future__ import annotations
 import copy
 import json
 from dataclasses import dataclass, field, fields, replace
-from numbers import Integral, Real
 from pathlib import Path
 
 import numpy as np
@@ -38,13 +37,13 @@ from mogeflow.baselines.masking import (
     sample_seed,
     training_mask,
 )
+from mogeflow.checks import check_count, check_lengths, check_number, check_prompts, check_seed
 from mogeflow.configs import config_from_dict, config_to_dict
 from mogeflow.fingerprint import check_fingerprint, fingerprint_files
 from mogeflow.flow.length import MAX_FRAMES, UNIT_FRAMES
 from mogeflow.flow.prior import check_partners, read_prior_folder
 from mogeflow.flow.sample import frame_mask
 from mogeflow.flow.train import CodeCaptionSet, FlowTrainConfig
-from mogeflow.pipeline import check_lengths, check_prompts
 from mogeflow.text.cache import CaptionEmbeddingCache
 from mogeflow.text.encoders import UNCONDITIONAL, TextEncoder, TextEncoderConfig, build_text_encoder
 from mogeflow.training import (
@@ -318,13 +317,9 @@ class MaskedSampling:
 
     def check(self) -> None:
         for name in ("steps", "batch_size"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, Integral) or v < 1:
-                raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
+            check_count(getattr(self, name), name)
         for name in ("guidance", "temperature"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, Real) or not np.isfinite(v) or v < 0:
-                raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
+            check_number(getattr(self, name), name)
 
 
 class MaskedPriorPipeline:
@@ -378,8 +373,7 @@ class MaskedPriorPipeline:
         frames = check_lengths(lengths, len(prompts))
         if frames is None:
             raise ValueError("the masked prior needs lengths (it has no length predictor)")
-        if isinstance(seed, bool) or not isinstance(seed, Integral):
-            raise ValueError(f"seed must be an integer, got {seed!r}")
+        seed = check_seed(seed)
         dev, cfg = self.device, self.model.config
         cond_all = self.text_encoder.encode(prompts).to(dev)
         uncond = self.text_encoder.encode([UNCONDITIONAL]).to(dev)

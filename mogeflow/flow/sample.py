@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import torch
 
+from mogeflow.checks import check_choice
 from mogeflow.flow.codespace import CodeSpace
 from mogeflow.flow.guidance import GuidedVelocity
 from mogeflow.flow.model import FlowField
@@ -27,8 +28,7 @@ TERMINALS = ("nearest", "continuous")
 
 
 def check_terminal(terminal: str) -> None:
-    if terminal not in TERMINALS:
-        raise ValueError(f"unknown terminal mode {terminal!r}; choose one of {list(TERMINALS)}")
+    check_choice(terminal, "terminal mode", TERMINALS)
 
 
 def frame_mask(latent_lengths: torch.Tensor, num_frames: int | None = None) -> torch.Tensor:

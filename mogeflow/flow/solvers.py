@@ -11,6 +11,8 @@ from collections.abc import Callable
 
 import torch
 
+from mogeflow.checks import check_choice, check_count
+
 Velocity = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
 
 
@@ -39,10 +41,8 @@ SOLVERS: dict[str, Callable] = {"euler": euler_step, "midpoint": midpoint_step,
 
 def check_solver(name: str, steps: int) -> None:
     """ValueError for an unknown solver name or steps < 1."""
-    if name not in SOLVERS:
-        raise ValueError(f"unknown solver {name!r}; choose one of {sorted(SOLVERS)}")
-    if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
-        raise ValueError(f"steps must be an integer >= 1, got {steps!r}")
+    check_choice(name, "solver", sorted(SOLVERS))
+    check_count(steps, "steps")
 
 
 def integrate(velocity: Velocity, x_0: torch.Tensor, *, steps: int, solver: str = "euler"

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import functools
 import os
+import warnings
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from pathlib import Path
@@ -179,7 +180,10 @@ class MiniLMTextEncoder(TextEncoder):
 
     def _encode(self, captions: list[str]) -> TextEmbedding:
         batch = self.tokenizer(captions, padding=True, truncation=True,
-                               max_length=self.config.max_tokens, return_tensors="pt")
+                               max_length=self.config.max_tokens, return_tensors="pt",
+                               return_offsets_mapping=True)
+        _warn_truncated(captions, self.tokenizer(captions, verbose=False)["input_ids"],
+                        batch.pop("offset_mapping"), self.config.max_tokens, "MiniLM")
         batch = {k: v.to(self.device) for k, v in batch.items()}
         states = self.model(**batch).last_hidden_state.float()
         mask = batch["attention_mask"].bool()
@@ -187,6 +191,25 @@ class MiniLMTextEncoder(TextEncoder):
         pooled = (states * weights).sum(1) / weights.sum(1).clamp_min(1.0)
         pooled = torch.nn.functional.normalize(pooled, dim=-1)
         return TextEmbedding(states, mask, pooled)
+
+
+def _warn_truncated(captions: list[str], full_ids: list[list[int]], offsets: torch.Tensor,
+                    max_tokens: int, encoder: str) -> None:
+    """One warning for the captions longer than the encoder's token limit, saying how much of
+    each was kept. `offsets` (B, L, 2) are the kept tokens' character spans."""
+    cut = [i for i, ids in enumerate(full_ids) if len(ids) > max_tokens]
+    if not cut:
+        return
+    parts = []
+    for i in cut[:3]:
+        kept = int(offsets[i, :, 1].max())
+        parts.append(f"{captions[i][:30]!r}... kept its first {kept} of {len(captions[i])} "
+                     f"characters ({max_tokens} of {len(full_ids[i])} tokens), up to "
+                     f"'...{captions[i][max(kept - 30, 0):kept]}'")
+    more = f"; and {len(cut) - 3} more" if len(cut) > 3 else ""
+    warnings.warn(f"{len(cut)} caption(s) exceed the {encoder} text encoder's limit of "
+                  f"{max_tokens} tokens and were cut: {'; '.join(parts)}{more}",
+                  UserWarning, stacklevel=4)
 
 
 class CLIPTextEncoder(TextEncoder):

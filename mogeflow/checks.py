@@ -1,0 +1,110 @@
+"""Argument checks shared by the pipelines and the command line (one implementation).
+
+Every check names the argument it refuses (`name`, "steps" in the library, "--steps" on the
+command line), accepts numpy scalars wherever Python numbers are accepted and returns the
+value as a plain Python value.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from numbers import Integral, Real
+
+import numpy as np
+
+from mogeflow.flow.length import MAX_FRAMES, MIN_FRAMES, UNIT_FRAMES
+
+# torch.Generator.manual_seed takes 64 bits; signed keeps every seed a valid numpy seed too.
+MAX_SEED = 2**63
+
+
+def _is_integer(value) -> bool:
+    return isinstance(value, Integral) and not isinstance(value, (bool, np.bool_))
+
+
+def check_count(value, name: str, minimum: int = 1) -> int:
+    """A whole number >= `minimum` (Python or numpy integer; not a bool, not a float)."""
+    if not _is_integer(value) or value < minimum:
+        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
+    return int(value)
+
+
+def check_number(value, name: str, minimum: float = 0.0) -> float:
+    """A finite real number >= `minimum` (Python or numpy; not a bool)."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, Real) or \
+            not math.isfinite(value) or value < minimum:
+        raise ValueError(f"{name} must be a finite number >= {minimum:g}, got {value!r}")
+    return float(value)
+
+
+def check_choice(value, name: str, choices: Sequence[str]) -> str:
+    if not isinstance(value, str) or value not in choices:
+        raise ValueError(f"unknown {name} {value!r}; choose one of {list(choices)}")
+    return value
+
+
+def check_seed(seed, name: str = "seed") -> int:
+    """An integer in 0 <= seed < 2**63."""
+    if not _is_integer(seed) or not 0 <= seed < MAX_SEED:
+        raise ValueError(f"{name} must be an integer with 0 <= {name} < 2**63, got {seed!r}")
+    return int(seed)
+
+
+def check_prompts(prompts, name: str = "prompts") -> list[str]:
+    """A string or a non-empty list/tuple of strings ("" = unconditional) -> list of strings."""
+    if isinstance(prompts, str):
+        return [prompts]
+    if not isinstance(prompts, (list, tuple)):
+        raise ValueError(f"{name} must be a string or a list of strings, got "
+                         f"{type(prompts).__name__}")
+    if not prompts:
+        raise ValueError(f"{name} is empty; pass at least one prompt ('' = unconditional)")
+    bad = [(i, type(p).__name__) for i, p in enumerate(prompts) if not isinstance(p, str)]
+    if bad:
+        raise ValueError(f"every prompt must be a string ('' for unconditional); got "
+                         f"{', '.join(f'{name}[{i}]: {t}' for i, t in bad[:5])}")
+    return [str(p) for p in prompts]
+
+
+def check_lengths(lengths, count: int, name: str = "lengths") -> list[int] | None:
+    """None, one length for all prompts or one per prompt, each a whole number of frames in
+    MIN_FRAMES..MAX_FRAMES -> frames rounded down to a multiple of UNIT_FRAMES."""
+    if lengths is None:
+        return None
+    if _is_integer(lengths) or isinstance(lengths, Real):
+        lengths = [lengths] * count
+    elif isinstance(lengths, np.ndarray):
+        lengths = lengths.reshape(-1).tolist()
+    elif not isinstance(lengths, (list, tuple)):
+        raise ValueError(f"{name} must be an integer or a sequence of integers, got "
+                         f"{type(lengths).__name__}")
+    if len(lengths) != count:
+        raise ValueError(f"{name} has {len(lengths)} entries for {count} prompts")
+    out = []
+    for i, n in enumerate(lengths):
+        label = name if count == 1 and name.startswith("-") else f"{name}[{i}]"
+        whole = _is_integer(n) or (isinstance(n, Real) and not isinstance(n, (bool, np.bool_))
+                                   and math.isfinite(n) and n == int(n))
+        if not whole:
+            raise ValueError(f"{label} = {n!r} is not a whole number of frames")
+        if not MIN_FRAMES <= n <= MAX_FRAMES:
+            raise ValueError(f"{label} = {n} frames is outside {MIN_FRAMES}..{MAX_FRAMES}")
+        out.append(int(n) // UNIT_FRAMES * UNIT_FRAMES)
+    return out
+
+
+def check_sampling(*, steps, guidance, solver, terminal, batch_size=1,
+                   names: Mapping[str, str] | None = None) -> None:
+    """The settings of a flow-pipeline call; `names` renames arguments in the messages
+    (e.g. {"steps": "--steps"} on the command line)."""
+    from mogeflow.flow.sample import TERMINALS
+    from mogeflow.flow.solvers import SOLVERS
+
+    names = {k: k for k in ("steps", "guidance", "solver", "terminal", "batch_size")} | dict(
+        names or {})
+    check_choice(solver, names["solver"], sorted(SOLVERS))
+    check_count(steps, names["steps"])
+    check_choice(terminal, names["terminal"], TERMINALS)
+    check_number(guidance, names["guidance"])
+    check_count(batch_size, names["batch_size"])
