@@ -83,13 +83,14 @@ def check_lengths(lengths, count: int, name: str = "lengths") -> list[int] | Non
         raise ValueError(f"{name} has {len(lengths)} entries for {count} prompts")
     out = []
     for i, n in enumerate(lengths):
-        label = name if count == 1 and name.startswith("-") else f"{name}[{i}]"
+        # on the command line: "--frames 0 ..."; in the library: "lengths[0] = 0 ..."
+        label = f"{name} " if count == 1 and name.startswith("-") else f"{name}[{i}] = "
         whole = _is_integer(n) or (isinstance(n, Real) and not isinstance(n, (bool, np.bool_))
                                    and math.isfinite(n) and n == int(n))
         if not whole:
-            raise ValueError(f"{label} = {n!r} is not a whole number of frames")
+            raise ValueError(f"{label}{n!r} is not a whole number of frames")
         if not MIN_FRAMES <= n <= MAX_FRAMES:
-            raise ValueError(f"{label} = {n} frames is outside {MIN_FRAMES}..{MAX_FRAMES}")
+            raise ValueError(f"{label}{n} frames is outside {MIN_FRAMES}..{MAX_FRAMES}")
         out.append(int(n) // UNIT_FRAMES * UNIT_FRAMES)
     return out
 

@@ -25,26 +25,45 @@ def _cmd_demo(args) -> int:
     return _cmd_run(args)
 
 
-def _cmd_sample(args) -> int:
-    from mogeflow.pipeline import MoGeFlowPipeline
+WRITERS = (".mp4", ".gif", ".npy", ".bvh", ".npz")
 
-    if not Path(args.prior).is_dir():
-        print(f"error: no trained prior at {args.prior}; train one with `mogeflow run` "
-              "(its 03_flow_training/prior folder) or pass --prior DIR", file=sys.stderr)
-        return 2
-    pipeline = MoGeFlowPipeline.from_pretrained(args.prior)
-    motion = pipeline([args.prompt], lengths=[args.frames] if args.frames else None,
-                      steps=args.steps, guidance=args.guidance, solver=args.solver,
-                      terminal=args.terminal, seed=args.seed)[0]
+
+def _check_sample_args(args) -> None:
+    """Every argument of `mogeflow sample`, with the pipeline's own checks, before any load."""
+    from mogeflow.checks import check_lengths, check_prompts, check_sampling, check_seed
+
+    check_prompts([args.prompt], name="prompt")
+    check_lengths(args.frames, 1, name="--frames")
+    check_sampling(steps=args.steps, guidance=args.guidance, solver=args.solver,
+                   terminal=args.terminal, names={k: f"--{k}" for k in
+                                                  ("steps", "guidance", "solver", "terminal")})
+    check_seed(args.seed, name="--seed")
     out = Path(args.out)
+    if out.suffix not in WRITERS:
+        raise ValueError(f"--out must end in one of {list(WRITERS)}, got {out.name!r}")
+    if not out.parent.is_dir():
+        raise ValueError(f"--out: folder {str(out.parent)!r} does not exist")
+    prior = Path(args.prior)
+    if not prior.is_dir():
+        raise ValueError(f"--prior: no trained prior at {args.prior}; train one with "
+                         "`mogeflow run` (its 03_flow_training/prior folder) or pass --prior DIR")
+    if not ((prior / "pipeline.json").is_file() or (prior / "config.json").is_file()):
+        raise ValueError(f"--prior: {args.prior} holds neither pipeline.json nor a prior "
+                         "config.json; pass a save_pretrained or train_flow folder")
+
+
+def _cmd_sample(args) -> int:
+    _check_sample_args(args)
+    from mogeflow.pipeline import MoGeFlowPipeline
     from mogeflow.viz import export
 
+    pipeline = MoGeFlowPipeline.from_pretrained(args.prior)
+    motion = pipeline([args.prompt], lengths=args.frames, steps=args.steps,
+                      guidance=args.guidance, solver=args.solver, terminal=args.terminal,
+                      seed=args.seed)[0]
+    out = Path(args.out)
     writers = {".mp4": export.to_mp4, ".gif": export.to_gif, ".npy": export.to_npy,
                ".bvh": export.to_bvh, ".npz": lambda m, p: m.save(p)}
-    if out.suffix not in writers:
-        print(f"error: --out must end in one of {sorted(writers)}, got {out.name}",
-              file=sys.stderr)
-        return 2
     writers[out.suffix](motion, out)
     print(f"wrote {out} ({motion.num_frames} frames, {motion.duration:.1f} s)")
     if args.bvh:
@@ -63,8 +82,16 @@ def _cmd_presets(args) -> int:
     return 0
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with its errors on one line (the usage is one `--help` away)."""
+
+    def error(self, message: str):
+        print(f"{self.prog}: error: {message} (see {self.prog} --help)", file=sys.stderr)
+        raise SystemExit(2)
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="mogeflow", description="MoGeFlow: text-to-motion through codebook geometry.")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
@@ -103,10 +130,15 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run a command; a bad argument or input is one line on stderr and exit status 2."""
     args = build_parser().parse_args(argv)
     if getattr(args, "out", "") is None:
         args.out = f"runs/{args.preset}"
-    return args.func(args)
+    try:
+        return args.func(args)
+    except (ValueError, FileNotFoundError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":
