@@ -9,7 +9,7 @@ export TRANSFORMERS_OFFLINE := 1
 export MPLBACKEND := Agg
 export VTK_DEFAULT_OPENGL_WINDOW := vtkEGLRenderWindow
 
-.PHONY: venv demo test test-browser lab bench lint clean
+.PHONY: venv demo test test-properties test-browser lab bench lint clean
 
 venv: $(STAMP)
 
@@ -27,6 +27,11 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(PY) -m pytest
+
+# The property tests only, exploring: fresh examples every run and many more of them
+# (`make test` draws the same few each run, so it cannot fail by chance).
+test-properties: $(STAMP)
+	$(PY) -m pytest -q -m hypothesis --hypothesis-profile=properties
 
 # JupyterLab on 127.0.0.1 driven by Debian's chromium (apt-get install chromium chromium-driver).
 test-browser: $(STAMP)

@@ -12,6 +12,16 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("MKL_NUM_THREADS", "1")
 
 import pytest  # noqa: E402
+from hypothesis import settings  # noqa: E402
+
+# Property tests draw the same examples on every run unless asked otherwise: "ci" (the
+# default) is derandomised, so a test cannot fail by chance; `make test-properties` selects
+# "properties", which draws new examples each run and many more of them.
+settings.register_profile("ci", derandomize=True, database=None, deadline=None,
+                          max_examples=15, print_blob=True)
+settings.register_profile("properties", derandomize=False, deadline=None, max_examples=500,
+                          print_blob=True)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 
 ROOT = Path(__file__).resolve().parents[1]
 FIXTURES = Path(os.environ.get("MOGEFLOW_FIXTURES", ROOT.parent / "shared" / "fixtures"))
@@ -66,3 +76,17 @@ def _private_cache(tmp_path_factory):
     if "MOGEFLOW_CACHE" not in os.environ:
         os.environ["MOGEFLOW_CACHE"] = str(tmp_path_factory.mktemp("mogeflow_cache"))
     yield
+
+
+@pytest.fixture(autouse=True)
+def _fixed_global_seeds():
+    """Every test starts from the same global RNG states, so a test that draws from them
+    without its own generator still sees the same numbers on every run."""
+    import random
+
+    import numpy as np
+    import torch
+
+    random.seed(0)
+    np.random.seed(0)
+    torch.manual_seed(0)

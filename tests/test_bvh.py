@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import given
 from hypothesis import strategies as st
 
 from mogeflow.motion.bvh import (
@@ -196,7 +196,6 @@ def test_every_rotation_order_reads_as_intrinsic_composition(tmp_path, order):
                                atol=1e-7)
 
 
-@settings(max_examples=25, deadline=None)
 @given(order=st.sampled_from(ORDERS), seed=st.integers(0, 2**31 - 1))
 def test_any_rotation_order_round_trips_through_save_and_read(tmp_path_factory, order, seed):
     rng = np.random.default_rng(seed)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 from conftest import fixture_path
-from hypothesis import given, settings
+from hypothesis import given
 from hypothesis import strategies as st
 
 from mogeflow.motion import (
@@ -49,7 +49,9 @@ def random_motion(seed: int, frames: int = 40, skeleton=HUMANML3D) -> np.ndarray
     phase, amp = rng.uniform(0, 2 * np.pi, (1, j, 3)), rng.uniform(0, 0.5, (1, j, 3))
     aa = amp * np.sin(2 * np.pi * t + phase)
     aa[:, 0] = 0
-    aa[:, 0, 1] = rng.uniform(-np.pi, np.pi) + 0.8 * t[:, 0, 0] * rng.normal()
+    # the body turns by at most 1 rad over the clip: its heading never reaches 180 degrees from
+    # frame 0's, where the stored angular velocity wraps (see test_heading_wrap_*)
+    aa[:, 0, 1] = rng.uniform(-np.pi, np.pi) + t[:, 0, 0] * rng.uniform(-1.0, 1.0)
     quats = R.axis_angle_to_quat(aa)
     root = np.zeros((frames, 3))
     root[:, 0] = np.cumsum(rng.normal(0, 0.02, frames))
@@ -129,15 +131,76 @@ def test_momask_example_is_a_plausible_body():
 
 # --- round trips and properties --------------------------------------------------------------
 
-@settings(max_examples=15, deadline=None)
 @given(st.integers(0, 10_000))
 def test_recovery_of_features_is_canonical_joints(seed):
+    """Exact with the correct IK: the heading of these motions stays within 180 degrees."""
     joints = random_motion(seed)
-    recovered = joints_from_features(features_from_joints(joints).astype(np.float64))
-    np.testing.assert_allclose(recovered, canonicalize_joints(joints)[:-1], atol=2e-5)
+    features = features_from_joints(joints, official_ik=False)
+    recovered = joints_from_features(features.astype(np.float64))
+    np.testing.assert_allclose(recovered, canonicalize_joints(joints, official_ik=False)[:-1],
+                               atol=2e-5)
 
 
-@settings(max_examples=15, deadline=None)
+def heading_wraps(joints: np.ndarray, official_ik: bool) -> np.ndarray:
+    """Frames k whose turn from heading k to k+1, as the features compute it, has a negative
+    real part: there the stored angular velocity features[k, 0] takes arcsin's other branch."""
+    positions = canonicalize_joints(joints, official_ik=official_ik)
+    heading = inverse_kinematics(positions, HUMANML3D, smooth_forward=True,
+                                 official=official_ik)[:, 0]
+    return np.flatnonzero(R.qmul(heading[1:], R.qinv(heading[:-1]))[:, 0] < 0)
+
+
+def test_heading_wrap_is_the_official_ik_recovery_error():
+    """The official IK's quirk, stated: which motions recovery gets wrong, where and by how much.
+
+    Over 250 fixed random motions: those whose official heading never wraps recover exactly;
+    the others recover exactly up to the wrap frame k and are off from frame k+1 on, and
+    flipping the sign of features[k, 0] at the wrap frames makes them exact again (so the
+    whole error is the wrong branch of the stored angular velocity, a yaw error of 4 times
+    |features[k, 0]|). With the correct IK none of these motions wraps.
+    """
+    affected = 0
+    for seed in range(250):
+        joints = random_motion(seed)
+        canonical = canonicalize_joints(joints)[:-1]
+        features = features_from_joints(joints).astype(np.float64)
+        error = np.abs(joints_from_features(features) - canonical).max(axis=(1, 2))
+        wraps = heading_wraps(joints, official_ik=True)
+        assert len(heading_wraps(joints, official_ik=False)) == 0, seed
+        # the last feature frame's angular velocity is not used by the recovery
+        wraps = wraps[wraps < len(features) - 1]
+        if len(wraps) == 0:
+            assert error.max() < 2e-5, seed
+            continue
+        affected += 1
+        k = wraps[0]
+        assert error[:k + 1].max() < 2e-5 and error[k + 1:].max() > 1e-3, seed
+        corrected = features.copy()
+        corrected[wraps, 0] *= -1
+        np.testing.assert_allclose(joints_from_features(corrected), canonical, atol=2e-5)
+    assert affected >= 5  # 7 of these 250 motions; 26 of seeds 0..999
+
+
+def test_heading_wrap_of_a_full_turn_happens_with_either_ik():
+    """The wrap belongs to the feature format: a body turning on the spot through 360
+    degrees wraps once, halfway, with the correct IK too, and recovers exactly after the
+    same sign flip."""
+    frames = 80
+    aa = np.zeros((frames, 22, 3))
+    aa[:, 0, 1] = np.linspace(0, 2 * np.pi, frames)
+    root = np.zeros((frames, 3))
+    root[:, 1], root[:, 2] = 0.95, np.linspace(0, 1, frames)
+    joints = forward_kinematics(R.axis_angle_to_quat(aa), root, HUMANML3D, official=False)
+    for official_ik in (True, False):
+        features = features_from_joints(joints, official_ik=official_ik).astype(np.float64)
+        canonical = canonicalize_joints(joints, official_ik=official_ik)[:-1]
+        wraps = heading_wraps(joints, official_ik)
+        assert len(wraps) == 1 and abs(wraps[0] - frames / 2) <= 2
+        assert np.abs(joints_from_features(features) - canonical).max() > 0.05
+        features[wraps, 0] *= -1
+        np.testing.assert_allclose(joints_from_features(features), canonical, atol=2e-5)
+
+
 @given(st.integers(0, 10_000))
 def test_mirror_twice_is_identity(seed):
     features = features_from_joints(random_motion(seed))
@@ -146,7 +209,6 @@ def test_mirror_twice_is_identity(seed):
     np.testing.assert_array_equal(mirror_joints(mirror_joints(joints)), joints)
 
 
-@settings(max_examples=10, deadline=None)
 @given(st.integers(0, 10_000))
 def test_mirror_of_features_equals_features_of_mirror(seed):
     joints = random_motion(seed)
@@ -160,7 +222,6 @@ def test_mirror_torch_matches_numpy(official):
     np.testing.assert_allclose(mirror(torch.from_numpy(features)).numpy(), mirror(features))
 
 
-@settings(max_examples=10, deadline=None)
 @given(st.integers(0, 10_000))
 def test_kinematics_torch_and_numpy_agree(seed):
     joints = random_motion(seed)

@@ -7,7 +7,7 @@ import itertools
 import numpy as np
 import pytest
 import torch
-from hypothesis import given, settings
+from hypothesis import given
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
@@ -23,7 +23,6 @@ def same_rotation(q1, q2, atol=1e-9):
     return np.minimum(np.abs(q1 - q2).max(-1), np.abs(q1 + q2).max(-1)).max() < atol
 
 
-@settings(max_examples=30, deadline=None)
 @given(unit_quats)
 def test_matrix_and_6d_round_trips(q):
     m = R.quat_to_matrix(q)
@@ -33,7 +32,6 @@ def test_matrix_and_6d_round_trips(q):
     assert same_rotation(R.cont6d_to_quat(R.quat_to_cont6d(q)), q)
 
 
-@settings(max_examples=30, deadline=None)
 @given(unit_quats)
 def test_qrot_matches_matrix_and_qmul_composes(q):
     v = np.random.default_rng(0).normal(size=(8, 3))
@@ -44,7 +42,6 @@ def test_qrot_matches_matrix_and_qmul_composes(q):
     np.testing.assert_allclose(R.qrot(R.qinv(q), R.qrot(q, v)), v, atol=1e-12)
 
 
-@settings(max_examples=30, deadline=None)
 @given(arrays(np.float64, (8, 3), elements=st.floats(-3, 3)))
 def test_axis_angle_round_trip(aa):
     angle = np.linalg.norm(aa, axis=-1)

@@ -19,6 +19,22 @@ switching both off moves root/ric/velocity dims by a median of 8e-4/2e-3/2e-4 (m
 0.54/0.18) and rotation dims by up to 1.7. Turning them off therefore makes features that
 existing HumanML3D statistics and checkpoints do not expect.
 
+The heading wrap. The features store the root's turn per frame as arcsin of the y part of the
+turn quaternion heading[t+1] * heading[t]^-1, as the official code does, without first making
+its real part non-negative (EricGuo5513/HumanML3D issue #156 reports it). On the frame where
+the heading passes 180 degrees from frame 0's facing, that quaternion's real part is negative
+and the stored value has the wrong sign: the recovered heading is off by 4 |features[k, 0]|
+of yaw from frame k+1 on, and the recovered root path and body turn away from the canonical
+joints about the root at frame k (frames up to k recover exactly; negating features[k, 0]
+restores the whole clip). Any motion that turns through 180 degrees is affected, with either
+IK (a full turn on the spot wraps once, halfway). The hip-pair quirk makes it far more
+common: in a neutral pose its hip term (0.21 m on the uniform skeleton) almost cancels the
+shoulder term (0.28 m), so when the shoulders come closer together across the body than the
+hips (raised, crossed or swinging arms, a twisted torso) the official heading swings towards
+180 degrees and wraps. Over 1000 smooth random test motions that turn by at most 1 rad, 26
+wrap with `official=True` (recovery off by up to 2 m) and none with `official=False`
+(tests/test_motion_features.py::test_heading_wrap_*).
+
 All functions take numpy arrays or torch tensors (batched over leading axes, any device,
 differentiable in torch).
 """
