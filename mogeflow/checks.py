@@ -83,6 +83,7 @@ def check_lengths(lengths, count: int, name: str = "lengths") -> list[int] | Non
         raise ValueError(f"{name} has {len(lengths)} entries for {count} prompts")
     out = []
     for i, n in enumerate(lengths):
+        n = n.item() if isinstance(n, np.generic) else n
         # on the command line: "--frames 0 ..."; in the library: "lengths[0] = 0 ..."
         label = f"{name} " if count == 1 and name.startswith("-") else f"{name}[{i}] = "
         whole = _is_integer(n) or (isinstance(n, Real) and not isinstance(n, (bool, np.bool_))
