@@ -1,11 +1,15 @@
 """Joining and leaving a two-process gloo group in the DDP tests.
 
-Leaving is the part that went wrong: a DDP module keeps a reference to the process group, so
-`destroy_process_group` alone left the group's C++ object (and its gloo threads and sockets)
-alive until the interpreter tore the module down, and a rank that got there while its peer was
-still connected aborted with "terminate called without an active exception" (about 1 run in 3
-on a loaded machine). `leave_group` waits for every rank, drops the caller's last references to
-the DDP modules, collects them, and only then destroys the group.
+What went wrong: workers started by `mp.spawn` aborted now and then (2 of 8 runs of
+test_training's DDP test on the loaded 2-core machine) with "terminate called without an
+active exception", after their work was done. A spawned worker leaves through `sys.exit`, so
+interpreter finalisation and the C++ static destructors run while gloo's threads and
+connections may still be live (the DDP module still held the group when
+`destroy_process_group` ran, and the peer could still be connected); a joinable std::thread
+destroyed there calls std::terminate. A forked worker leaves through `os._exit`, with no such
+teardown, as tests/test_flow_ddp.py's workers always did. So the workers are forked and
+leave the group with `leave_group`: wait for every rank, let the caller's DDP modules go,
+collect, then destroy the group.
 """
 
 from __future__ import annotations
@@ -25,7 +29,8 @@ def join_group(rank: int, world: int, rendezvous: str) -> None:
 
 
 def leave_group() -> None:
-    """Barrier, free the group's last users, destroy it (the caller `del`s its DDP modules)."""
+    """Barrier, free the group's last users, destroy it (the caller `del`s its DDP modules
+    first, so that none of them still holds the group)."""
     import torch.distributed as dist
 
     if not dist.is_initialized():
