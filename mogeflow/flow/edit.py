@@ -40,12 +40,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from numbers import Integral, Real
+from numbers import Real
 
 import numpy as np
 import torch
 from scipy.ndimage import distance_transform_edt
 
+from mogeflow.checks import check_seed
 from mogeflow.flow.length import MAX_FRAMES, MIN_FRAMES, UNIT_FRAMES
 from mogeflow.flow.sample import check_terminal, sample_states, seeded_noise, terminal_codes
 from mogeflow.flow.solvers import check_solver
@@ -276,8 +277,7 @@ def _check_common(prompt, seed, splice) -> None:
     if not isinstance(prompt, str):
         raise ValueError(f"prompt must be a string ('' = unconditional), got "
                          f"{type(prompt).__name__}")
-    if isinstance(seed, bool) or not isinstance(seed, Integral):
-        raise ValueError(f"seed must be an integer, got {seed!r}")
+    check_seed(seed)
 
 
 def _check_strength(strength) -> float:
