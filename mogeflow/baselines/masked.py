@@ -23,7 +23,6 @@ On disk (`save_masked_prior` / `load_masked_prior`):
 from __future__ import annotations
 
 from dataclasses import dataclass, field, fields, replace
-from numbers import Integral, Real
 from pathlib import Path
 
 import numpy as np
@@ -38,6 +37,7 @@ from mogeflow.baselines.masking import (
     sample_seed,
     training_mask,
 )
+from mogeflow.checks import check_count, check_number
 from mogeflow.configs import config_to_dict
 from mogeflow.fingerprint import json_file, safetensors_file, write_artifact
 from mogeflow.flow.code_captions import CodeCaptionSet
@@ -326,13 +326,9 @@ class MaskedSampling:
 
     def check(self) -> None:
         for name in ("steps", "batch_size"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, Integral) or v < 1:
-                raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
+            check_count(getattr(self, name), name)
         for name in ("guidance", "temperature"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, Real) or not np.isfinite(v) or v < 0:
-                raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
+            check_number(getattr(self, name), name)
 
 
 class MaskedPriorPipeline(TextToMotionPipeline):
