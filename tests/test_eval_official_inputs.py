@@ -158,6 +158,12 @@ def test_evaluator_saved_with_old_padding_is_refused(tmp_path, one_thread):
     TextMotionEvaluator.load(folder, words=words)
     meta = json.loads((folder / "evaluator.json").read_text())
     del meta["input_handling"]
-    (folder / "evaluator.json").write_text(json.dumps(meta))
+    # an intact artifact of the old handling: re-sealed, so only the handling is refused
+    from mogeflow.eval.evaluator import EVALUATOR_FORMAT, EVALUATOR_KIND
+    from mogeflow.fingerprint import write_artifact
+
+    write_artifact(folder, {"evaluator.safetensors": (folder / "evaluator.safetensors")
+                            .read_bytes(), "evaluator.json": json.dumps(meta).encode()},
+                   kind=EVALUATOR_KIND, format=EVALUATOR_FORMAT)
     with pytest.raises(ValueError, match="pads to 196 frames"):
         TextMotionEvaluator.load(folder, words=words)
