@@ -201,7 +201,10 @@ def joints_from_features(
     skeleton = get_skeleton(skeleton)
     features = _check_features(features, skeleton, clip)
     as_numpy = isinstance(features, np.ndarray)
-    x = torch.from_numpy(features) if as_numpy else features
+    # a read-only array (np.load of a frozen file, a broadcast view) is copied, not aliased
+    x = features
+    if as_numpy:
+        x = torch.from_numpy(features if features.flags.writeable else features.copy())
     heading, root = root_from_features(x)
     j = skeleton.num_joints
     ric = x[..., 4:4 + 3 * (j - 1)].reshape(x.shape[:-1] + (j - 1, 3))
