@@ -74,9 +74,11 @@ PRESETS: dict[str, Preset] = {
                    sample_steps=4, guidance=2.5, n_min=3, n_replacements=20, mm_prompts=2,
                    ablation_preset="tiny", eval_steps=4),
     # `make demo`: the whole method on the small built-in corpus within ~20 minutes on 2 cores.
+    # Guidance 2: with the cpu recipe at 800 steps FID 2.66 at s = 2 against 4.34 at s = 4
+    # (bench/results/flow_recipe_800.md).
     "demo": Preset("demo", dataset_size="small", tokenizer_preset="cpu", tokenizer_steps=1000,
                    flow_preset="cpu", flow_steps=800, evaluator_steps=800, repeats=3,
-                   n_perm=200, sample_steps=25, guidance=4.0, n_min=20, n_replacements=100,
+                   n_perm=200, sample_steps=25, guidance=2.0, n_min=20, n_replacements=100,
                    mm_prompts=4, ablation_preset="tiny",
                    ablation_results="bench/results/quality_cpu.json"),
     # Benchmark-quality numbers on CPU (hours).

@@ -117,6 +117,12 @@ def test_recipe_levers_are_checked():
     from mogeflow.flow.model import preset_config
     with pytest.raises(ValueError, match="codebook velocity head"):
         _config(code_ce_weight=1.0, field_config=preset_config("tiny", velocity_head="linear"))
+    # the cpu recipe's code loss belongs to its codebook head; the paper's linear head drops it
+    cpu = FlowTrainConfig.for_preset("cpu")
+    assert (cpu.loss_weighting, cpu.code_ce_weight) == ("endpoint", 1.0)
+    linear = FlowTrainConfig.for_preset("cpu", field_config=preset_config("cpu",
+                                                                          velocity_head="linear"))
+    assert (linear.loss_weighting, linear.code_ce_weight) == ("endpoint", 0.0)
 
 
 def test_logit_normal_time_sampling_shifts_the_draws(tmp_path, encoder, data):

@@ -120,12 +120,20 @@ class FlowTrainConfig:
                  # 3000 steps: 23 min on one idle core (0.45 s/step measured). lr 1e-3: the
                  # validation loss at 750 steps is 0.594 against 0.674 with 4e-4, which needs
                  # 1750 steps to get there
+                 # endpoint weighting + code cross-entropy (a departure from the paper's
+                 # flow-only loss): at the demo's 800 steps, s = 2, R@3 0.804 / FID 2.66
+                 # against 0.757 / 7.14 for the paper's recipe on the same tokenizer and
+                 # evaluator (bench/results/flow_recipe_800.md)
                  "cpu": dict(lr=1e-3, warmup_steps=200, ema_decay=0.999, batch_size=64,
-                             steps=3000)}
+                             steps=3000, loss_weighting="endpoint", code_ce_weight=1.0)}
         # the field's architecture is resolved here, not at training time, so that a config
         # (and every cache keyed by it) says which head and sizes it trains
         overrides.setdefault("field_config", preset_config(preset))
-        return cls(preset=preset, **{**short.get(preset, {}), **overrides})
+        settings = {**short.get(preset, {}), **overrides}
+        if overrides["field_config"].velocity_head == "linear" and "code_ce_weight" not in \
+                overrides:
+            settings["code_ce_weight"] = 0.0  # a codebook-head lever: the linear head has no codes
+        return cls(preset=preset, **settings)
 
 
 @dataclass
