@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import json
 import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
@@ -30,7 +31,7 @@ from pathlib import Path
 
 import torch
 
-from mogeflow.configs import config_to_dict
+from mogeflow.configs import atomic_write_bytes, config_to_dict
 from mogeflow.fingerprint import check_fingerprint
 from mogeflow.training.checkpoint import load_checkpoint, save_checkpoint
 from mogeflow.training.distributed import (
@@ -256,18 +257,17 @@ def _start(task: TrainTask, out: Path | None, model, optimizer, ema, ctx: DistCo
         check_fingerprint(ckpt.extra[key], value, what=what,
                           expected_from=f"the checkpoint {path}",
                           actual_from=f"the {what} passed to the trainer")
-    if ckpt.config != config_to_dict(task.config):
-        changed = sorted(k for k in set(ckpt.config) | set(config_to_dict(task.config))
-                         if ckpt.config.get(k) != config_to_dict(task.config).get(k))
+    config = config_to_dict(task.config)
+    if ckpt.config != config:
+        changed = sorted(k for k in set(ckpt.config) | set(config)
+                         if ckpt.config.get(k) != config.get(k))
         raise ValueError(f"{path} was written with other {type(task.config).__name__} "
                          f"settings (differing: {changed}); resume with the same settings, "
                          f"start over with resume=False, or use another output folder")
     history = list(ckpt.extra.get("history", []))
     if is_main():
         # the history file may hold records logged after the checkpoint: rewrite it to match
-        (out / HISTORY).unlink(missing_ok=True)
-        for record in history:
-            append_jsonl(out / HISTORY, record)
+        atomic_write_bytes(out / HISTORY, "".join(json.dumps(r) + "\n" for r in history).encode())
     return ckpt.step, history
 
 
