@@ -304,18 +304,9 @@ def checked_features(joints: np.ndarray, name: str) -> tuple[np.ndarray, np.ndar
         raise ValueError(f"clip {name!r}: the skeleton is degenerate, bone {bone} has zero "
                          f"length ({lengths[short[0]]:.2g} m in most frames); check the joint "
                          "mapping or joint order")
-    # Should a collapsed skeleton still divide by zero inside the features, the check below
-    # names the frames.
-    with np.errstate(divide="ignore", invalid="ignore"):
-        features = features_from_joints(joints)
-        recovered = joints_from_features(features).astype(np.float32)
-    for what, array in (("features", features), ("recovered joints", recovered)):
-        bad = np.unique(np.nonzero(~np.isfinite(array))[0])
-        if len(bad):
-            raise ValueError(
-                f"clip {name!r}: {what} come out NaN/inf in {len(bad)} of {len(array)} frames "
-                f"(first {bad[:5].tolist()}); the skeleton is degenerate (a zero-length or "
-                "collapsed bone, e.g. zero thigh or shin) or the joint order is wrong")
+    # features_from_joints refuses NaN/inf in what it computes, naming the clip and frames
+    features = features_from_joints(joints, clip=name)
+    recovered = joints_from_features(features, clip=name).astype(np.float32)
     return features.astype(np.float32), recovered
 
 
