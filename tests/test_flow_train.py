@@ -162,3 +162,18 @@ def test_endpoint_weighting_is_the_endpoint_mse_and_code_ce_the_code_cross_entro
     ce = F.cross_entropy(logits[mask].reshape(-1, 128), batch.codes[mask].reshape(-1))
     torch.testing.assert_close(terms.code_ce, ce, rtol=1e-4, atol=1e-6)
     assert float(terms.velocity) > float(terms.flow)  # 1 / (1 - t)^2 > 1 weights the velocity
+
+
+def test_cli_takes_the_recipe_levers(builtin_tiny, tiny_tokenizer, tmp_path):
+    from mogeflow.configs import config_from_dict
+    from mogeflow.flow import train as flow_train
+
+    tiny_tokenizer.save(tmp_path / "tok")
+    flow_train.main(["--tokenizer-dir", str(tmp_path / "tok"), "--dataset",
+                     str(builtin_tiny.path), "--preset", "tiny", "--steps", "2",
+                     "--batch-size", "4", "--loss-weighting", "endpoint", "--code-ce-weight",
+                     "0.5", "--time-sampling", "logit_normal", "--out", str(tmp_path / "run")])
+    stored = torch.load(tmp_path / "run" / CHECKPOINT, weights_only=True)["config"]
+    config = config_from_dict(FlowTrainConfig, stored)
+    assert (config.loss_weighting, config.code_ce_weight, config.time_sampling) == (
+        "endpoint", 0.5, "logit_normal")

@@ -365,6 +365,13 @@ def _parse(argv=None) -> argparse.Namespace:
     p.add_argument("--steps", type=int, help="optimiser steps (default: the preset's)")
     p.add_argument("--batch-size", type=int, help="global batch (default: the preset's)")
     p.add_argument("--lr", type=float, help="peak learning rate (default: the preset's)")
+    p.add_argument("--time-sampling", choices=TIME_SAMPLINGS,
+                   help="flow-time draw (default: the preset's; the paper's is uniform)")
+    p.add_argument("--loss-weighting", choices=LOSS_WEIGHTINGS,
+                   help="velocity (the paper's MSE) or endpoint (default: the preset's)")
+    p.add_argument("--code-ce-weight", type=float,
+                   help="code cross-entropy weight, codebook head only; 0 = the paper's "
+                        "flow-only loss (default: the preset's)")
     p.add_argument("--velocity-head", choices=VELOCITY_HEADS,
                    help="the field's output head (default: the preset's)")
     p.add_argument("--seed", type=int, default=0)
@@ -385,7 +392,10 @@ def main(argv=None) -> None:
     args = _parse(argv)
     init_distributed(args.device)  # before rank 0 exports the codes the others wait for
     overrides = {k: v for k, v in {"steps": args.steps, "batch_size": args.batch_size,
-                                   "lr": args.lr}.items() if v is not None}
+                                   "lr": args.lr, "time_sampling": args.time_sampling,
+                                   "loss_weighting": args.loss_weighting,
+                                   "code_ce_weight": args.code_ce_weight}.items()
+                 if v is not None}
     if args.velocity_head:
         overrides["field_config"] = preset_config(args.preset, velocity_head=args.velocity_head)
     config = FlowTrainConfig.for_preset(
