@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 import tomllib
-from conftest import fixture_path
+from conftest import FIXTURES, fixture_path
 from data_folders import write_folder
 
 from mogeflow.data import DataWarning, TextMotionDataset, WindowDataset, corpora, load_dataset
@@ -96,7 +96,10 @@ def test_real_builtin_tiny(request):
     for name, frames in zip(ds.clips("val").names, ds.clips("val").lengths, strict=True):
         assert ds.attributes(name)["num_frames"] == frames
     assert card.vocabulary > 30
-    assert ds.real_names and {s.clip for s in ds.split("real")} <= set(ds.real_names)
+    if FIXTURES.is_dir():  # the real subset is built from ../shared/fixtures
+        assert ds.real_names and {s.clip for s in ds.split("real")} <= set(ds.real_names)
+    else:
+        assert not ds.real_names and "real" not in ds.splits
     train_clips = set(ds.clips("train").names)
     assert not train_clips & set(ds.real_names)
     assert ds.attributes(ds.clips("train").names[0]) is not None
