@@ -67,9 +67,11 @@ def check_prompts(prompts, name: str = "prompts") -> list[str]:
     return [str(p) for p in prompts]
 
 
-def check_lengths(lengths, count: int, name: str = "lengths") -> list[int] | None:
+def check_lengths(lengths, count: int, name: str = "lengths", min_frames: int = MIN_FRAMES
+                  ) -> list[int] | None:
     """None, one length for all prompts or one per prompt, each a whole number of frames in
-    MIN_FRAMES..MAX_FRAMES -> frames rounded down to a multiple of UNIT_FRAMES."""
+    min_frames..MAX_FRAMES (the prior's range: 40 on HumanML3D, 24 on KIT-ML) -> frames
+    rounded down to a multiple of UNIT_FRAMES."""
     if lengths is None:
         return None
     if _is_integer(lengths) or isinstance(lengths, Real):
@@ -90,8 +92,8 @@ def check_lengths(lengths, count: int, name: str = "lengths") -> list[int] | Non
                                    and math.isfinite(n) and n == int(n))
         if not whole:
             raise ValueError(f"{label}{n!r} is not a whole number of frames")
-        if not MIN_FRAMES <= n <= MAX_FRAMES:
-            raise ValueError(f"{label}{n} frames is outside {MIN_FRAMES}..{MAX_FRAMES}")
+        if not min_frames <= n <= MAX_FRAMES:
+            raise ValueError(f"{label}{n} frames is outside {min_frames}..{MAX_FRAMES}")
         out.append(int(n) // UNIT_FRAMES * UNIT_FRAMES)
     return out
 

@@ -31,9 +31,13 @@ WRITERS = (".mp4", ".gif", ".npy", ".bvh", ".npz")
 def _check_sample_args(args) -> None:
     """Every argument of `mogeflow sample`, with the pipeline's own checks, before any load."""
     from mogeflow.checks import check_lengths, check_prompts, check_sampling, check_seed
+    from mogeflow.flow.length import min_frames_for
+    from mogeflow.motion.skeleton import SKELETONS
 
     check_prompts([args.prompt], name="prompt")
-    check_lengths(args.frames, 1, name="--frames")
+    # the prior's own shortest length (HumanML3D 40, KIT-ML 24) is checked once it is loaded
+    check_lengths(args.frames, 1, name="--frames",
+                  min_frames=min(min_frames_for(s) for s in SKELETONS))
     check_sampling(steps=args.steps, guidance=args.guidance, solver=args.solver,
                    terminal=args.terminal, names={k: f"--{k}" for k in
                                                   ("steps", "guidance", "solver", "terminal")})
@@ -135,8 +139,9 @@ def build_parser() -> argparse.ArgumentParser:
     sample.add_argument("--prior", required=True, help="a trained prior folder")
     sample.add_argument("--out", default="sample.mp4", help=".mp4 | .gif | .npy | .bvh | .npz")
     sample.add_argument("--bvh", action="store_true", help="also write a BVH beside --out")
-    sample.add_argument("--frames", type=int, default=None, help="length (40..196 at 20 fps); "
-                        "default: predicted from the prompt")
+    sample.add_argument("--frames", type=int, default=None,
+                        help="length in frames (HumanML3D 40..196 at 20 fps, KIT-ML 24..196 "
+                             "at 12.5 fps); default: predicted from the prompt")
     sample.add_argument("--steps", type=int, default=25)
     sample.add_argument("--guidance", type=float, default=4.0)
     sample.add_argument("--solver", default="euler", help="euler | heun | midpoint")

@@ -15,9 +15,9 @@ The text encoder is rebuilt from the prior's config (MiniLM ships with the packa
 its local weights at the recorded path) and checked against the recorded fingerprint.
 
 Prompts: strings; the empty string "" asks for UNCONDITIONAL generation (the null caption the
-prior was trained with under condition dropout). Lengths: frames at the dataset's fps, 40..196,
-rounded DOWN to a multiple of 4 (one latent frame = 4 frames), or None to let the prior's
-length predictor choose from the text.
+prior was trained with under condition dropout). Lengths: frames at the dataset's fps, 40..196
+(KIT-ML: 24..196), rounded DOWN to a multiple of 4 (one latent frame = 4 frames), or None to
+let the prior's length predictor choose from the text.
 """
 
 from __future__ import annotations
@@ -49,7 +49,7 @@ from mogeflow.flow.edit import (
     span_in_frames,
     splice_kept,
 )
-from mogeflow.flow.length import MAX_FRAMES, MIN_FRAMES, UNIT_FRAMES
+from mogeflow.flow.length import MAX_FRAMES, UNIT_FRAMES, min_frames_for
 from mogeflow.flow.model import FlowFieldConfig
 from mogeflow.flow.prior import (
     PRIOR_FORMAT,
@@ -141,9 +141,10 @@ def make_motion(features: np.ndarray, tokenizer, text: str, codes: np.ndarray,
                                 codes=np.asarray(codes, dtype=np.int64), meta=meta)
 
 
-def source_features(motion: Motion, tokenizer) -> np.ndarray:
+def source_features(motion: Motion, tokenizer, min_frames: int) -> np.ndarray:
     """(T, D) raw features of `motion` (computed from its joints when it has none), checked
-    against the tokenizer's skeleton and cropped to a multiple of 4 frames."""
+    against the tokenizer's skeleton and the prior's min_frames..196, cropped to a multiple
+    of 4 frames."""
     if not isinstance(motion, Motion):
         raise ValueError(f"the source must be a mogeflow Motion, got {type(motion).__name__}; "
                          "build one with Motion.from_features or Motion.from_joints")
@@ -157,15 +158,15 @@ def source_features(motion: Motion, tokenizer) -> np.ndarray:
     features = (motion.features if motion.features is not None
                 else features_from_joints(motion.joints, skel.name))
     frames = len(features) // UNIT_FRAMES * UNIT_FRAMES
-    if not MIN_FRAMES <= frames <= MAX_FRAMES:
+    if not min_frames <= frames <= MAX_FRAMES:
         raise ValueError(f"the source motion has {len(features)} frames; editing needs "
-                         f"{MIN_FRAMES}..{MAX_FRAMES} (the prior's lengths)")
+                         f"{min_frames}..{MAX_FRAMES} (the prior's lengths)")
     return np.asarray(features[:frames], dtype=np.float32)
 
 
 def source_codes(pipeline: TextToMotionPipeline, motion: Motion) -> np.ndarray:
     """(T', P) int64 codes of `motion` under the pipeline's frozen tokenizer."""
-    features = source_features(motion, pipeline.tokenizer)
+    features = source_features(motion, pipeline.tokenizer, pipeline.min_frames)
     return pipeline.tokenizer.encode(features[None])[0].cpu().numpy().astype(np.int64)
 
 
@@ -237,6 +238,12 @@ class TextToMotionPipeline(ABC):
                 uncond: TextEmbedding, latent: torch.Tensor) -> Terminal:
         """Steps 4-5 for one batch: codes (b, T', P) and the decoder's input."""
 
+    @property
+    def min_frames(self) -> int:
+        """The shortest length this pipeline generates (the tokenizer's skeleton decides:
+        HumanML3D 40, KIT-ML 24); the longest is 196 for every prior."""
+        return min_frames_for(self.tokenizer.skeleton)
+
     def predict_lengths(self, cond: TextEmbedding) -> list[int]:
         """Frames per prompt from the text (priors with `predicts_lengths` only)."""
         raise ValueError(f"the {self.prior_kind} has no length predictor: pass lengths=")
@@ -272,7 +279,7 @@ class TextToMotionPipeline(ABC):
         """Step 1 of a call: every argument checked before any compute."""
         settings = self.settings(**overrides)
         prompts = check_prompts(prompts)
-        frames = check_lengths(lengths, len(prompts))
+        frames = check_lengths(lengths, len(prompts), min_frames=self.min_frames)
         check_seed(seed)
         if frames is None and not self.predicts_lengths:
             raise ValueError(f"the {self.prior_kind} needs lengths (it has no length "
@@ -441,6 +448,10 @@ class MoGeFlowPipeline(TextToMotionPipeline):
     def _check(self, settings: SamplingSettings) -> None:
         _check_settings(settings)
 
+    @property
+    def min_frames(self) -> int:
+        return self.prior.length.min_frames
+
     def predict_lengths(self, cond: TextEmbedding) -> list[int]:
         return self.prior.length.predict(cond.pooled).tolist()
 
@@ -466,8 +477,9 @@ class MoGeFlowPipeline(TextToMotionPipeline):
 
         Args:
             prompts: list of strings (a single string is one prompt).
-            lengths: frames per prompt (int for all, or a sequence), 40..196, rounded down to a
-                multiple of 4; None predicts them from the text.
+            lengths: frames per prompt (int for all, or a sequence), `min_frames`..196
+                (HumanML3D 40, KIT-ML 24), rounded down to a multiple of 4; None predicts
+                them from the text.
             steps, solver: ODE steps (>= 1) and solver ("euler", "heun", "midpoint").
             guidance: classifier-free guidance scale s >= 0 in v_u + s (v_c - v_u).
             terminal: "nearest" (project to codes, decode codes) or "continuous".
@@ -512,7 +524,7 @@ class MoGeFlowPipeline(TextToMotionPipeline):
         # 1. check every input before any compute
         settings = self._edit_settings(prompt, seed, splice, steps, guidance, solver, terminal)
         strength = check_strength(strength)
-        features = source_features(motion, self.tokenizer)
+        features = source_features(motion, self.tokenizer, self.min_frames)
         total = len(motion.features) if motion.features is not None else motion.num_frames - 1
         span = span_in_frames(total, self._fps, frames, seconds)
         region = edit_region(len(features) // UNIT_FRAMES, self.tokenizer.group_names, span,
@@ -541,7 +553,7 @@ class MoGeFlowPipeline(TextToMotionPipeline):
         (see `edit`). `meta["edit"]` records the new span and the seam."""
         # 1. check every input before any compute
         settings = self._edit_settings(prompt, seed, splice, steps, guidance, solver, terminal)
-        features = source_features(motion, self.tokenizer)
+        features = source_features(motion, self.tokenizer, self.min_frames)
         n = len(features) // UNIT_FRAMES
         region, offset = continuation_region(n, extra_seconds, self._fps, at,
                                              self.tokenizer.group_names)

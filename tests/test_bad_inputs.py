@@ -209,8 +209,8 @@ def _sample(*args: str, prior: str = "/nonexistent/prior") -> list[str]:
 
 
 CLI_CASES = [
-    (["--frames", "0"], "--frames 0 frames is outside 40..196"),
-    (["--frames", "197"], "--frames 197 frames is outside 40..196"),
+    (["--frames", "0"], "--frames 0 frames is outside 24..196"),
+    (["--frames", "197"], "--frames 197 frames is outside 24..196"),
     (["--steps", "0"], "--steps must be an integer >= 1, got 0"),
     (["--guidance", "nan"], "--guidance must be a finite number >= 0, got nan"),
     (["--guidance", "-1"], "--guidance must be a finite number >= 0"),

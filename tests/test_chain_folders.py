@@ -25,7 +25,6 @@ from mogeflow.pipeline_runner import NOTEBOOKS, PRESETS, run_chain
 from mogeflow.tokenizer.config import train_preset
 
 NO_CHECKS = "attribute checks are not available for"
-KIT_NOTEBOOKS = NOTEBOOKS[:6]  # 00_data .. 05_skeleton_visualization
 
 
 @pytest.fixture(scope="module")
@@ -149,10 +148,9 @@ def test_tiny_chain_runs_on_a_plain_humanml3d_folder(humanml3d_folder, tmp_path)
 
 @pytest.mark.notebooks
 def test_tiny_chain_runs_on_a_kit_ml_folder(kit_folder, tmp_path):
-    preset = replace(PRESETS["tiny"], notebooks=KIT_NOTEBOOKS)
-    result = run_chain(preset, tmp_path / "run", dataset=str(kit_folder), progress=False,
-                       log=lambda _: None)
-    assert result.ok and [n.name for n in result.notebooks] == list(KIT_NOTEBOOKS)
+    result = run_chain(PRESETS["tiny"], tmp_path / "run", dataset=str(kit_folder),
+                       progress=False, log=lambda _: None)
+    assert result.ok and [n.name for n in result.notebooks] == list(NOTEBOOKS)
     for run in result.notebooks:
         assert not _errors(run.executed), run.name
     tokenizer = json.loads(Path(tmp_path / "run" / "01_tokenizer_freezing" / "tokenizer" /
@@ -163,3 +161,9 @@ def test_tiny_chain_runs_on_a_kit_ml_folder(kit_folder, tmp_path):
     exports = sorted(p.name for p in (tmp_path / "run" / "05_skeleton_visualization").glob(
         "generated.*"))
     assert exports == ["generated.mp4", "generated.npy"]
+    # KIT-ML keeps clips from 24 frames (12.5 fps): the prior predicts and generates them
+    prior = json.loads((tmp_path / "run" / "03_flow_training" / "prior" / "config.json"
+                        ).read_text())
+    assert prior["min_frames"] == 24
+    shortest = min(len(np.load(f)) for f in (kit_folder / "new_joint_vecs").glob("*.npy"))
+    assert shortest < 40

@@ -177,3 +177,18 @@ def test_cli_takes_the_recipe_levers(builtin_tiny, tiny_tokenizer, tmp_path):
     config = config_from_dict(FlowTrainConfig, stored)
     assert (config.loss_weighting, config.code_ce_weight, config.time_sampling) == (
         "endpoint", 0.5, "logit_normal")
+
+
+def test_length_classes_follow_the_skeletons_shortest_clip():
+    from mogeflow.checks import check_lengths
+    from mogeflow.flow.length import LengthPredictor, min_frames_for
+
+    assert (min_frames_for("humanml3d"), min_frames_for("kit")) == (40, 24)
+    kit = LengthPredictor(8, min_frames=24)
+    assert kit(torch.zeros(3, 8)).shape == (3, (196 - 24) // 4 + 1)
+    assert kit.classes(torch.tensor([24, 27, 28, 196, 199])).tolist() == [0, 0, 1, 43, 43]
+    assert check_lengths([24, 27], 2, min_frames=24) == [24, 24]
+    with pytest.raises(ValueError, match=r"lengths\[0\] = 24 frames is outside 40..196"):
+        check_lengths(24, 1)
+    with pytest.raises(ValueError, match="min_frames must be a multiple of 4"):
+        LengthPredictor(8, min_frames=26)

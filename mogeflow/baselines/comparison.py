@@ -202,7 +202,8 @@ def run_comparison(preset: str | ComparisonPreset = "tiny", *, dataset=None,
     # 1. the PartVQ, and the frozen evaluator
     given = {k: Path(v) for k, v in (tokenizer_dirs or {}).items()}
     part_config = train_preset(p.tokenizer, **({"steps": p.tokenizer_steps}
-                                               if p.tokenizer_steps else {}), seed=seed)
+                                               if p.tokenizer_steps else {}), seed=seed,
+                               skeleton=dataset.skeleton)
     partvq = tokenizer("partvq", part_config)
     lap("partvq")
     eval_config = (EvaluatorTrainConfig(steps=p.evaluator_steps, seed=seed)

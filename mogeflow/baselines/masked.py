@@ -390,7 +390,8 @@ class MaskedPriorPipeline(TextToMotionPipeline):
                      **settings) -> list[np.ndarray]:
         """(T_i / 4, P) int64 codes per prompt, without decoding them.
 
-        lengths: frames per prompt (40..196, rounded down to a multiple of 4).
+        lengths: frames per prompt (40..196 on HumanML3D, 24..196 on KIT-ML, rounded down
+            to a multiple of 4).
         settings: override `MaskedSampling` fields (steps, guidance, temperature, batch_size).
         """
         request = self.request(prompts, lengths, seed, **settings)

@@ -25,7 +25,7 @@ from mogeflow.fingerprint import (
     write_artifact,
 )
 from mogeflow.flow.codespace import CodeSpace
-from mogeflow.flow.length import LengthPredictor
+from mogeflow.flow.length import MIN_FRAMES, LengthPredictor
 from mogeflow.flow.model import FlowField, FlowFieldConfig
 from mogeflow.text.encoders import TextEncoderConfig
 
@@ -37,17 +37,17 @@ CONFIG_FILE, WEIGHTS_FILE = "config.json", "model.safetensors"
 class FlowPrior(nn.Module):
     """The trainable part: `field` (v_theta) and `length` (frames from the pooled text)."""
 
-    def __init__(self, field_config: FlowFieldConfig, codebooks: torch.Tensor | None = None
-                 ) -> None:
+    def __init__(self, field_config: FlowFieldConfig, codebooks: torch.Tensor | None = None,
+                 min_frames: int = MIN_FRAMES) -> None:
         super().__init__()
         self.field = FlowField(field_config, codebooks)
-        self.length = LengthPredictor(field_config.pooled_dim)
+        self.length = LengthPredictor(field_config.pooled_dim, min_frames=min_frames)
 
     def forward(self, x_t: torch.Tensor, t: torch.Tensor, *, text_tokens: torch.Tensor,
                 text_mask: torch.Tensor, text_pooled: torch.Tensor, frame_mask: torch.Tensor,
                 length_pooled: torch.Tensor
                 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
-        """Velocity (B, T, P, D), length logits (B, 40) and the codebook head's code logits
+        """Velocity (B, T, P, D), length logits (B, L) and the codebook head's code logits
         (B, T, P, K; None for the linear head) in one call (one DDP forward)."""
         v, code_logits = self.field.velocity_and_logits(
             x_t, t, text_tokens=text_tokens, text_mask=text_mask, text_pooled=text_pooled,
@@ -66,6 +66,7 @@ class PriorInfo:
     fingerprint: str
     train: dict
     tokenizer_dir: str | None = None
+    min_frames: int = MIN_FRAMES
 
 
 def prior_files(prior: FlowPrior, space: CodeSpace, *, text_config: TextEncoderConfig,
@@ -77,6 +78,7 @@ def prior_files(prior: FlowPrior, space: CodeSpace, *, text_config: TextEncoderC
     config = {"field": config_to_dict(prior.field.config), "text": config_to_dict(text_config),
               "tokenizer_fingerprint": tokenizer_fingerprint,
               "text_fingerprint": text_fingerprint, "train": train or {},
+              "min_frames": prior.length.min_frames,
               "tokenizer_dir": str(Path(tokenizer_dir).resolve()) if tokenizer_dir else None}
     return {CONFIG_FILE: json_file(config), WEIGHTS_FILE: safetensors_file(tensors)}
 
@@ -133,12 +135,14 @@ def load_prior(directory: str | Path, *, tokenizer_fingerprint: str | None = Non
                                                      CONFIG_FILE),
                      text_fingerprint=art.field(config, "text_fingerprint", CONFIG_FILE),
                      fingerprint=art.fingerprint, train=art.field(config, "train", CONFIG_FILE),
-                     tokenizer_dir=config.get("tokenizer_dir"))
+                     tokenizer_dir=config.get("tokenizer_dir"),
+                     # folders written before KIT-ML lengths all predicted 40..196
+                     min_frames=config.get("min_frames", MIN_FRAMES))
     check_partners(info, tokenizer_fingerprint, text_fingerprint, f"the prior in {directory}")
     space_state = {k.split(".", 1)[1]: tensors.pop(k) for k in list(tensors)
                    if k.startswith("code_space.")}
     space = CodeSpace([torch.zeros(2, info.field.group_dim)] * info.field.num_groups)
     art.load_state(space, space_state, WEIGHTS_FILE)
-    prior = FlowPrior(info.field)
+    prior = FlowPrior(info.field, min_frames=info.min_frames)
     art.load_state(prior, tensors, WEIGHTS_FILE)
     return prior.eval().requires_grad_(False).to(device), space.to(device), info

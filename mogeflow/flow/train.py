@@ -32,7 +32,7 @@ import torch.nn.functional as F
 from mogeflow.configs import config_to_dict
 from mogeflow.flow.code_captions import CodeCaptionSet, code_caption_sets
 from mogeflow.flow.codespace import CodeSpace
-from mogeflow.flow.length import length_to_class
+from mogeflow.flow.length import length_to_class, min_frames_for
 from mogeflow.flow.model import VELOCITY_HEADS, FlowFieldConfig, preset_config
 from mogeflow.flow.path import RectifiedPath
 from mogeflow.flow.prior import FlowPrior, save_prior
@@ -161,6 +161,7 @@ class BatchMaker:
         self.data, self.tokenizer, self.space, self.cache = data, tokenizer, space, cache
         self.cond_dropout, self.device, self.time_sampling = cond_dropout, device, time_sampling
         self.lengths = torch.from_numpy(data.latent_lengths)
+        self.min_frames = min_frames_for(tokenizer.skeleton)
 
     def make(self, indices: torch.Tensor, g: torch.Generator, shard) -> Batch:
         b = len(indices)
@@ -192,7 +193,7 @@ class BatchMaker:
         return Batch(x_0=x_0[local].to(dev), x_1=x_1, codes=codes.to(dev), t=t[local].to(dev),
                      frame_mask=mask.to(dev), text=text,
                      length_pooled=self.cache.lookup(true_caps).pooled.to(dev),
-                     length_class=length_to_class(4 * lengths[local]).to(dev),
+                     length_class=length_to_class(4 * lengths[local], self.min_frames).to(dev),
                      valid_frames_global=valid_global)
 
 
@@ -333,7 +334,7 @@ def train_flow(tokenizer, train: CodeCaptionSet, val: CodeCaptionSet, config: Fl
 
     torch.manual_seed(config.seed)
     model = FlowPrior(field_config, codebooks if field_config.velocity_head == "codebook"
-                      else None).to(dev)
+                      else None, min_frames=min_frames_for(tokenizer.skeleton)).to(dev)
     partners = {"tokenizer_fingerprint": tokenizer.fingerprint,
                 "text_fingerprint": encoder.fingerprint}
     times = (config.time_sampling, config.time_loc, config.time_scale)
