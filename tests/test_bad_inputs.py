@@ -200,6 +200,26 @@ def test_an_over_long_prompt_warns_how_much_was_kept():
     message = str(record[0].message)
     assert "1 caption(s) exceed the MiniLM text encoder's limit of 64 tokens" in message
     assert f"of {len(prompt)} characters" in message and "kept its first" in message
+    kept = int(message.split("kept its first ")[1].split()[0])
+    assert 200 < kept < 400, kept  # 64 word pieces of plain English words
+
+
+def test_a_prompt_over_clips_context_warns_how_much_was_kept():
+    """CLIP's tokenizer cuts to its 77-token context silently (OpenAI's raises unless told to
+    cut): the encoder counts with the BPE and warns. Word-level ids stand in for the BPE here
+    (open_clip and CLIP weights are not installed in CI)."""
+    from mogeflow.text.encoders import clip_cut_captions, warn_cut_captions
+
+    def encode(text):
+        return [hash(w) for w in text.split(" ") if w]
+
+    long = " ".join(f"w{i}" for i in range(20))  # 20 words + start/end = 22 tokens
+    cut = clip_cut_captions([long, "a person jumps"], encode, context=10)
+    assert cut == [(long, len("w0 w1 w2 w3 w4 w5 w6 w7 "), 22)]
+    with pytest.warns(UserWarning, match=r"1 caption\(s\) exceed the CLIP text encoder's "
+                      r"limit of 10 tokens and were cut: 'w0 .*kept its first 24 of 69 "
+                      r"characters \(10 of 22 tokens\)"):
+        warn_cut_captions(cut, 10, "CLIP")
 
 
 # --- the command line (item 6): checked before any prior is loaded ---------------------------

@@ -182,8 +182,11 @@ class MiniLMTextEncoder(TextEncoder):
         batch = self.tokenizer(captions, padding=True, truncation=True,
                                max_length=self.config.max_tokens, return_tensors="pt",
                                return_offsets_mapping=True)
-        _warn_truncated(captions, self.tokenizer(captions, verbose=False)["input_ids"],
-                        batch.pop("offset_mapping"), self.config.max_tokens, "MiniLM")
+        full = self.tokenizer(captions, verbose=False)["input_ids"]
+        kept = batch.pop("offset_mapping")[:, :, 1].amax(1)  # end of the last kept token
+        limit = self.config.max_tokens
+        warn_cut_captions([(c, int(kept[i]), len(full[i])) for i, c in enumerate(captions)
+                           if len(full[i]) > limit], limit, "MiniLM")
         batch = {k: v.to(self.device) for k, v in batch.items()}
         states = self.model(**batch).last_hidden_state.float()
         mask = batch["attention_mask"].bool()
@@ -193,19 +196,32 @@ class MiniLMTextEncoder(TextEncoder):
         return TextEmbedding(states, mask, pooled)
 
 
-def _warn_truncated(captions: list[str], full_ids: list[list[int]], offsets: torch.Tensor,
-                    max_tokens: int, encoder: str) -> None:
-    """One warning for the captions longer than the encoder's token limit, saying how much of
-    each was kept. `offsets` (B, L, 2) are the kept tokens' character spans."""
-    cut = [i for i, ids in enumerate(full_ids) if len(ids) > max_tokens]
+def clip_cut_captions(captions: list[str], encode, context: int = 77
+                      ) -> list[tuple[str, int, int]]:
+    """(caption, characters kept, tokens) of the captions CLIP's tokenizer cuts: it keeps
+    `context` tokens, start- and end-of-text included. `encode` is the BPE (text -> ids
+    without start/end); the characters kept are counted by encoding growing prefixes."""
+    cut = []
+    for caption in captions:
+        tokens = len(encode(caption)) + 2
+        if tokens <= context:
+            continue
+        lo, hi = 0, len(caption)  # the longest prefix that still fits
+        while lo < hi:
+            mid = (lo + hi + 1) // 2
+            lo, hi = (mid, hi) if len(encode(caption[:mid])) + 2 <= context else (lo, mid - 1)
+        cut.append((caption, lo, tokens))
+    return cut
+
+
+def warn_cut_captions(cut: list[tuple[str, int, int]], max_tokens: int, encoder: str) -> None:
+    """One warning for the captions cut to the encoder's token limit, saying how much of
+    each was kept; `cut` holds (caption, characters kept, tokens)."""
     if not cut:
         return
-    parts = []
-    for i in cut[:3]:
-        kept = int(offsets[i, :, 1].max())
-        parts.append(f"{captions[i][:30]!r}... kept its first {kept} of {len(captions[i])} "
-                     f"characters ({max_tokens} of {len(full_ids[i])} tokens), up to "
-                     f"'...{captions[i][max(kept - 30, 0):kept]}'")
+    parts = [f"{caption[:30]!r}... kept its first {kept} of {len(caption)} characters "
+             f"({max_tokens} of {tokens} tokens), up to '...{caption[max(kept - 30, 0):kept]}'"
+             for caption, kept, tokens in cut[:3]]
     more = f"; and {len(cut) - 3} more" if len(cut) > 3 else ""
     warnings.warn(f"{len(cut)} caption(s) exceed the {encoder} text encoder's limit of "
                   f"{max_tokens} tokens and were cut: {'; '.join(parts)}{more}",
@@ -241,6 +257,9 @@ class CLIPTextEncoder(TextEncoder):
             self.model, _, _ = open_clip.create_model_and_transforms(config.clip_arch,
                                                                      pretrained=str(path))
             self._tokenize = open_clip.get_tokenizer(config.clip_arch)
+            hf = getattr(self._tokenize, "tokenizer", None)  # archs with a Hugging Face one
+            self._bpe = (self._tokenize.encode if hasattr(self._tokenize, "encode") else
+                         lambda text: hf(text, add_special_tokens=False)["input_ids"])
         else:
             try:
                 import clip
@@ -248,8 +267,12 @@ class CLIPTextEncoder(TextEncoder):
                 raise ImportError("CLIPTextEncoder needs open_clip (pip install open_clip_torch) "
                                   "or OpenAI's clip package; neither is installed. Use "
                                   "kind='minilm' for the bundled encoder.") from err
+            from clip.simple_tokenizer import SimpleTokenizer
+
             self.model, _ = clip.load(str(path), device="cpu", jit=False)
-            self._tokenize = clip.tokenize
+            # clip.tokenize raises on a caption over 77 tokens unless told to cut it
+            self._tokenize = lambda texts: clip.tokenize(texts, truncate=True)
+            self._bpe = SimpleTokenizer().encode
         self.model.eval().requires_grad_(False).to(self.device)
         self.dim = int(self.model.ln_final.weight.shape[0])
         self.pooled_dim = int(self.model.text_projection.shape[1])
@@ -263,6 +286,8 @@ class CLIPTextEncoder(TextEncoder):
     def _encode(self, captions: list[str]) -> TextEmbedding:
         m = self.model
         ids = self._tokenize(captions).to(self.device)
+        warn_cut_captions(clip_cut_captions(captions, self._bpe, ids.shape[1]), ids.shape[1],
+                          "CLIP")
         x = m.token_embedding(ids) + m.positional_embedding
         if getattr(m.transformer, "batch_first", False):
             x = m.transformer(x, attn_mask=m.attn_mask)
