@@ -30,6 +30,7 @@ from mogeflow.data.folder import DatasetFolder
 from mogeflow.data.statistics import feature_statistics
 from mogeflow.motion.bvh import BVH, read_bvh, save_bvh
 from mogeflow.motion.features import features_from_joints
+from mogeflow.motion.rigs import BUILTIN_MAPPINGS, plain_joint_names
 from mogeflow.motion.smpl_bvh import smpl_bvh_from_joints
 from tests.conftest import FIXTURES, fixture_path
 from tests.data.make_rigs import write_rigs
@@ -400,15 +401,15 @@ def test_real_rig_layouts_convert(rigs, joints, rig, mapping):
 
 
 def test_namespace_prefixes_are_stripped():
-    assert bvh_folder.plain_joint_names(["mixamorig:Hips", "mixamorig:Spine"]) == \
+    assert plain_joint_names(["mixamorig:Hips", "mixamorig:Spine"]) == \
         ["Hips", "Spine"]
-    assert bvh_folder.plain_joint_names(["Character1_Hips", "Character1_LeftUpLeg"]) == \
+    assert plain_joint_names(["Character1_Hips", "Character1_LeftUpLeg"]) == \
         ["Hips", "LeftUpLeg"]
-    assert bvh_folder.plain_joint_names(["rig|Hips", "Hips_end"]) == ["Hips", "Hips_end"]
+    assert plain_joint_names(["rig|Hips", "Hips_end"]) == ["Hips", "Hips_end"]
 
 
 def _mapping_file(tmp_path, **changes):
-    joints = dict(bvh_folder.BUILTIN_MAPPINGS["biovision"])
+    joints = dict(BUILTIN_MAPPINGS["biovision"])
     joints.update(changes)
     path = tmp_path / "map.json"
     path.write_text(json.dumps({"joints": joints}))

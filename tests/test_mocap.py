@@ -21,7 +21,7 @@ from data_prep.humanml3d_folder import (
 )
 from data_prep.mocap import real_fixture_clips
 from mogeflow.data.captions import parse_caption_line
-from mogeflow.motion import physics
+from mogeflow.motion import physics, rigs
 from mogeflow.motion.bvh import BVH, read_bvh, save_bvh
 from mogeflow.motion.features import features_from_joints, joints_from_features, mirror_joints
 from mogeflow.motion.rotations import qinv, qmul, quat_to_euler
@@ -239,7 +239,7 @@ def test_bvh_folder_command_windows_and_captions(tmp_path):
 
 def test_bvh_mapping_file_and_unknown_rigs(tmp_path):
     boxing = fixture_path("mocap/bvh_edge_cases/Boxing_Toes.bvh")
-    mapping = dict(bvh_folder.BUILTIN_MAPPINGS["biovision"])
+    mapping = dict(rigs.BUILTIN_MAPPINGS["biovision"])
     path = tmp_path / "rig.json"
     path.write_text(json.dumps({"joints": mapping, "unit": "cm", "up": "y"}))
     loaded = bvh_folder.load_mapping(path)
