@@ -43,6 +43,7 @@ def _check_sample_args(args) -> None:
         raise ValueError(f"--out must end in one of {list(WRITERS)}, got {out.name!r}")
     if not out.parent.is_dir():
         raise ValueError(f"--out: folder {str(out.parent)!r} does not exist")
+    _check_bvh_args(args, out)
     prior = Path(args.prior)
     if not prior.is_dir():
         raise ValueError(f"--prior: no trained prior at {args.prior}; train one with "
@@ -50,6 +51,38 @@ def _check_sample_args(args) -> None:
     if not ((prior / "pipeline.json").is_file() or (prior / "config.json").is_file()):
         raise ValueError(f"--prior: {args.prior} holds neither pipeline.json nor a prior "
                          "config.json; pass a save_pretrained or train_flow folder")
+
+
+def _bvh_outputs(args, out: Path) -> list[Path]:
+    """The BVH files `sample` writes: --out when it ends in .bvh, and --bvh [PATH]."""
+    paths = [out] if out.suffix == ".bvh" else []
+    if args.bvh is not None:
+        paths.append(out.with_suffix(".bvh") if args.bvh is True else Path(args.bvh))
+    return list(dict.fromkeys(paths))
+
+
+def _check_bvh_args(args, out: Path) -> None:
+    """--bvh PATH, --rig and --rig-mapping: the rig template must parse and fit its mapping."""
+    from mogeflow.motion.bvh_retarget import check_template
+
+    if args.bvh not in (None, True):
+        path = Path(args.bvh)
+        if path.suffix != ".bvh":
+            raise ValueError(f"--bvh must end in .bvh, got {path.name!r}")
+        if not path.parent.is_dir():
+            raise ValueError(f"--bvh: folder {str(path.parent)!r} does not exist")
+    if args.rig_mapping is not None and args.rig is None:
+        raise ValueError("--rig-mapping maps the joints of a --rig template; pass --rig too")
+    if args.rig is None:
+        return
+    if not _bvh_outputs(args, out):
+        raise ValueError("--rig needs a BVH output: pass --bvh [PATH] or --out NAME.bvh")
+    if args.rig_mapping is not None and not Path(args.rig_mapping).is_file():
+        raise ValueError(f"--rig-mapping: no JSON mapping file at {args.rig_mapping}")
+    try:
+        check_template(args.rig, args.rig_mapping)
+    except (ValueError, FileNotFoundError) as err:
+        raise ValueError(f"--rig: {err}") from None
 
 
 def _cmd_sample(args) -> int:
@@ -63,12 +96,15 @@ def _cmd_sample(args) -> int:
                       seed=args.seed)[0]
     out = Path(args.out)
     writers = {".mp4": export.to_mp4, ".gif": export.to_gif, ".npy": export.to_npy,
-               ".bvh": export.to_bvh, ".npz": lambda m, p: m.save(p)}
-    writers[out.suffix](motion, out)
-    print(f"wrote {out} ({motion.num_frames} frames, {motion.duration:.1f} s)")
-    if args.bvh:
-        export.to_bvh(motion, out.with_suffix(".bvh"))
-        print(f"wrote {out.with_suffix('.bvh')}")
+               ".npz": lambda m, p: m.save(p)}
+    bvh_paths = _bvh_outputs(args, out)
+    if out.suffix != ".bvh":
+        writers[out.suffix](motion, out)
+        print(f"wrote {out} ({motion.num_frames} frames, {motion.duration:.1f} s)")
+    for path in bvh_paths:
+        motion.to_bvh(path, rig=args.rig, mapping=args.rig_mapping)
+        on = f" on the rig of {args.rig}" if args.rig else ""
+        print(f"wrote {path} ({motion.num_frames} frames, {motion.duration:.1f} s{on})")
     return 0
 
 
@@ -134,7 +170,15 @@ def build_parser() -> argparse.ArgumentParser:
     sample.add_argument("prompt")
     sample.add_argument("--prior", required=True, help="a trained prior folder")
     sample.add_argument("--out", default="sample.mp4", help=".mp4 | .gif | .npy | .bvh | .npz")
-    sample.add_argument("--bvh", action="store_true", help="also write a BVH beside --out")
+    sample.add_argument("--bvh", nargs="?", const=True, default=None, metavar="PATH",
+                        help="also write a BVH, at PATH or beside --out")
+    sample.add_argument("--rig", default=None, metavar="TEMPLATE.bvh",
+                        help="write the BVH on this character's skeleton (its hierarchy, "
+                        "rest pose and channels; CMU, HumanIK, Mixamo, SMPL or Biovision "
+                        "joint names, else --rig-mapping)")
+    sample.add_argument("--rig-mapping", default=None, metavar="MAP.json",
+                        help="joint mapping of the --rig template (the format of `python -m "
+                        "data_prep.bvh_folder --help`)")
     sample.add_argument("--frames", type=int, default=None, help="length (40..196 at 20 fps); "
                         "default: predicted from the prompt")
     sample.add_argument("--steps", type=int, default=25)

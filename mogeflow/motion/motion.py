@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mogeflow.motion.bvh_retarget import write_bvh_on_rig
 from mogeflow.motion.checks import check_motion_array
 from mogeflow.motion.features import features_from_joints, joints_from_features
 from mogeflow.motion.skeleton import get_skeleton
@@ -133,13 +134,28 @@ class Motion:
         np.save(path, self.joints.astype(np.float32))
         return path
 
-    def to_bvh(self, path: str | Path) -> Path:
-        """Write a BVH on the 22-joint SMPL hierarchy (HumanML3D skeleton), for Blender."""
+    def to_bvh(self, path: str | Path, rig: str | Path | None = None, mapping=None) -> Path:
+        """Write a BVH for Blender, Unity or Unreal (HumanML3D skeleton).
+
+        Args:
+            path: the .bvh file to write.
+            rig: None: the 22-joint SMPL hierarchy with the motion's own bone lengths
+                (`mogeflow.motion.smpl_bvh`); a template BVH: the motion on that character's
+                skeleton, its hierarchy, offsets, rest pose and channel order kept, the root
+                trajectory scaled to its legs (`mogeflow.motion.bvh_retarget`).
+            mapping: for `rig`: None (detect the rig convention from its joint names: CMU,
+                HumanIK, Mixamo, SMPL, Biovision), a dict or a JSON file in the format of
+                the BVH importer's mappings (`mogeflow.motion.rigs.MAPPING_HELP`).
+        """
         self._check_arrays()
         if self.skeleton != "humanml3d":
             raise ValueError(f"BVH export needs the humanml3d (SMPL 22-joint) skeleton, this "
                              f"motion uses {self.skeleton!r}")
-        return write_bvh(path, self.joints, fps=self.fps)
+        if rig is None:
+            if mapping is not None:
+                raise ValueError("to_bvh: a mapping is for a rig template; pass rig= too")
+            return write_bvh(path, self.joints, fps=self.fps)
+        return write_bvh_on_rig(path, self.joints, rig, mapping=mapping, fps=self.fps)
 
     # The renderers live in mogeflow.viz, which imports this module; import them on use.
     def to_mp4(self, path: str | Path, **kwargs) -> Path:

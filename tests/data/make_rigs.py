@@ -14,6 +14,16 @@ writes
 - ``humanik_character1.bvh``: the same clip with MotionBuilder / HumanIK naming under the
   ``Character1_`` namespace, four spine joints (Spine..Spine3) as HumanIK rigs have.
 
+and, as targets of the retarget writer (`character_templates`), characters built on MoMask's
+real SMPL template (its rest offsets), each with a rest pose and proportions of its own:
+
+- ``mixamo_apose_cm``: Mixamo's 55 ``mixamorig:`` joints in centimetres, legs 12% longer,
+  arms 8% longer and spine 10% shorter than SMPL, arms in an A-pose (40 degrees down), elbows
+  bent 25 degrees forward at rest, every joint's rotation channels in X Y Z order.
+- ``humanik_zup``: HumanIK naming (``Character1_``, Spine..Spine3), Z up, inches, legs 10%
+  shorter, knees bent 15 degrees at rest, six channels on every joint (Blender's layout) with
+  rotations in Y Z X order.
+
 The fixtures are read-only and are not copied into the repository; tests call `write_rigs`
 into a temporary folder, so these derived files exist only while the tests run.
 """
@@ -27,6 +37,8 @@ from pathlib import Path
 import numpy as np
 
 from mogeflow.motion.bvh import BVH, read_bvh, save_bvh
+from mogeflow.motion.rigs import from_y_up
+from mogeflow.motion.rotations import axis_angle_to_quat, qrot
 from mogeflow.motion.smpl_bvh import smpl_bvh_from_joints
 
 FINGERS = ("Thumb", "Index", "Middle", "Ring", "Pinky")
@@ -123,9 +135,8 @@ def _smpl_rig(fixtures: Path) -> BVH:
     return smpl_bvh_from_joints(joints[:80].astype(np.float64), fps=20)
 
 
-def mixamo_rig(fixtures: Path) -> BVH:
-    bvh = renamed(_smpl_rig(fixtures), {"LeftToe": "LeftToeBase", "RightToe": "RightToeBase"},
-                  "")
+def _mixamo_extras() -> list[tuple[str, str, tuple[float, float, float]]]:
+    """Mixamo's joints beyond SMPL's: HeadTop_End, toe ends, three joints per finger."""
     extra = [("HeadTop_End", "Head", (0.0, 0.18, 0.0)),
              ("LeftToe_End", "LeftToeBase", (0.0, 0.0, 0.05)),
              ("RightToe_End", "RightToeBase", (0.0, 0.0, 0.05))]
@@ -138,6 +149,13 @@ def mixamo_rig(fixtures: Path) -> BVH:
                           else 0.0)
                 extra.append((name, parent, offset))
                 parent = name
+    return extra
+
+
+def mixamo_rig(fixtures: Path) -> BVH:
+    bvh = renamed(_smpl_rig(fixtures), {"LeftToe": "LeftToeBase", "RightToe": "RightToeBase"},
+                  "")
+    extra = _mixamo_extras()
     bvh = append_joints(bvh, extra)
     return renamed(bvh, {}, "mixamorig:")
 
@@ -146,6 +164,79 @@ def humanik_rig(fixtures: Path) -> BVH:
     bvh = renamed(_smpl_rig(fixtures), {"LeftToe": "LeftToeBase", "RightToe": "RightToeBase",
                                         "Spine2": "Spine3"}, "")
     return renamed(split_joint(bvh, "Spine3", "Spine2"), {}, "Character1_")
+
+
+def subtree(bvh: BVH, joint: int) -> list[int]:
+    """`joint` and every joint below it."""
+    below = [joint]
+    for j in range(joint + 1, bvh.num_joints):
+        if int(bvh.parents[j]) in below:
+            below.append(j)
+    return below
+
+
+def rest_reshaped(bvh: BVH, name: str, turn=None, scale: float = 1.0) -> BVH:
+    """The rest pose with everything below joint `name` turned by the (4,) quaternion `turn`
+    about it and its bones below scaled by `scale` (the joint's own OFFSET is kept)."""
+    below = subtree(bvh, bvh.joint_index(name))[1:]
+    offsets, ends = bvh.offsets.copy(), bvh.end_site_offsets.copy()
+    owned = [e for e, p in enumerate(bvh.end_site_parents) if p in [bvh.joint_index(name),
+                                                                     *below]]
+    for array, rows in ((offsets, below), (ends, owned)):
+        if turn is not None and rows:
+            array[rows] = qrot(np.asarray(turn, dtype=np.float64)[None], array[rows])
+        array[rows] *= scale
+    return BVH(bvh.joint_names, bvh.parents, offsets, bvh.channels, bvh.end_site_parents,
+               ends, bvh.frame_time, bvh.motion)
+
+
+def as_template(bvh: BVH, rotation_order: str, six_channels: bool = False, unit: float = 1.0,
+                up: str = "y") -> BVH:
+    """The rig alone: one frame of zero channels, `rotation_order` on every joint, the root
+    (or every joint) with position channels, offsets in `unit` (file units per metre) and
+    rotated into Z up when `up` is "z"."""
+    rotations = tuple(f"{a}rotation" for a in rotation_order)
+    positions = ("xposition", "yposition", "zposition")
+    channels = [positions + rotations if six_channels or j == 0 else rotations
+                for j in range(bvh.num_joints)]
+    offsets, ends = bvh.offsets * unit, bvh.end_site_offsets * unit
+    if up == "z":
+        offsets, ends = from_y_up(offsets, "z"), from_y_up(ends, "z")
+    width = sum(len(c) for c in channels)
+    return BVH(bvh.joint_names, bvh.parents, offsets, channels, bvh.end_site_parents, ends,
+               bvh.frame_time, np.zeros((1, width)))
+
+
+def _turn(axis: str, degrees: float) -> np.ndarray:
+    vector = np.zeros(3)
+    vector["xyz".index(axis)] = np.radians(degrees)
+    return axis_angle_to_quat(vector)
+
+
+def character_templates(fixtures: str | Path) -> dict[str, BVH]:
+    """The retarget targets of the module docstring, from MoMask's SMPL template."""
+    smpl = read_bvh(Path(fixtures) / "momask_example" / "smpl_template.bvh")
+    names = {"LeftToe": "LeftToeBase", "RightToe": "RightToeBase"}
+    mixamo = renamed(smpl, names, "")
+    mixamo = append_joints(mixamo, _mixamo_extras())
+    for name, factor in (("LeftUpLeg", 1.12), ("RightUpLeg", 1.12), ("LeftArm", 1.08),
+                         ("RightArm", 1.08)):
+        mixamo = rest_reshaped(mixamo, name, scale=factor)
+    mixamo = rest_reshaped(mixamo, "Spine", scale=0.9)
+    for side, sign in (("Left", 1.0), ("Right", -1.0)):
+        mixamo = rest_reshaped(mixamo, f"{side}Arm", turn=_turn("z", -40.0 * sign))
+        mixamo = rest_reshaped(mixamo, f"{side}ForeArm", turn=_turn("y", -25.0 * sign))
+    mixamo = renamed(as_template(mixamo, "xyz", unit=100.0), {}, "mixamorig:")
+
+    humanik = renamed(smpl, {**names, "Spine2": "Spine3"}, "")
+    humanik = split_joint(humanik, "Spine3", "Spine2")
+    for name in ("LeftUpLeg", "RightUpLeg"):
+        humanik = rest_reshaped(humanik, name, scale=0.9)
+    for name in ("LeftLeg", "RightLeg"):
+        humanik = rest_reshaped(humanik, name, turn=_turn("x", 15.0))
+    humanik = renamed(as_template(humanik, "yzx", six_channels=True, unit=1 / 0.0254, up="z"),
+                      {}, "Character1_")
+    return {"mixamo_apose_cm": mixamo, "humanik_zup": humanik}
 
 
 def write_rigs(out_dir: str | Path, fixtures: str | Path) -> dict[str, Path]:
@@ -169,7 +260,17 @@ def write_rigs(out_dir: str | Path, fixtures: str | Path) -> dict[str, Path]:
     return {name: save_bvh(bvh, out / f"{name}.bvh", precision=4) for name, bvh in rigs.items()}
 
 
+def write_templates(out_dir: str | Path, fixtures: str | Path) -> dict[str, Path]:
+    """Write `character_templates` into `out_dir`; returns name -> path."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    return {name: save_bvh(bvh, out / f"{name}.bvh")
+            for name, bvh in character_templates(fixtures).items()}
+
+
 if __name__ == "__main__":
     root = Path(__file__).resolve().parents[2]
-    for name, path in write_rigs(sys.argv[1], root.parent / "shared" / "fixtures").items():
+    fixtures = root.parent / "shared" / "fixtures"
+    written = {**write_rigs(sys.argv[1], fixtures), **write_templates(sys.argv[1], fixtures)}
+    for name, path in written.items():
         print(f"{name}: {path}")
