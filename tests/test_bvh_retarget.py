@@ -132,6 +132,26 @@ def test_an_independent_reader_sees_the_same_pose(templates, walk, tmp_path):
         assert worst < 1e-3 * _leg(positions), (name, worst)
 
 
+def test_a_root_joint_above_the_hips_carries_the_trajectory(templates, walk, tmp_path):
+    """Game-engine rigs hang the hips under a root joint; here the hips have no position
+    channels, so the root's must move the body, and the result is the same motion."""
+    rig = read_bvh(templates["mixamo_apose_cm"])
+    channels = [("xposition", "yposition", "zposition", "zrotation", "xrotation", "yrotation"),
+                rig.channels[0][3:], *rig.channels[1:]]
+    rooted = BVH(["Root", *rig.joint_names], np.concatenate([[-1], rig.parents + 1]),
+                 np.vstack([[0.0, 0.0, 0.0], rig.offsets]), channels, rig.end_site_parents + 1,
+                 rig.end_site_offsets, rig.frame_time, np.zeros((1, sum(map(len, channels)))))
+    rooted_path = save_bvh(rooted, tmp_path / "rooted_template.bvh")
+    plain = _read_back(Motion(joints=walk).to_bvh(tmp_path / "plain.bvh",
+                                                  rig=templates["mixamo_apose_cm"]),
+                       templates["mixamo_apose_cm"])
+    written = Motion(joints=walk).to_bvh(tmp_path / "rooted.bvh", rig=rooted_path)
+    back = _read_back(written, rooted_path)
+    np.testing.assert_allclose(back, plain, atol=1e-3 * _leg(plain))
+    hips = read_bvh(written).motion[:, 6:9]  # the hips' three rotation channels move
+    assert np.ptp(hips, axis=0).min() > 1.0
+
+
 def test_a_mapping_dict_or_file_gives_what_detection_gives(templates, walk, tmp_path):
     detected = retarget_to_rig(walk, templates["mixamo_apose_cm"])
     content = {"joints": {k: list(v) if isinstance(v, tuple) else v

@@ -379,6 +379,11 @@ def retarget_to_rig(joints: np.ndarray, template: BVH | str | Path, mapping: Map
     out = BVH(joint_names=list(bvh.joint_names), parents=bvh.parents, offsets=bvh.offsets,
               channels=bvh.channels, end_site_parents=bvh.end_site_parents,
               end_site_offsets=bvh.end_site_offsets, frame_time=1.0 / fps, motion=values)
+    if not np.isfinite(values).all():
+        bad = sorted({bvh.joint_names[j] for j, cols in enumerate(columns)
+                      for c in cols.values() if not np.isfinite(values[:, c]).all()})
+        raise ValueError(f"{source}: the solved channels of {bad} are not finite; the motion "
+                         "has a zero-length bone there")
     up_index = "xyz".index(plan.up)
     feet = mapped_positions(*out.global_transforms(), RigJoints(out, source), resolved,
                             plan.up)[:, FOOT_KEYS, up_index]

@@ -51,7 +51,7 @@ _SMPL_END_SITES = {"LeftToe": (0.0, 0.0, 0.05), "RightToe": (0.0, 0.0, 0.05),
                    "RightHand": (-0.08, 0.0, 0.0)}
 
 
-def best_fit_rotation(rest: np.ndarray, target: np.ndarray) -> np.ndarray:
+def _kabsch(rest: np.ndarray, target: np.ndarray) -> np.ndarray:
     """(K, 3), (..., K, 3) -> (..., 4): the rotation R minimising sum |R rest_k - target_k|^2."""
     h = np.einsum("ki,...kj->...ij", rest, target)
     u, _, vt = np.linalg.svd(h)
@@ -119,7 +119,7 @@ def smpl_bvh_from_joints(joints: np.ndarray, fps: float = 20.0,
             # to the T-pose, so that the fit per frame below can be exact.
             kids = children[k]
             target = pos[:, kids] - pos[:, [k]]
-            to_rest = qinv(best_fit_rotation(rest[kids], target))
+            to_rest = qinv(_kabsch(rest[kids], target))
             rest[kids] = qrot(to_rest[:, None], target).mean(0)
     world = np.zeros((t, j, 4))
     local = np.zeros((t, j, 4))
@@ -128,7 +128,7 @@ def smpl_bvh_from_joints(joints: np.ndarray, fps: float = 20.0,
             np.broadcast_to([1.0, 0, 0, 0], (t, 4))
         kids = children[k]
         if len(kids) > 1:
-            world[:, k] = best_fit_rotation(rest[kids], pos[:, kids] - pos[:, [k]])
+            world[:, k] = _kabsch(rest[kids], pos[:, kids] - pos[:, [k]])
             local[:, k] = qmul(qinv(parent_world), world[:, k])
         elif len(kids) == 1:
             bone = qrot(qinv(parent_world), pos[:, kids[0]] - pos[:, k])
