@@ -4,14 +4,17 @@
 A-pose, bent elbows, anything) and each joint's channels, and solves the rotations:
 
 - the joints the mapping names ("driven" joints; `mogeflow.motion.rigs`, the importer's table)
-  turn so that the template's bones point where the motion's bones point. A driven joint's
-  bone runs from it to the mapped points that move with it (its next driven joints, an End
-  Site, a derived toe, an [A, B, w] point), through undriven joints in their rest pose;
-- one such point: the shortest-arc swing in the parent's frame, then a twist that turns the
-  template's rest bend plane (this bone and the next one, e.g. upper arm and forearm) onto the
-  motion's, faded out where either chain is nearly straight (so T-pose limbs get no twist);
-- several (pelvis: hips and spine; chest: neck and collars): the rotation that best fits
-  their directions;
+  turn so that the template's bones point where the motion's bones point. The points that
+  move with a driven joint are the mapped points below it up to the next driven joints (those
+  joints, an End Site, a derived toe, an [A, B, w] point), reached through undriven joints in
+  their rest pose;
+- the bone aims at its farthest midline point (pelvis: spine; chest: neck), else its farthest
+  point, by the shortest-arc swing in the parent's frame, then a twist about it: the widest
+  left/right pair it carries (hips, collars or shoulders) onto the motion's, or else the rest
+  bend plane (this bone and the next one, e.g. upper arm and forearm) onto the motion's,
+  faded out where either chain is nearly straight (so T-pose limbs get no twist). Where a rig
+  puts its other points (its hip joints below the pelvis, a collar point on a clavicle) is
+  its own design: they follow their joint and are not aimed;
 - every other joint keeps its rest rotation (zero channels); position channels hold the
   OFFSETs, except on the joint that carries the root trajectory.
 
@@ -76,8 +79,9 @@ class RigRetarget:
         mapping: the joint mapping's name.
         up: the template's up axis, "y" or "z".
         scale: template units per metre of the motion's root trajectory (leg ratio).
-        bones: (key, key) HumanML3D joint index pairs the rotations aim: a driven joint's
-            key and each mapped point it carries.
+        bones: (key, key) HumanML3D joint index pairs the rotations aim: each driven
+            joint's key to the point its bone aims at, and the (right, left) pairs that set
+            twists.
     """
 
     bvh: BVH
@@ -155,13 +159,13 @@ def _plan(bvh: BVH, mapping: JointMapping, source: str, up: str | None) -> _Plan
     up = up or detect_up_axis(rest_keys)
     check_bones(rest_keys, mapping, source)
     driven: dict[int, int] = {}
-    for key, src in enumerate(HUMANML3D_KEYS):
-        name = mapping.joints[src]
-        if isinstance(name, str) and not name.endswith((END_SITE, DERIVED_TOE)):
-            joint = rig.index(name, mapping)
+    for key, label in enumerate(HUMANML3D_KEYS):
+        src = mapping.joints[label]
+        if isinstance(src, str) and not src.endswith((END_SITE, DERIVED_TOE)):
+            joint = rig.index(src, mapping)
             if joint in driven:
                 raise ValueError(f"{source}: joint mapping {mapping.name!r} maps both "
-                                 f"{HUMANML3D_KEYS[driven[joint]]} and {src} to joint "
+                                 f"{HUMANML3D_KEYS[driven[joint]]} and {label} to joint "
                                  f"{bvh.joint_names[joint]!r}; each needs its own joint")
             driven[joint] = key
     pelvis_source = mapping.joints["pelvis"]
@@ -171,23 +175,23 @@ def _plan(bvh: BVH, mapping: JointMapping, source: str, up: str | None) -> _Plan
     pelvis = rig.index(pelvis_source, mapping)
     parents, depth = bvh.parents, _depths(bvh.parents)
     carried: dict[int, list[int]] = {j: [] for j in driven}
-    for key, src in enumerate(HUMANML3D_KEYS):
+    for key, label in enumerate(HUMANML3D_KEYS):
         if key == driven[pelvis]:
             continue
-        name = mapping.joints[src]
-        if not isinstance(name, str):
+        src = mapping.joints[label]
+        if not isinstance(src, str):
             # A point between two joints moves with the deeper of the joints that move them.
-            ends = [(name[0], 1.0 - name[2]), (name[1], name[2])]
+            ends = [(src[0], 1.0 - src[2]), (src[1], src[2])]
             owners = [_nearest_driven(int(parents[rig.index(n, mapping)]), parents, driven)
                       for n, weight in ends if weight != 0.0]
             owner = max(owners, key=lambda o: -1 if o is None else depth[o])
-        elif name.endswith((END_SITE, DERIVED_TOE)):
-            joint = rig.index(name.removesuffix(END_SITE).removesuffix(DERIVED_TOE), mapping)
+        elif src.endswith((END_SITE, DERIVED_TOE)):
+            joint = rig.index(src.removesuffix(END_SITE).removesuffix(DERIVED_TOE), mapping)
             owner = _nearest_driven(joint, parents, driven)
         else:
-            owner = _nearest_driven(int(parents[rig.index(name, mapping)]), parents, driven)
+            owner = _nearest_driven(int(parents[rig.index(src, mapping)]), parents, driven)
         if owner is None:
-            raise ValueError(f"{source}: {src} ({name!r}) is not below the pelvis joint "
+            raise ValueError(f"{source}: {label} ({src!r}) is not below the pelvis joint "
                              f"{bvh.joint_names[pelvis]!r}; retargeting needs the pelvis to be "
                              "the topmost mapped joint")
         carried[owner].append(key)
