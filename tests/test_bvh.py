@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from bvhio_reference import worst_position_error
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -55,16 +56,7 @@ def test_cmu_01_01_matches_bvhio_on_every_joint_position():
     ours = read_bvh(path)
     assert (ours.num_joints, ours.num_frames) == (31, 2752)
     assert ours.fps == pytest.approx(120.0, rel=1e-4)
-    positions = ours.global_positions()
-    root = bvhio.readAsHierarchy(str(path))
-    layout = [joint for joint, _, _ in root.layout()]
-    assert sorted(j.Name for j in layout) == sorted(ours.joint_names)
-    index = [ours.joint_index(j.Name) for j in layout]
-    worst = 0.0
-    for frame in range(ours.num_frames):
-        root.loadPose(frame)
-        ref = np.array([np.array(j.PositionWorld) for j in layout])
-        worst = max(worst, float(np.abs(ref - positions[frame, index]).max()))
+    worst = worst_position_error(bvhio, path, ours)
     # bvhio computes in float32 (glm); the body spans ~40 file units, so 1e-4 is float32 noise.
     assert worst < 1e-4
 

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from bvhio_reference import worst_position_error
 
 from data_prep.bvh_folder import convert_bvh
 from mogeflow import cli
@@ -120,16 +121,8 @@ def test_an_independent_reader_sees_the_same_pose(templates, walk, tmp_path):
     for name in ("mixamo_apose_cm", "humanik_zup"):
         path = save_bvh(retarget_to_rig(walk[::10], templates[name]).bvh, tmp_path / "a.bvh")
         ours = read_bvh(path)
-        positions = ours.global_positions()
-        root = bvhio.readAsHierarchy(str(path))
-        layout = [joint for joint, _, _ in root.layout()]
-        index = [ours.joint_index(j.Name) for j in layout]
-        worst = 0.0
-        for frame in range(ours.num_frames):
-            root.loadPose(frame)
-            ref = np.array([np.array(j.PositionWorld) for j in layout])
-            worst = max(worst, float(np.abs(ref - positions[frame, index]).max()))
-        assert worst < 1e-3 * _leg(positions), (name, worst)
+        worst = worst_position_error(bvhio, path, ours)
+        assert worst < 1e-3 * _leg(ours.global_positions()), (name, worst)
 
 
 def test_a_root_joint_above_the_hips_carries_the_trajectory(templates, walk, tmp_path):
