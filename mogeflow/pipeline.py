@@ -41,7 +41,9 @@ from mogeflow.fingerprint import (
     write_artifact,
 )
 from mogeflow.flow.codespace import CodeSpace
+from mogeflow.flow.compose import Window, compose_codes, plan_timeline
 from mogeflow.flow.edit import (
+    PromptBlend,
     check_strength,
     continuation_region,
     edit_region,
@@ -559,6 +561,67 @@ class MoGeFlowPipeline(TextToMotionPipeline):
                 "splice": splice, "source_frames": [lo, hi], "source_text": motion.text}
         return make_motion(out_features, self.tokenizer, prompt, out_codes,
                            {"seed": int(seed), **self.sampling_meta(settings), "edit": info})
+
+    @torch.no_grad()
+    def compose(self, timeline, *, transition_seconds: float = 2.0,
+                context_seconds: float = 2.0, steps: int | None = None,
+                guidance: float | None = None, solver: str | None = None,
+                terminal: str | None = None, seed: int = 0) -> Motion:
+        """One `Motion` of any length from a timeline of `(prompt, seconds)` rows
+        (`mogeflow.flow.compose`): each segment generated through the editing ODE with the
+        last `context_seconds` before it held, then `transition_seconds` around each
+        boundary regenerated jointly (held on both sides, the two prompts' guided fields
+        blended across it); decoded once, so root trajectory and facing carry on.
+
+        Args:
+            timeline: [(prompt, seconds), ...]; seconds rounded to whole latent frames (0.2 s
+                at 20 fps); every row lasts at least the transition.
+            transition_seconds: regenerated around each boundary (0 = no transition pass).
+            context_seconds: held before each new stretch of a segment.
+            steps, guidance, solver, terminal: as in the call (defaults: its defaults).
+            seed: the noise of window k depends only on (seed, k).
+
+        Returns:
+            The `Motion` (sum of the rows' frames), its text the prompts joined by " | ";
+            `meta["compose"]` holds segments, boundaries, transitions and windows in frames.
+        """
+        # 1. check every input before any compute
+        settings = self.settings(steps=steps, guidance=guidance, solver=solver,
+                                 terminal=terminal)
+        check_seed(seed)
+        plan = plan_timeline(timeline, self._fps, transition_seconds=transition_seconds,
+                             context_seconds=context_seconds)
+        dev = self.device
+        # 2. encode every prompt once
+        cond_all, uncond = encode_text(self.text_encoder, list(plan.prompts), dev)
+
+        def run_window(codes: torch.Tensor, keep: torch.Tensor, window: Window,
+                       noise_seed: int) -> tuple[torch.Tensor, torch.Tensor]:
+            # 3. seeded noise of this window; 4. the guided ODE with the held frames replaced
+            n = codes.shape[0]
+            x_0 = prompt_noise(self.prior.field.config, 1, noise_seed)[:, :n].to(dev)
+            cond = cond_all.select(torch.tensor([window.prompt], device=dev))
+            blend = None if window.to_prompt is None else PromptBlend(
+                cond_all.select(torch.tensor([window.to_prompt], device=dev)),
+                window.blend_weight()[None].to(dev))
+            end = regenerate(self.prior.field, self.space, self.tokenizer, x_0,
+                             codes[None].to(dev), keep[None].to(dev), cond, uncond,
+                             steps=settings.steps, guidance=settings.guidance,
+                             solver=settings.solver, terminal=settings.terminal, blend=blend)
+            inputs = end.decoder_input if settings.terminal == "continuous" else \
+                self.tokenizer.embed(end.codes)
+            return end.codes[0], inputs[0]
+
+        codes, inputs = compose_codes(plan, self.tokenizer.num_groups,
+                                      self.tokenizer.code_dim, run_window, seed)
+        # 5. frozen decoding of the whole sequence at once
+        features = decode_at_lengths(self.tokenizer, inputs[None].to(dev),
+                                     torch.tensor([plan.num_latent], device=dev))[0]
+        info = {**plan.to_dict(), "transition_seconds": float(transition_seconds),
+                "context_seconds": float(context_seconds)}
+        return make_motion(features, self.tokenizer, " | ".join(plan.prompts),
+                           codes.numpy().astype(np.int64),
+                           {"seed": int(seed), **self.sampling_meta(settings), "compose": info})
 
     def _edit_settings(self, prompt, seed, splice, steps, guidance, solver, terminal
                        ) -> SamplingSettings:

@@ -51,9 +51,11 @@ import torch
 from scipy.ndimage import distance_transform_edt
 
 from mogeflow.flow.codespace import CodeSpace
+from mogeflow.flow.guidance import GuidedVelocity
 from mogeflow.flow.length import MAX_FRAMES, UNIT_FRAMES
 from mogeflow.flow.path import RectifiedPath
-from mogeflow.flow.sample import Terminal, sample_states, terminal_codes
+from mogeflow.flow.sample import Terminal, frame_mask, sample_states, terminal_codes
+from mogeflow.flow.solvers import integrate
 from mogeflow.text.encoders import TextEmbedding
 
 SIDES = ("end", "start")
@@ -96,22 +98,45 @@ class ReplacementField:
         return (1.0 - self.t_start) * torch.where(keep, source.dx_t, v)
 
 
+@dataclass(frozen=True)
+class PromptBlend:
+    """A second prompt mixed into the velocity frame by frame: (1 - w) v + w v_to, where v
+    and v_to are the guided fields of the edit's prompt and of `cond` (a transition from one
+    prompt into the next). `weight` is (B, T') in [0, 1]; kept entries ride the source's path
+    whatever the weight."""
+
+    cond: TextEmbedding
+    weight: torch.Tensor
+
+
 @torch.no_grad()
 def replacement_states(field, x_0: torch.Tensor, x_1: torch.Tensor, keep: torch.Tensor,
                        cond, uncond, latent_lengths: torch.Tensor, *, steps: int,
-                       guidance: float, solver: str = "euler", strength: float = 1.0
-                       ) -> torch.Tensor:
+                       guidance: float, solver: str = "euler", strength: float = 1.0,
+                       blend: PromptBlend | None = None) -> torch.Tensor:
     """Integrate with the kept region replaced; (B, T', P, D) terminal states, kept = x_1.
 
     `steps` is the step count of a full run; strength < 1 runs ceil(steps * strength) of them
-    from t = 1 - strength, starting at the source's interpolant there.
+    from t = 1 - strength, starting at the source's interpolant there. `blend` mixes a second
+    prompt's guided field in per frame (two guided passes per evaluation).
     """
     t_start = 1.0 - strength
     replaced = ReplacementField(field, x_0, x_1, keep, t_start)
     start = RectifiedPath.interpolate(x_0, x_1, t_start)
-    states = sample_states(replaced, start, cond, uncond, latent_lengths,
-                           steps=max(1, math.ceil(steps * strength - 1e-9)),
-                           guidance=guidance, solver=solver)
+    count = max(1, math.ceil(steps * strength - 1e-9))
+    if blend is None:
+        states = sample_states(replaced, start, cond, uncond, latent_lengths, steps=count,
+                               guidance=guidance, solver=solver)
+    else:
+        mask = frame_mask(latent_lengths, x_0.shape[1])
+        v_from = GuidedVelocity(replaced, cond, uncond, guidance, mask)
+        v_to = GuidedVelocity(replaced, blend.cond, uncond, guidance, mask)
+        w = blend.weight.to(x_0.dtype)[..., None, None]
+
+        def velocity(x, t):
+            return (1 - w) * v_from(x, t) + w * v_to(x, t)
+
+        states = integrate(velocity, start * mask[..., None, None], steps=count, solver=solver)
     return torch.where(keep[..., None], x_1, states)
 
 
@@ -266,7 +291,8 @@ def continuation_region(num_latent: int, extra_seconds, fps: float, at: str,
 @torch.no_grad()
 def regenerate(field, space: CodeSpace, tokenizer, x_0: torch.Tensor, codes: torch.Tensor,
                keep: torch.Tensor, cond: TextEmbedding, uncond: TextEmbedding, *, steps: int,
-               guidance: float, solver: str, terminal: str, strength: float = 1.0) -> Terminal:
+               guidance: float, solver: str, terminal: str, strength: float = 1.0,
+               blend: PromptBlend | None = None) -> Terminal:
     """Regenerate the entries of `codes` that are not kept; the rest stay the source's.
 
     Args:
@@ -274,6 +300,7 @@ def regenerate(field, space: CodeSpace, tokenizer, x_0: torch.Tensor, codes: tor
         x_0: (B, T', P, D) noise; codes: (B, T', P) source codes (any value where not kept,
             e.g. -1 in new frames); keep: (B, T', P) bool, True where the source is kept.
         cond, uncond: text embeddings of the prompts (B rows) and of "".
+        blend: a second prompt mixed in per frame (`PromptBlend`), or None.
 
     Returns:
         `Terminal` whose codes equal `codes` wherever kept and whose decoder input holds the
@@ -284,7 +311,8 @@ def regenerate(field, space: CodeSpace, tokenizer, x_0: torch.Tensor, codes: tor
     x_1 = space.endpoints(tokenizer, held)
     states = replacement_states(field, x_0, x_1, keep, cond, uncond,
                                 torch.full((len(codes),), n, device=codes.device), steps=steps,
-                                guidance=guidance, solver=solver, strength=strength)
+                                guidance=guidance, solver=solver, strength=strength,
+                                blend=blend)
     end = terminal_codes(states, space, tokenizer, terminal)
     # kept codes are the source's by construction; setting them guards against projection ties
     out = torch.where(keep, held, end.codes.to(held.device))
