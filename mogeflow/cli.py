@@ -30,9 +30,27 @@ WRITERS = (".mp4", ".gif", ".npy", ".bvh", ".npz")
 
 def _check_sample_args(args) -> None:
     """Every argument of `mogeflow sample`, with the pipeline's own checks, before any load."""
-    from mogeflow.checks import check_lengths, check_prompts, check_sampling, check_seed
+    from mogeflow.checks import (
+        check_lengths,
+        check_number,
+        check_prompts,
+        check_sampling,
+        check_seed,
+    )
 
-    check_prompts([args.prompt], name="prompt")
+    if (args.prompt is None) == (args.timeline is None):
+        raise ValueError("give either a prompt or --timeline FILE (one 'seconds<TAB>prompt' "
+                         "per line), not both or neither")
+    if args.timeline is not None:
+        from mogeflow.flow.compose import read_timeline
+
+        if args.frames is not None:
+            raise ValueError("--frames does not apply to --timeline: each row gives its "
+                             "seconds")
+        check_number(args.transition, "--transition")
+        args.rows = read_timeline(args.timeline)
+    else:
+        check_prompts([args.prompt], name="prompt")
     check_lengths(args.frames, 1, name="--frames")
     check_sampling(steps=args.steps, guidance=args.guidance, solver=args.solver,
                    terminal=args.terminal, names={k: f"--{k}" for k in
@@ -58,9 +76,16 @@ def _cmd_sample(args) -> int:
     from mogeflow.viz import export
 
     pipeline = MoGeFlowPipeline.from_pretrained(args.prior)
-    motion = pipeline([args.prompt], lengths=args.frames, steps=args.steps,
-                      guidance=args.guidance, solver=args.solver, terminal=args.terminal,
-                      seed=args.seed)[0]
+    settings = dict(steps=args.steps, guidance=args.guidance, solver=args.solver,
+                    terminal=args.terminal, seed=args.seed)
+    if args.timeline is not None:
+        try:
+            motion = pipeline.compose(args.rows, transition_seconds=args.transition,
+                                      **settings)
+        except ValueError as err:
+            raise ValueError(f"--timeline {args.timeline}: {err}") from None
+    else:
+        motion = pipeline([args.prompt], lengths=args.frames, **settings)[0]
     out = Path(args.out)
     writers = {".mp4": export.to_mp4, ".gif": export.to_gif, ".npy": export.to_npy,
                ".bvh": export.to_bvh, ".npz": lambda m, p: m.save(p)}
@@ -131,7 +156,13 @@ def build_parser() -> argparse.ArgumentParser:
     demo.set_defaults(func=_cmd_demo)
 
     sample = sub.add_parser("sample", help="generate one motion from a prompt")
-    sample.add_argument("prompt")
+    sample.add_argument("prompt", nargs="?", default=None,
+                        help="the motion to generate (or give --timeline)")
+    sample.add_argument("--timeline", default=None, metavar="FILE",
+                        help="compose one long motion from FILE: one 'seconds<TAB>prompt' "
+                             "per line")
+    sample.add_argument("--transition", type=float, default=2.0,
+                        help="seconds regenerated around each --timeline boundary")
     sample.add_argument("--prior", required=True, help="a trained prior folder")
     sample.add_argument("--out", default="sample.mp4", help=".mp4 | .gif | .npy | .bvh | .npz")
     sample.add_argument("--bvh", action="store_true", help="also write a BVH beside --out")

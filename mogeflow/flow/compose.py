@@ -121,7 +121,8 @@ class TimelinePlan:
 
 
 def _latent(seconds: float, fps: float) -> int:
-    return int(round(round(seconds * fps, 6) / UNIT_FRAMES))
+    """Seconds -> the nearest whole number of latent frames (halves round up)."""
+    return int(math.floor(round(seconds * fps, 6) / UNIT_FRAMES + 0.5))
 
 
 def _seconds(value, name: str, allow_zero: bool = False) -> float:
@@ -205,6 +206,35 @@ def _transition_windows(segments, context: int, transition: int) -> list[Window]
         start, end = max(segments[i - 1][0], lo - held), min(segments[i][1], hi + held)
         windows.append(Window(start, end, (lo, hi), i - 1, i))
     return windows
+
+
+def read_timeline(path) -> list[tuple[str, float]]:
+    """A timeline file: one `seconds<TAB>prompt` row per line (blank lines skipped), e.g.
+    `3.5\ta person walks forward`. Errors name the file and line."""
+    from pathlib import Path
+
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"--timeline: no file at {path}")
+    rows = []
+    for number, line in enumerate(path.read_text(encoding="utf-8").splitlines(), start=1):
+        if not line.strip():
+            continue
+        seconds, tab, prompt = line.partition("\t")
+        where = f"{path} line {number}"
+        if not tab:
+            raise ValueError(f"{where}: expected 'seconds<TAB>prompt', got {line!r} (no tab)")
+        try:
+            value = float(seconds)
+        except ValueError:
+            raise ValueError(f"{where}: seconds {seconds.strip()!r} is not a number") from None
+        if not math.isfinite(value) or value <= 0:
+            raise ValueError(f"{where}: seconds must be a positive number, got {seconds!r}")
+        rows.append((prompt.strip(), value))
+    if not rows:
+        raise ValueError(f"{path} holds no timeline rows; write one 'seconds<TAB>prompt' per "
+                         "line")
+    return rows
 
 
 def window_seed(seed: int, index: int) -> int:

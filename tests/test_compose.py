@@ -1,0 +1,187 @@
+"""Composition: timelines longer than the prior's 196 frames through the editing ODE, on the
+tiny tokenizer and a tiny prior; the window plan, continuity across segments, held context,
+bad timelines, `mogeflow sample --timeline` and the sampler's timeline editor."""
+
+import numpy as np
+import pytest
+import torch
+from test_edit import _tiny_pipe
+
+from mogeflow import cli
+from mogeflow.flow.compose import WINDOW, compose_codes, plan_timeline, window_seed
+from mogeflow.motion.kinematics import facing_direction
+from mogeflow.motion.motion import Motion
+from mogeflow.motion.skeleton import HUMANML3D
+
+STEPS = 3
+TIMELINE = [("a person walks forward", 8.0), ("a person jumps in place", 7.0),
+            ("a person turns left", 9.0), ("a person runs forward", 8.0)]
+
+
+@pytest.fixture(scope="module")
+def pipe(builtin_tiny, tiny_tokenizer, tmp_path_factory):
+    return _tiny_pipe(builtin_tiny, tiny_tokenizer, tmp_path_factory.mktemp("compose_prior"))
+
+
+@pytest.fixture(scope="module")
+def composed(pipe):
+    return pipe.compose(TIMELINE, transition_seconds=1.0, steps=STEPS, seed=0)
+
+
+def test_plan_covers_the_timeline_in_windows_the_prior_can_generate():
+    plan = plan_timeline(TIMELINE, 20.0, transition_seconds=1.0, context_seconds=2.0)
+    assert plan.segments == ((0, 40), (40, 75), (75, 120), (120, 160))
+    assert plan.boundaries == [40, 75, 120] and plan.num_latent == 160
+    assert plan.transitions() == [(38, 43), (73, 78), (118, 123)]
+    generated = np.zeros(plan.num_latent, dtype=int)
+    for w in plan.windows:
+        assert w.end - w.start <= WINDOW and w.start <= w.edit[0] < w.edit[1] <= w.end
+        if w.to_prompt is None:
+            generated[w.edit[0]:w.edit[1]] += 1
+            # the context before a new stretch is the 10 latent frames already generated
+            assert w.edit[0] - w.start == (10 if w.edit[0] else 0)
+            a, b = plan.segments[w.prompt]
+            assert a <= w.edit[0] and w.edit[1] <= b
+        else:
+            assert w.to_prompt == w.prompt + 1 and w.start < w.edit[0] and w.edit[1] < w.end
+    np.testing.assert_array_equal(generated, 1)  # pass 1 generates every frame once
+    weight = plan.windows[-1].blend_weight()
+    assert weight[0] == 0 and weight[-1] == 1 and bool((weight.diff() >= 0).all())
+
+
+def test_compose_codes_holds_what_each_window_keeps():
+    plan = plan_timeline(TIMELINE, 20.0, transition_seconds=2.0)
+    seen = []
+
+    def run_window(codes, keep, window, noise_seed):
+        # every held entry was generated before this window
+        assert bool((codes[keep] >= 0).all())
+        seen.append(noise_seed)
+        k = len(seen)
+        return torch.full_like(codes, k), torch.full((*codes.shape, 4), float(k))
+
+    codes, inputs = compose_codes(plan, 3, 4, run_window, seed=7)
+    assert seen == [window_seed(7, k) for k in range(len(plan.windows))]
+    expected = np.zeros(plan.num_latent, dtype=int)
+    for k, w in enumerate(plan.windows, start=1):
+        expected[w.edit[0]:w.edit[1]] = k
+    np.testing.assert_array_equal(codes.numpy(), np.repeat(expected[:, None], 3, 1))
+    np.testing.assert_array_equal(inputs[..., 0].numpy(), codes.numpy())
+
+
+def test_compose_makes_one_long_motion(composed, pipe):
+    m = composed
+    assert isinstance(m, Motion) and m.num_frames == 32 * 20 and m.duration == pytest.approx(32)
+    assert m.codes.shape == (160, pipe.tokenizer.num_groups) and (m.codes >= 0).all()
+    info = m.meta["compose"]
+    assert info["boundaries"] == [160, 300, 480]
+    assert [s["frames"] for s in info["segments"]] == [[0, 160], [160, 300], [300, 480],
+                                                      [480, 640]]
+    assert m.text == " | ".join(p for p, _ in TIMELINE)
+    decoded = pipe.tokenizer.decode(torch.from_numpy(m.codes)[None])[0].numpy()
+    np.testing.assert_allclose(m.features, decoded, atol=1e-4)
+
+
+def test_root_and_facing_carry_on_across_segments(composed):
+    joints = composed.joints.astype(np.float64)
+    root = joints[:, 0, [0, 2]]
+    root_step = np.linalg.norm(np.diff(root, axis=0), axis=-1)
+    yaw = np.unwrap(np.arctan2(*facing_direction(joints, HUMANML3D)[:, [0, 2]].T))
+    yaw_step = np.abs(np.diff(yaw))
+    for b in composed.meta["compose"]["boundaries"]:
+        near = slice(b - 2, b + 1)
+        assert root_step[near].max() <= 3 * np.median(root_step) + 1e-3
+        assert yaw_step[near].max() <= 3 * np.median(yaw_step) + 0.02
+    # each segment starts where the previous one ended, not back at the origin
+    starts = np.array([root[b] for b in composed.meta["compose"]["boundaries"]])
+    assert np.linalg.norm(starts - root[0], axis=-1).min() > 0.05
+
+
+def test_held_context_and_kept_codes_stay(pipe, composed):
+    plain = pipe.compose(TIMELINE, transition_seconds=0.0, steps=STEPS, seed=0)
+    info = composed.meta["compose"]
+    outside = np.ones(len(plain.codes), dtype=bool)
+    for a, b in info["transitions"]:
+        outside[a // 4:b // 4] = False
+    assert not outside.all()
+    # the transition pass changes only the transition spans
+    np.testing.assert_array_equal(composed.codes[outside], plain.codes[outside])
+    assert (composed.codes[~outside] != plain.codes[~outside]).any()
+    # the first window has no context: it is the first prompt generated alone, same noise
+    alone, = pipe([TIMELINE[0][0]], [160], steps=STEPS, seed=window_seed(0, 0))
+    np.testing.assert_array_equal(plain.codes[:40], alone.codes)
+    # the same timeline and seed give the same motion; another seed another one
+    again = pipe.compose(TIMELINE, transition_seconds=1.0, steps=STEPS, seed=0)
+    np.testing.assert_array_equal(again.features, composed.features)
+    other = pipe.compose(TIMELINE, transition_seconds=1.0, steps=STEPS, seed=1)
+    assert not np.array_equal(other.codes, composed.codes)
+
+
+@pytest.mark.parametrize("timeline, kwargs, match", [
+    ([], {}, "timeline is empty"),
+    ("a person walks", {}, "list of"),
+    ([("a person walks", 0.0)], {}, r"timeline\[0\].*positive"),
+    ([("a", 3.0), ("b", -1.0)], {}, r"timeline\[1\] \('b'\): seconds must be a positive"),
+    ([("a", 3.0), ("b", float("nan"))], {}, r"timeline\[1\]"),
+    ([("a", 3.0), ("b", 1.0)], {"transition_seconds": 2.0},
+     r"timeline\[1\] \('b'\) lasts 1 s, shorter than the transition"),
+    ([("a", 3.0), (None, 3.0)], {}, r"timeline\[1\]: the prompt must be a string"),
+    ([("a", 3.0), ("b",)], {}, r"timeline\[1\] must be a \(prompt, seconds\) pair"),
+    ([("a", 3.0), ("b", "3")], {}, r"timeline\[1\]"),
+    ([("a", 3.0)], {"transition_seconds": 10.0}, "leaves no held frame"),
+    ([("a", 3.0)], {"transition_seconds": -1.0}, "transition_seconds"),
+    ([("a", 3.0)], {"context_seconds": 0.0}, "context_seconds"),
+    ([("a", 3.0)], {"context_seconds": 6.0}, "context_seconds"),
+    ([("a", 3.0)], {"steps": 0}, "steps"),
+    ([("a", 3.0)], {"seed": -1}, "seed"),
+])
+def test_bad_timelines_are_named(pipe, timeline, kwargs, match, monkeypatch):
+    def no_compute(*args, **kw):
+        raise AssertionError("computed before checking the input")
+
+    monkeypatch.setattr(pipe.text_encoder, "encode", no_compute)
+    with pytest.raises(ValueError, match=match):
+        pipe.compose(timeline, **kwargs)
+
+
+def _run_cli(argv, capsys) -> tuple[int, str, str]:
+    try:
+        status = cli.main(argv)
+    except SystemExit as exit_:
+        status = exit_.code
+    out, err = capsys.readouterr()
+    return status, out, err
+
+
+def test_sample_timeline_through_the_cli(pipe, tmp_path, capsys, monkeypatch):
+    from mogeflow.pipeline import MoGeFlowPipeline
+
+    prior = tmp_path / "prior"
+    prior.mkdir()
+    (prior / "config.json").write_text("{}")
+    monkeypatch.setattr(MoGeFlowPipeline, "from_pretrained", classmethod(lambda cls, d: pipe))
+    timeline = tmp_path / "timeline.tsv"
+    timeline.write_text("12\ta person walks forward\n\n10.4\ta person jumps\n9.6\ta person "
+                        "sits down\n")
+    out = tmp_path / "long.npz"
+    status, printed, err = _run_cli(["sample", "--timeline", str(timeline), "--prior",
+                                     str(prior), "--out", str(out), "--steps", "2"], capsys)
+    assert status == 0, err
+    m = Motion.load(out)
+    assert m.num_frames == 640 and "640 frames, 32.0 s" in printed
+    assert m.meta["compose"]["boundaries"] == [240, 448]
+
+    def refused(text, *extra):
+        timeline.write_text(text)
+        status, _, err = _run_cli(["sample", *extra, "--timeline", str(timeline), "--prior",
+                                   str(prior), "--out", str(out)], capsys)
+        assert status == 2 and err.count("\n") == 1 and "Traceback" not in err
+        return err
+
+    assert f"{timeline} line 2: expected 'seconds<TAB>prompt'" in refused("3\twalk\n3 jump\n")
+    assert "line 1: seconds 'abc' is not a number" in refused("abc\twalk\n")
+    assert "line 1: seconds must be a positive" in refused("-2\twalk\n")
+    assert "holds no timeline rows" in refused("\n\n")
+    assert "shorter than the transition" in refused("3\twalk\n1\tjump\n")
+    assert "not both" in refused("3\twalk\n", "a person waves")
+    assert "--frames does not apply" in refused("3\twalk\n", "--frames", "80")
