@@ -185,3 +185,64 @@ def test_sample_timeline_through_the_cli(pipe, tmp_path, capsys, monkeypatch):
     assert "shorter than the transition" in refused("3\twalk\n1\tjump\n")
     assert "not both" in refused("3\twalk\n", "a person waves")
     assert "--frames does not apply" in refused("3\twalk\n", "--frames", "80")
+
+
+def _gif_frames(output) -> int:
+    import base64
+    import io
+
+    import imageio.v3 as iio
+
+    data = output["data"]["image/gif"]
+    raw = base64.b64decode(data) if isinstance(data, str) else data
+    return iio.imread(io.BytesIO(raw), index=None).shape[0]
+
+
+def test_timeline_editor_headless(pipe, tmp_path):
+    from mogeflow.viz import MatplotlibRenderer
+    from mogeflow.viz.edit_panel import EditPanel
+    from mogeflow.viz.timeline_panel import TimelinePanel
+    from mogeflow.viz.widgets import SamplerApp
+
+    renderer = MatplotlibRenderer(width=48, height=48)
+    panel = TimelinePanel(pipe, rows=[("a person walks forward", 12.0),
+                                      ("a person jumps", 10.0)],
+                          renderer=renderer, out_dir=tmp_path, step=16)
+    assert len(panel.rows) == 2 and "2 row(s), 22.0 s" in panel.total.value
+    panel.add_button.click()
+    new = panel.rows[-1]
+    assert new.prompt.value == "" and panel.row_box.children[-1] is new.box
+    panel.button.click()  # an empty prompt is refused, naming the row
+    assert panel.motion is None and "row 3 has no prompt" in panel.status.value
+    assert "mogeflow-error" in panel.status.value and panel.output.outputs == ()
+    new.prompt.value, new.seconds.value = "a person sits down", 10.0
+    new.up.click()  # reorder: the new row becomes the second
+    assert [r.prompt.value for r in panel.rows] == ["a person walks forward",
+                                                    "a person sits down", "a person jumps"]
+    assert panel.rows[0].up.disabled and panel.rows[-1].down.disabled
+    panel.rows[0].down.click()
+    assert panel.rows[1].prompt.value == "a person walks forward"
+    panel.rows[1].remove.click()
+    assert [r.prompt.value for r in panel.rows] == ["a person sits down", "a person jumps"]
+    panel.add_row("a person turns left", 12.0)
+    panel.steps.value, panel.transition.value = STEPS, 1.0
+    motion = panel.run()
+    assert panel.last_error is None, panel.status.value
+    assert motion.num_frames == 640 and "mogeflow-success" in panel.status.value
+    assert motion.meta["compose"]["boundaries"] == [200, 400]
+    assert [s["prompt"] for s in motion.meta["compose"]["segments"]] == [
+        "a person sits down", "a person jumps", "a person turns left"]
+    gif, = panel.output.outputs
+    assert _gif_frames(gif) == 640 // 16
+    assert sorted(panel.files) == ["bvh", "mp4", "npy"]
+    assert all(p.is_file() and p.parent == tmp_path for p in panel.files.values())
+    assert panel.downloads.value.count("<a download") == 3
+    np.testing.assert_allclose(np.load(panel.files["npy"]), motion.joints, atol=1e-5)
+    for _ in range(3):
+        panel.rows[0].remove.click()
+    assert panel.run() is None and "timeline is empty" in panel.status.value
+    sampler = SamplerApp(pipe, renderer=renderer)
+    tabs = TimelinePanel.with_sampler(sampler, pipe, renderer=renderer)
+    assert tabs.get_title(0) == "Sample" and tabs.get_title(1) == "Timeline"
+    both = tabs.timeline.add_to(EditPanel.with_sampler(sampler, pipe, renderer=renderer))
+    assert [both.get_title(i) for i in range(3)] == ["Sample", "Edit", "Timeline"]

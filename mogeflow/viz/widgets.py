@@ -191,13 +191,13 @@ class SamplerApp:
                      "mp4": media.write_mp4(stack, base.with_suffix(".mp4"), m.fps / self.step),
                      "npy": export.to_npy(m, base.with_suffix(".npy"))}
             self.files.append(files)
-            links.append(f"sample {i + 1}: " + " · ".join(_download_link(p) for p in
+            links.append(f"sample {i + 1}: " + " · ".join(download_link(p) for p in
                                                             files.values()))
             self.progress.value += 1
         self.downloads.value = "<br>".join(links)
 
 
-def _download_link(path: Path) -> str:
+def download_link(path: Path) -> str:
     """An <a download> link carrying the file inline, so it works without a file server."""
     mime = {".bvh": "text/plain", ".mp4": "video/mp4", ".npy": "application/octet-stream"}
     data = base64.b64encode(path.read_bytes()).decode("ascii")

@@ -1,6 +1,8 @@
 """The prompt sampler in a real browser: JupyterLab on 127.0.0.1, Debian's chromium via
 selenium. Runs every cell of a sampler notebook, types a prompt, clicks Sample, waits for the
-animation, and screenshots the page.
+animation, and screenshots the page. The timeline editor likewise: on a tiny prior trained
+for the test, adds a row, types its prompt and seconds, moves it up, clicks Compose, and
+waits for the long motion's animation and downloads.
 
 Run it with `MOGEFLOW_BROWSER_TESTS=1 .venv/bin/python -m pytest tests/browser -q` (needs
 `apt-get install chromium chromium-driver` and `pip install selenium`); it skips otherwise.
@@ -21,6 +23,7 @@ import subprocess
 import sys
 import time
 import urllib.request
+from contextlib import contextmanager
 from pathlib import Path
 
 import nbformat
@@ -42,6 +45,7 @@ from selenium.common.exceptions import (  # noqa: E402
     TimeoutException,
 )
 from selenium.webdriver.common.by import By  # noqa: E402
+from selenium.webdriver.common.keys import Keys  # noqa: E402
 from selenium.webdriver.support.ui import WebDriverWait  # noqa: E402
 
 SAMPLER_CELLS = [
@@ -54,6 +58,18 @@ SAMPLER_CELLS = [
     "app",
 ]
 PROMPT = "a person jumps in place two times"
+TIMELINE_CELLS = [
+    "from mogeflow.pipeline import MoGeFlowPipeline\n"
+    "from mogeflow.viz import MatplotlibRenderer\n"
+    "from mogeflow.viz.timeline_panel import TimelinePanel",
+    "pipe = MoGeFlowPipeline.from_pretrained(PRIOR)\n"
+    'panel = TimelinePanel(pipe, rows=[("a person walks forward", 12.0), '
+    '("a person jumps", 10.0)],\n'
+    "                      renderer=MatplotlibRenderer(width=320, height=320), step=8)\n"
+    "panel.steps.value = 3\n"
+    "panel",
+]
+NEW_ROW = "a person turns left"
 
 
 def _free_port() -> int:
@@ -70,13 +86,13 @@ def _api(base: str, path: str, token: str, method: str = "GET"):
     return json.loads(data) if data else None
 
 
-@pytest.fixture
-def lab(tmp_path):
-    """A JupyterLab server in tmp_path with the sampler notebook; yields (url, token)."""
+@contextmanager
+def _lab_server(tmp_path: Path, cells: list[str], name: str):
+    """A JupyterLab server in tmp_path with a notebook of `cells`; yields (url, token)."""
     nb = nbformat.v4.new_notebook(metadata={"kernelspec": {
         "name": "python3", "display_name": "Python 3", "language": "python"}})
-    nb.cells = [nbformat.v4.new_code_cell(src) for src in SAMPLER_CELLS]
-    nbformat.write(nb, tmp_path / "sampler.ipynb")
+    nb.cells = [nbformat.v4.new_code_cell(src) for src in cells]
+    nbformat.write(nb, tmp_path / name)
     port, token = _free_port(), secrets.token_hex(16)
     env = {**os.environ, "MPLBACKEND": "Agg", "HF_HUB_OFFLINE": "1",
            "TRANSFORMERS_OFFLINE": "1", "JUPYTER_CONFIG_DIR": str(tmp_path / "jupyter-config"),
@@ -112,6 +128,31 @@ def lab(tmp_path):
             server.kill()
             server.wait()
         log.close()
+
+
+@pytest.fixture
+def lab(tmp_path):
+    """JupyterLab with the sampler notebook; yields (url, token)."""
+    with _lab_server(tmp_path, SAMPLER_CELLS, "sampler.ipynb") as served:
+        yield served
+
+
+@pytest.fixture
+def timeline_lab(tmp_path, builtin_tiny, tiny_tokenizer):
+    """JupyterLab with a timeline-editor notebook on a prior trained for 30 steps (MiniLM,
+    the tiny tokenizer); yields (url, token)."""
+    from mogeflow.flow.code_captions import code_caption_sets
+    from mogeflow.flow.train import FlowTrainConfig, train_flow
+
+    tok_dir = tiny_tokenizer.save(tmp_path / "tokenizer")
+    sets = code_caption_sets(tiny_tokenizer, builtin_tiny, tmp_path / "codes", progress=False)
+    config = FlowTrainConfig.for_preset("tiny", steps=30, val_every=30, val_batches=1,
+                                        checkpoint_every=30)
+    prior = train_flow(tiny_tokenizer, *sets, config, tmp_path / "flow", tokenizer_dir=tok_dir,
+                       progress=False)
+    cells = [f"PRIOR = {str(prior)!r}", *TIMELINE_CELLS]
+    with _lab_server(tmp_path, cells, "timeline.ipynb") as served:
+        yield served
 
 
 @pytest.fixture
@@ -168,17 +209,22 @@ def _images(driver) -> list[str]:
         "i => i.src.slice(0, 30) + ' in ' + i.parentElement.className)")
 
 
-def _sample_in_lab(browser, base: str, token: str):
-    """Open the notebook, run all cells, type the prompt, click Sample; return the status
-    text and the animation's <img> once it has loaded."""
-    browser.get(f"{base}/lab/tree/sampler.ipynb?token={token}")
+def _open_and_run(browser, base: str, token: str, name: str) -> None:
+    """Open notebook `name` and run all its cells, until every run has finished."""
+    browser.get(f"{base}/lab/tree/{name}?token={token}")
     _until(browser, lambda d: d.find_elements(By.CSS_SELECTOR, ".jp-Notebook .jp-Cell"),
            "the notebook's cells")
     _run_all_cells(browser)
-    # Type only once every queued run has finished: a late rerun would replace the app.
+    # Act only once every queued run has finished: a late rerun would replace the app.
     _until(browser, lambda d: not any("[*]" in e.text for e in d.find_elements(
         By.CSS_SELECTOR, ".jp-Cell .jp-InputPrompt")) and "| Idle" in d.find_element(
         By.ID, "jp-main-statusbar").text, "every cell to finish")
+
+
+def _sample_in_lab(browser, base: str, token: str):
+    """Open the notebook, run all cells, type the prompt, click Sample; return the status
+    text and the animation's <img> once it has loaded."""
+    _open_and_run(browser, base, token, "sampler.ipynb")
     prompt = _until(browser, lambda d: _visible(d, ".jupyter-widgets input[type='text']"),
                     "the app's prompt box")
     prompt.click()
@@ -193,6 +239,64 @@ def _sample_in_lab(browser, base: str, token: str):
     _until(browser, lambda d: "done" in d.find_element(By.CSS_SELECTOR, ".mogeflow-status").text,
            "the status to report success")
     return browser.find_element(By.CSS_SELECTOR, ".mogeflow-status").text, image
+
+
+def test_timeline_editor_in_jupyterlab_composes_a_long_motion(timeline_lab, browser, tmp_path):
+    base, token = timeline_lab
+    out = Path(os.environ.get("MOGEFLOW_BROWSER_OUT", tmp_path))
+    out.mkdir(parents=True, exist_ok=True)
+    try:
+        prompts, total, status, image = _compose_in_lab(browser, base, token)
+    except TimeoutException as error:
+        browser.save_screenshot(str(out / "lab_timeline_failure.png"))
+        pytest.fail(f"timed out {error.msg}; screenshot {out / 'lab_timeline_failure.png'}; "
+                    f"page text:\n{browser.find_element(By.TAG_NAME, 'body').text[-3000:]}")
+    browser.save_screenshot(str(out / "lab_timeline.png"))
+    assert prompts == ["a person walks forward", NEW_ROW, "a person jumps"]
+    assert total == "3 row(s), 32.0 s"
+    assert status.startswith("done: 640 frames (32.0 s)"), status
+    assert image.size["width"] >= 300 and image.size["height"] >= 300
+    links = browser.find_elements(By.CSS_SELECTOR, "a[download]")
+    assert sorted(a.text for a in links) == ["BVH", "MP4", "NPY"]
+
+
+def _compose_in_lab(browser, base: str, token: str):
+    """Run the timeline notebook, add a row (prompt, 10 s), move it up, click Compose;
+    return the rows' prompts, the total, the status text and the loaded animation."""
+    _open_and_run(browser, base, token, "timeline.ipynb")
+    _until(browser, lambda d: _visible_xpath(
+        d, "//button[contains(@class,'jupyter-button') and contains(., 'Add row')]"),
+        "the Add row button").click()
+
+    def prompt_boxes(d):
+        return [e for e in d.find_elements(
+            By.CSS_SELECTOR, ".jupyter-widgets input[type='text']") if e.is_displayed()]
+
+    _until(browser, lambda d: len(prompt_boxes(d)) == 3, "the new row")
+    prompt_boxes(browser)[2].send_keys(NEW_ROW)
+    seconds = [e for e in browser.find_elements(
+        By.CSS_SELECTOR, ".jupyter-widgets input[type='number']") if e.is_displayed()]
+    seconds[2].send_keys(Keys.CONTROL, "a")
+    seconds[2].send_keys("10", Keys.TAB)
+    _until(browser, lambda d: "32.0 s" in d.find_element(
+        By.CSS_SELECTOR, ".mogeflow-total").text, "the total to count the new row")
+    ups = [e for e in browser.find_elements(By.CSS_SELECTOR, "button[title='move up']")
+           if e.is_displayed()]
+    ups[2].click()
+    _until(browser, lambda d: [e.get_attribute("value") for e in prompt_boxes(d)][1] == NEW_ROW,
+           "the new row to move up")
+    prompts = [e.get_attribute("value") for e in prompt_boxes(browser)]
+    total = browser.find_element(By.CSS_SELECTOR, ".mogeflow-total").text
+    browser.find_element(By.XPATH, "//button[contains(@class,'jupyter-button') and "
+                                   "contains(., 'Compose')]").click()
+    image = _until(browser, lambda d: _visible(
+        d, ".jp-Notebook .jupyter-widgets img[src^='data:image/gif']"), "the animation")
+    _until(browser, lambda d: d.execute_script(
+        "return arguments[0].complete && arguments[0].naturalWidth > 0", image),
+        "the animation to load")
+    _until(browser, lambda d: "done" in d.find_element(By.CSS_SELECTOR, ".mogeflow-status").text,
+           "the status to report success")
+    return prompts, total, browser.find_element(By.CSS_SELECTOR, ".mogeflow-status").text, image
 
 
 def _run_all_cells(driver, attempts: int = 4) -> None:
