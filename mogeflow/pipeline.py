@@ -4,7 +4,8 @@
 (`mogeflow.baselines.masked`) shares everything else through `TextToMotionPipeline`: the
 argument checks, the numbered call, decoding, `Motion`s, `generate_fn` and the folder on disk.
 The steps of a call are small functions (`encode_text`, `prompt_noise`, `decode_at_lengths`,
-`make_motion`, `source_features`) that `__call__`, `edit` and `continue_motion` share.
+`make_motion`, `source_features`) that `__call__`, `edit`, `continue_motion` and `compose`
+share.
 
 On disk (`save_pretrained` / `from_pretrained`), every file sealed by `mogeflow.fingerprint`:
     pipeline.json     the prior's kind, partner fingerprints, default sampling settings

@@ -11,7 +11,8 @@ One concept per module, joined by one contract, `model(x, t, **conditions)`:
 - `prior`: `FlowPrior` (field + length predictor), `save_prior` / `load_prior`;
 - `train`: `train_flow`, `FlowTrainConfig`, `CodeCaptionSet` (and `python -m mogeflow.flow.train`);
 - `sample`: seeded noise, the guided ODE and the `nearest` / `continuous` terminals;
-- `edit`: the replacement field (kept regions on the source's path) and the edit spans.
+- `edit`: the replacement field (kept regions on the source's path) and the edit spans;
+- `compose`: timelines of (prompt, seconds) rows planned as windows of the editing ODE.
 
 `mogeflow.pipeline.MoGeFlowPipeline` puts them together with the tokenizer and text encoder.
 """
