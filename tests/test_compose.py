@@ -49,6 +49,18 @@ def test_plan_covers_the_timeline_in_windows_the_prior_can_generate():
     assert weight[0] == 0 and weight[-1] == 1 and bool((weight.diff() >= 0).all())
 
 
+def test_a_row_longer_than_the_prior_is_generated_in_overlapping_windows():
+    plan = plan_timeline([("a person walks in a circle", 30.0), ("a person waves", 2.0)],
+                         20.0, transition_seconds=2.0, context_seconds=2.0)
+    first = [(w.start, w.end, w.edit) for w in plan.windows if w.prompt == 0 and
+             w.to_prompt is None]
+    assert first == [(0, 49, (0, 49)), (39, 88, (49, 88)), (78, 127, (88, 127)),
+                     (117, 150, (127, 150))]
+    (start, end, edit), = [(w.start, w.end, w.edit) for w in plan.windows
+                           if w.to_prompt is not None]
+    assert edit == (145, 155) and (start, end) == (135, 160)
+
+
 def test_compose_codes_holds_what_each_window_keeps():
     plan = plan_timeline(TIMELINE, 20.0, transition_seconds=2.0)
     seen = []
@@ -246,3 +258,13 @@ def test_timeline_editor_headless(pipe, tmp_path):
     assert tabs.get_title(0) == "Sample" and tabs.get_title(1) == "Timeline"
     both = tabs.timeline.add_to(EditPanel.with_sampler(sampler, pipe, renderer=renderer))
     assert [both.get_title(i) for i in range(3)] == ["Sample", "Edit", "Timeline"]
+
+
+def test_continuous_terminal_composes_the_same_codes(pipe, composed):
+    smooth = pipe.compose(TIMELINE, transition_seconds=1.0, steps=STEPS, seed=0,
+                          terminal="continuous")
+    assert smooth.num_frames == composed.num_frames
+    assert smooth.meta["terminal"] == "continuous"
+    # the terminal changes what is decoded, not the states: every window sees the same codes
+    np.testing.assert_array_equal(smooth.codes, composed.codes)
+    assert not np.allclose(smooth.features, composed.features)
