@@ -229,8 +229,22 @@ def _sample_in_lab(browser, base: str, token: str):
                     "the app's prompt box")
     prompt.click()
     prompt.send_keys(PROMPT)
-    browser.find_element(By.XPATH, "//button[contains(@class,'jupyter-button') and "
-                                   "contains(., 'Sample')]").click()
+
+    def click_sample():
+        browser.find_element(By.XPATH, "//button[contains(@class,'jupyter-button') and "
+                                       "contains(., 'Sample')]").click()
+
+    click_sample()
+    # ipywidgets keeps one state update of a widget in flight and sends the rest of the typing
+    # after the kernel's reply, while a click goes at once: on a loaded machine the click can
+    # reach the kernel with the prompt's first letter only ("no word of the prompt 'a'").
+    # By the time that error shows, the rest of the prompt has been sent (on the kernel's
+    # reply to the first update, which precedes the error), so a second click must succeed.
+    _until(browser, lambda d: d.find_elements(
+        By.CSS_SELECTOR, ".mogeflow-status.mogeflow-success, .mogeflow-status.mogeflow-error"),
+        "the first click's result")
+    if browser.find_elements(By.CSS_SELECTOR, ".mogeflow-status.mogeflow-error"):
+        click_sample()
     image = _until(browser, lambda d: _visible(
         d, ".jp-Notebook .jupyter-widgets img[src^='data:image/gif']"), "the animation")
     _until(browser, lambda d: d.execute_script(
