@@ -16,7 +16,9 @@ def _cmd_run(args) -> int:
     except NotebookFailed as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
-    print(f"report: {result.report}")
+    page = Path(result.report).with_suffix(".html")
+    print(f"report: {page} (and {Path(result.report).name})" if page.exists()
+          else f"report: {result.report}")
     return 0
 
 

@@ -6,8 +6,9 @@
 A preset fixes the parameters of every notebook at once. Each notebook writes into
 `RUN/NN_name/` and receives the folders of earlier notebooks as parameters. A notebook whose
 parameters, source and upstream results are unchanged since its last successful run is
-reused, not rerun. Executed notebooks are kept beside their outputs, and `RUN/report.md`
-(plus `report.html`) collects their tables and figures.
+reused, not rerun. Executed notebooks are kept beside their outputs; `RUN/report.md` (plus
+`report.html`, `mogeflow.run_report`) opens with a one-screen summary above every table and
+figure. The console shows one line per notebook and each warning once (`mogeflow.chain_console`).
 """
 
 from __future__ import annotations
@@ -19,7 +20,9 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+from mogeflow.chain_console import ChainConsole
 from mogeflow.fingerprint import fingerprint_bytes, fingerprint_json
+from mogeflow.run_report import write_report
 
 REPO = Path(__file__).resolve().parents[1]
 NOTEBOOK_DIR = REPO / "notebooks"
@@ -217,6 +220,19 @@ def _failure_message(name: str, exc: Exception) -> str:
     return f"notebook {name} failed in {where}: {ename}: {evalue}"
 
 
+def _kernel_options() -> dict:
+    """Kernel-manager settings for papermill: CurveZMQ transport encryption where pyzmq
+    has it (the kernelspec of ipykernel >= 7 declares support). An unencrypted TCP kernel
+    logs "Kernel is running over TCP without encryption" at every start, once per notebook;
+    encrypting removes the cause rather than hiding the line."""
+    import zmq
+    from traitlets.config import Config
+
+    if not zmq.has("curve"):
+        return {}
+    return {"config": Config({"KernelManager": {"transport_encryption": "auto"}})}
+
+
 def run_chain(
     preset: str | Preset = "tiny",
     run_dir: str | Path = "runs/tiny",
@@ -236,6 +252,10 @@ def run_chain(
         start_from: rerun from this notebook on (earlier ones are reused when up to date).
         only: run just these notebooks (their inputs must already exist in run_dir).
         dataset: "builtin" or the path of a HumanML3D/KIT-layout folder.
+        progress: while a notebook runs, a per-cell bar on a terminal's stderr (it vanishes
+            into the notebook's line when done; nothing when stderr is not a terminal).
+        log: receives each console line: one per notebook (name, status, seconds), then
+            the warnings its kernel raised that this run has not shown yet.
         notebook_dir: where the chain's notebooks live (the repo's notebooks/ by default).
     Raises:
         NotebookFailed: naming the notebook, the cell and the error; the executed notebook
@@ -257,6 +277,8 @@ def run_chain(
     params = notebook_parameters(preset, run_dir, dataset)
     forced = set(names[names.index(start_from):]) if start_from in names else set()
     result = ChainResult(preset=preset.name, run_dir=str(run_dir))
+    console = ChainConsole(run_dir, len(names), log)
+    log(f"mogeflow run: preset {preset.name}, {len(names)} notebooks, run folder {run_dir}")
     upstream: list[str] = []
     os.environ.setdefault("MPLBACKEND", "Agg")
     for i, name in enumerate(names, 1):
@@ -270,10 +292,9 @@ def run_chain(
             continue
         if (name not in forced and stamp_file.exists() and executed.exists()
                 and json.loads(stamp_file.read_text()).get("stamp") == stamp):
-            log(f"[{i}/{len(names)}] {name}: up to date, reused ({executed})")
+            console.notebook_done(i, name, "reused", 0.0, note="up to date")
             result.notebooks.append(NotebookRun(name, "reused", 0.0, str(executed)))
             continue
-        log(f"[{i}/{len(names)}] {name}: running")
         declared = papermill.inspect_notebook(str(notebook_dir / f"{name}.ipynb"))
         unknown = sorted(set(params[name]) - set(declared))
         if unknown:
@@ -285,70 +306,24 @@ def run_chain(
         try:
             papermill.execute_notebook(
                 str(notebook_dir / f"{name}.ipynb"), str(executed), parameters=params[name],
-                kernel_name="python3", progress_bar=progress, log_output=True,
-                cwd=str(NOTEBOOK_DIR.parent))
+                kernel_name="python3", log_output=False, cwd=str(NOTEBOOK_DIR.parent),
+                progress_bar={"desc": f"[{i}/{len(names)}] {name}", "leave": False,
+                              "disable": None if progress else True},
+                **_kernel_options())
         except Exception as exc:  # papermill wraps the cell's error; re-raise it named
             seconds = time.perf_counter() - start
             message = _failure_message(name, exc)
             result.notebooks.append(NotebookRun(name, "failed", seconds, str(executed),
                                                 message))
+            console.notebook_done(i, name, "failed", seconds, executed)
+            console.close()
             write_report(result)
             raise NotebookFailed(f"{message}\nexecuted notebook: {executed}") from exc
         seconds = time.perf_counter() - start
         stamp_file.write_text(json.dumps({"stamp": stamp, "seconds": seconds}))
-        log(f"[{i}/{len(names)}] {name}: done in {seconds:.1f} s")
+        console.notebook_done(i, name, "ran", seconds, executed)
         result.notebooks.append(NotebookRun(name, "ran", seconds, str(executed)))
+    console.close()
     result.report = str(write_report(result))
     (run_dir / "chain.json").write_text(json.dumps(asdict(result), indent=2))
     return result
-
-
-def _json_rows(data, prefix: str = "") -> list[tuple[str, str]]:
-    rows = []
-    if isinstance(data, dict):
-        for key, value in data.items():
-            rows += _json_rows(value, f"{prefix}{key}.")
-    elif isinstance(data, (int, float, str, bool)) or data is None:
-        text = f"{data:.4g}" if isinstance(data, float) else str(data)
-        rows.append((prefix.rstrip("."), text))
-    return rows
-
-
-def write_report(result: ChainResult) -> Path:
-    """Write RUN/report.md (and report.html): per notebook its status, tables and figures."""
-    run_dir = Path(result.run_dir)
-    lines = [f"# mogeflow run: preset `{result.preset}`", "",
-             "| notebook | status | seconds | executed notebook |", "| --- | --- | --- | --- |"]
-    for nb in result.notebooks:
-        rel = os.path.relpath(nb.executed, run_dir)
-        lines.append(f"| {nb.name} | {nb.status} | {nb.seconds:.1f} | [{rel}]({rel}) |")
-    for nb in result.notebooks:
-        out_dir = Path(nb.executed).parent
-        if not out_dir.exists():
-            continue
-        lines += ["", f"## {nb.name}", ""]
-        if nb.error:
-            lines += [f"**Failed:** {nb.error}", ""]
-        for table in sorted(out_dir.glob("*.md")):
-            lines += [table.read_text().strip(), ""]
-        for path in sorted(out_dir.glob("*.json")):
-            rows = _json_rows(json.loads(path.read_text()))[:40]
-            if rows and not path.name.startswith("."):
-                lines += [f"`{path.name}`", "", "| key | value |", "| --- | --- |"]
-                lines += [f"| {k} | {v} |" for k, v in rows] + [""]
-        for figure in sorted([*out_dir.glob("*.png"), *out_dir.glob("*.gif")]):
-            rel = os.path.relpath(figure, run_dir)
-            lines += [f"![{figure.stem}]({rel})", ""]
-    report = run_dir / "report.md"
-    report.write_text("\n".join(lines) + "\n")
-    try:
-        from markdown_it import MarkdownIt
-
-        html = MarkdownIt("commonmark").enable("table").render(report.read_text())
-        (run_dir / "report.html").write_text(
-            "<!doctype html><meta charset='utf-8'><title>mogeflow run</title>"
-            "<style>body{font-family:sans-serif;max-width:60em;margin:auto}"
-            "img{max-width:100%}td,th{border:1px solid #ccc;padding:2px 6px}</style>" + html)
-    except ImportError:
-        pass
-    return report

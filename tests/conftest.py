@@ -70,6 +70,15 @@ def tiny_tokenizer(builtin_tiny, tmp_path_factory):
     return train_tokenizer(builtin_tiny, config, out, progress=False).tokenizer
 
 
+@pytest.fixture(scope="session")
+def tiny_chain(tmp_path_factory):
+    """The whole notebook chain run once with the tiny preset (a `ChainResult`); the chain
+    tests and the run-report tests read its folder."""
+    from mogeflow.pipeline_runner import run_chain
+
+    return run_chain("tiny", tmp_path_factory.mktemp("chain"), progress=False)
+
+
 @pytest.fixture(scope="session", autouse=True)
 def _private_cache(tmp_path_factory):
     """Keep the suite's dataset/split/caption caches out of the user's ~/.cache/mogeflow."""

@@ -55,6 +55,21 @@ def test_notebook_is_clean_and_thin(path):
     assert any(c.cell_type == "markdown" for c in nb.cells), "explain the steps in markdown"
 
 
+@pytest.mark.parametrize("path", _notebooks(), ids=lambda p: p.stem)
+def test_papermill_reads_every_parameter(path):
+    """papermill skips a parameter line it cannot parse (e.g. a comment holding a second '=')
+    and logs it at every run; the chain could not pass that parameter."""
+    import ast
+
+    import papermill
+
+    nb = nbformat.read(path, as_version=4)
+    cell = next(c for c in nb.cells if "parameters" in c.metadata.get("tags", []))
+    assigned = {target.id for node in ast.parse(cell.source).body
+                if isinstance(node, ast.Assign) for target in node.targets}
+    assert set(papermill.inspect_notebook(str(path))) == assigned
+
+
 def test_failing_cell_stops_the_chain_with_its_name(tmp_path):
     nb = nbformat.v4.new_notebook(metadata={"kernelspec": {
         "name": "python3", "display_name": "Python 3", "language": "python"}})
@@ -76,12 +91,6 @@ def test_failing_cell_stops_the_chain_with_its_name(tmp_path):
     assert "broken on purpose" in (tmp_path / "run" / "report.md").read_text()
 
 
-@pytest.fixture(scope="module")
-def tiny_chain(tmp_path_factory):
-    run_dir = tmp_path_factory.mktemp("chain")
-    return run_chain("tiny", run_dir, progress=False)
-
-
 @pytest.mark.notebooks
 def test_tiny_chain_runs_every_notebook(tiny_chain):
     assert tiny_chain.ok
@@ -92,7 +101,7 @@ def test_tiny_chain_runs_every_notebook(tiny_chain):
                   for o in c.get("outputs", []) if o.get("output_type") == "error"]
         assert not errors, f"{run.name}: {errors}"
     report = Path(tiny_chain.report).read_text()
-    assert all(f"## {name}" in report for name in NOTEBOOKS)
+    assert all(f"<details><summary><b>{name}</b>" in report for name in NOTEBOOKS)
 
 
 @pytest.mark.notebooks

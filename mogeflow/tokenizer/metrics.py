@@ -66,7 +66,9 @@ def reconstruction_report(tokenizer, clips: list, *, batch_size: int = 64) -> di
     for s, idx in sorted(by_steps.items()):
         for start in range(0, len(idx), batch_size):
             chunk = idx[start:start + batch_size]
-            x = torch.stack([torch.as_tensor(clips[i][:s * unit], dtype=torch.float32)
+            # a copy: the clips are read-only views of the split cache, which torch refuses
+            # to share (it warns once per process, i.e. once per notebook)
+            x = torch.stack([torch.tensor(clips[i][:s * unit], dtype=torch.float32)
                              for i in chunk]).to(tokenizer.device)
             c = tokenizer.encode(x)
             recon = tokenizer.decode(c)

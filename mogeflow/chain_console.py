@@ -1,0 +1,157 @@
+"""The console of the notebook chain: one line per notebook and each warning once.
+
+Notebook kernels write their warnings into the executed notebook (papermill runs them with
+`log_output=False`, so cell output is not echoed). After each notebook, `ChainConsole` reads
+the notebook's stderr outputs, keeps each warning's final text (progress bars dropped), and
+prints a warning only the first time its category and message appear in the run: the same
+warning from five notebooks is one line, noting the others. Long messages are shortened on the
+console (a comma-separated list to its first few items and a count, a message to its first
+lines); RUN/warnings.md keeps every warning in full with the notebooks that emitted it.
+"""
+
+from __future__ import annotations
+
+import json
+import linecache
+import re
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+WARNINGS_FILE = "warnings.md"
+MAX_ITEMS = 5       # items of a comma-separated list shown on the console
+MAX_LINES = 4       # lines of one warning shown on the console
+# `warnings.formatwarning`: "FILE:LINE: Category: message" then "  source line".
+_HEADER = re.compile(r"^(?P<file>\S.*?):(?P<line>\d+): (?P<category>[A-Za-z_][\w.]*): "
+                     r"(?P<message>.*)$")
+_PROGRESS = re.compile(r"\d+%\|")  # a tqdm bar's final state: progress, not a warning
+
+
+@dataclass
+class ChainWarning:
+    """One distinct warning of a run: where it was first raised and which notebooks raised it."""
+
+    category: str
+    message: str
+    where: str
+    notebooks: list[str] = field(default_factory=list)
+
+    @property
+    def key(self) -> tuple[str, str]:
+        return self.category, self.message
+
+
+def stderr_text(executed: str | Path) -> str:
+    """Everything the code cells of an executed notebook wrote to stderr, in order."""
+    cells = json.loads(Path(executed).read_text()).get("cells", [])
+    parts = []
+    for cell in cells:
+        for out in cell.get("outputs", []):
+            if out.get("output_type") == "stream" and out.get("name") == "stderr":
+                text = out.get("text", "")
+                parts.append(text if isinstance(text, str) else "".join(text))
+    return "".join(parts)
+
+
+def final_lines(text: str) -> list[str]:
+    """The lines a terminal would end up showing: the last carriage-return segment of each
+    line, without progress bars and blank lines."""
+    lines = []
+    for raw in text.split("\n"):
+        line = raw.rstrip("\r").split("\r")[-1].rstrip()
+        if line.strip() and not _PROGRESS.search(line):
+            lines.append(line)
+    return lines
+
+
+def parse_warnings(text: str) -> list[ChainWarning]:
+    """Warnings in stderr text: Python warnings (category, message without the source line
+    Python prints under it) and any other stderr line as category "stderr"."""
+    found: list[ChainWarning] = []
+    current: ChainWarning | None = None
+    source = ""
+    for line in final_lines(text):
+        header = _HEADER.match(line)
+        if header:
+            current = ChainWarning(header["category"], header["message"],
+                                   f"{header['file']}:{header['line']}")
+            source = linecache.getline(header["file"], int(header["line"])).strip()
+            found.append(current)
+        elif current is not None and line.startswith("  ") and line.strip() == source:
+            current, source = None, ""  # the source line closes the warning
+        elif current is not None:
+            current.message += "\n" + line
+        else:
+            found.append(ChainWarning("stderr", line.strip(), "stderr"))
+    return found
+
+
+def shorten(message: str, max_items: int = MAX_ITEMS, max_lines: int = MAX_LINES) -> str:
+    """A long warning for the console: lists cut to `max_items`, the message to `max_lines`."""
+    lines = []
+    for line in message.split("\n"):
+        items = line.split(", ")
+        if len(items) > max_items + 1:
+            line = ", ".join(items[:max_items]) + f", ... ({len(items) - max_items} more)"
+        lines.append(line)
+    if len(lines) > max_lines:
+        lines = lines[:max_lines] + [f"... ({len(lines) - max_lines} more lines)"]
+    return "\n".join(lines)
+
+
+class ChainConsole:
+    """Prints the chain's progress through `log` (one call per line) and its warnings once.
+
+    Args:
+        run_dir: the run folder; `close` writes RUN/warnings.md there.
+        total: how many notebooks the chain has.
+        log: receives each console line.
+    """
+
+    def __init__(self, run_dir: str | Path, total: int, log: Callable[[str], None] = print):
+        self.run_dir, self.total, self.log = Path(run_dir), total, log
+        self.warnings: dict[tuple[str, str], ChainWarning] = {}
+        self.shortened = False
+
+    def notebook_done(self, index: int, name: str, status: str, seconds: float,
+                      executed: str | Path | None = None, note: str = "") -> None:
+        """The notebook's line, then the warnings its executed notebook holds that this run
+        has not shown yet."""
+        line = f"[{index}/{self.total}] {name:<26} {status:<7}"
+        line += f" {seconds:7.1f} s" if status in ("ran", "failed") else ""
+        self.log(line + (f"  {note}" if note else ""))
+        if executed is None or not Path(executed).exists():
+            return
+        for warning in parse_warnings(stderr_text(executed)):
+            seen = self.warnings.get(warning.key)
+            if seen is not None:
+                if name not in seen.notebooks:
+                    seen.notebooks.append(name)
+                continue
+            warning.notebooks.append(name)
+            self.warnings[warning.key] = warning
+            text = shorten(warning.message)
+            self.shortened |= text != warning.message
+            where = "" if warning.category == "stderr" else f" ({warning.where})"
+            self.log(f"    {warning.category}{where}: " + text.replace("\n", "\n      "))
+
+    def close(self) -> Path | None:
+        """Write RUN/warnings.md (every distinct warning in full) and say how many there were
+        and which recurred; None when the run had no warning."""
+        path = self.run_dir / WARNINGS_FILE
+        if not self.warnings:
+            path.unlink(missing_ok=True)
+            return None
+        lines = ["# Warnings of this run, each once, in full", ""]
+        for w in self.warnings.values():
+            lines += [f"## {w.category} ({w.where})", "",
+                      f"raised by: {', '.join(w.notebooks)}", "", "```", w.message, "```", ""]
+        path.write_text("\n".join(lines))
+        recurring = [w for w in self.warnings.values() if len(w.notebooks) > 1]
+        summary = f"{len(self.warnings)} distinct warning(s), each shown once"
+        if recurring:
+            summary += "; recurring: " + "; ".join(
+                f"{w.category} in {len(w.notebooks)} notebooks" for w in recurring)
+        full = "full text" if self.shortened else "all of them"
+        self.log(f"{summary} ({full} in {path})")
+        return path
