@@ -7,6 +7,9 @@ prints a warning only the first time its category and message appear in the run:
 warning from five notebooks is one line, noting the others. Long messages are shortened on the
 console (a comma-separated list to its first few items and a count, a message to its first
 lines); RUN/warnings.md keeps every warning in full with the notebooks that emitted it.
+
+Messages a kernel prints straight to the terminal, outside any cell, do not pass through here;
+the chain removes their causes instead (see `pipeline_runner._kernel_options`).
 """
 
 from __future__ import annotations
@@ -77,13 +80,22 @@ def parse_warnings(text: str) -> list[ChainWarning]:
                                    f"{header['file']}:{header['line']}")
             source = linecache.getline(header["file"], int(header["line"])).strip()
             found.append(current)
-        elif current is not None and line.startswith("  ") and line.strip() == source:
-            current, source = None, ""  # the source line closes the warning
+        elif current is not None and _is_source_line(line, source):
+            current = None
         elif current is not None:
             current.message += "\n" + line
         else:
             found.append(ChainWarning("stderr", line.strip(), "stderr"))
     return found
+
+
+def _is_source_line(line: str, source: str) -> bool:
+    """Whether `line` is the source line Python prints under a warning: the text of FILE:LINE
+    or, where FILE is not on this machine (a kernel's cell), any line indented by exactly
+    two spaces."""
+    if not line.startswith("  "):
+        return False
+    return line.strip() == source if source else line[2:3] != " "
 
 
 def shorten(message: str, max_items: int = MAX_ITEMS, max_lines: int = MAX_LINES) -> str:

@@ -26,9 +26,9 @@ import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
-DATA, GEOMETRY, EVALUATION, ABLATIONS, VISUALS = (
-    "00_data", "02_geometry_diagnostics", "06_evaluation", "07_ablations",
-    "05_skeleton_visualization")
+DATA, TOKENIZER, GEOMETRY, EVALUATION, ABLATIONS, VISUALS = (
+    "00_data", "01_tokenizer_freezing", "02_geometry_diagnostics", "06_evaluation",
+    "07_ablations", "05_skeleton_visualization")
 MOGEFLOW, REAL, RECONSTRUCTION = "MoGeFlow", "real motion", "tokenizer reconstruction"
 HEADLINE_ROWS = ((MOGEFLOW, "MoGeFlow"), (REAL, "real motion"),
                  (RECONSTRUCTION, "PartVQ reconstruction (tokenizer floor)"))
@@ -350,10 +350,21 @@ def _recorded_seconds(run_dir: Path, name: str) -> float:
 
 
 def _dataset_line(run_dir: Path) -> str:
+    """Name, size and splits from data.json, and where the lists of left-out clips are."""
     data = _read_json(run_dir, f"{DATA}/data.json")
-    splits = ", ".join(f"{s} {v['clips']}" for s, v in data.get("splits", {}).items())
-    return (f"{data['name']} ({data.get('source', '?')}), {data['clips']} clips, "
-            f"{data['hours']:.2f} h, {data['captions']} captions; clips per split: {splits}")
+    splits = data.get("splits", {})
+    line = (f"{data['name']} ({data.get('source', '?')}), {data['clips']} clips, "
+            f"{data['hours']:.2f} h, {data['captions']} captions; clips per split: "
+            + ", ".join(f"{s} {v['clips']}" for s, v in splits.items()))
+    skipped = sum(v.get("skipped_clips", 0) + v.get("skipped_samples", 0)
+                  for v in splits.values())
+    if skipped:
+        line += f"; {skipped} clips or samples left out (every one in {DATA}/skipped.json)"
+    windows = run_dir / TOKENIZER / "skipped_clips.json"
+    if windows.exists():
+        line += (f"; the tokenizer did not train on {len(json.loads(windows.read_text()))} "
+                 f"clips shorter than its window ({TOKENIZER}/skipped_clips.json)")
+    return line
 
 
 def summarise_run(run_dir: str | Path, preset: str, notebooks: list) -> RunSummary:

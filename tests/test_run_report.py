@@ -126,6 +126,32 @@ def test_an_unreadable_artifact_is_named(tmp_path):
                for m in summary.missing)
 
 
+def test_the_run_line_and_dataset_line_come_from_the_folder(tmp_path):
+    split = {"clips": 10, "samples": 9, "frames": 900, "captions": 27, "skipped_clips": 2,
+             "skipped_samples": 1}
+    data = {"name": "builtin-tiny-0", "source": "builtin", "clips": 20, "hours": 0.25,
+            "captions": 54, "splits": {"train": split, "test": {**split, "skipped_clips": 0,
+                                                              "skipped_samples": 0}}}
+    (tmp_path / "00_data").mkdir()
+    (tmp_path / "00_data" / "data.json").write_text(json.dumps(data))
+    (tmp_path / "01_tokenizer_freezing").mkdir()
+    (tmp_path / "01_tokenizer_freezing" / "skipped_clips.json").write_text(json.dumps(
+        [{"item": f"{i:06d}", "reason": "shorter than the 64-frame window"} for i in range(7)]))
+    (tmp_path / "01_tokenizer_freezing" / ".chain_stamp.json").write_text(json.dumps(
+        {"stamp": "x", "seconds": 61.4}))
+    notebooks = [NotebookRun("00_data", "ran", 4.2, str(tmp_path / "00_data" / "x.ipynb")),
+                 NotebookRun("01_tokenizer_freezing", "reused", 0.0, "")]
+    summary = summarise_run(tmp_path, "tiny", notebooks)
+    assert summary.dataset == (
+        "builtin-tiny-0 (builtin), 20 clips, 0.25 h, 54 captions; clips per split: train 10, "
+        "test 10; 3 clips or samples left out (every one in 00_data/skipped.json); the "
+        "tokenizer did not train on 7 clips shorter than its window "
+        "(01_tokenizer_freezing/skipped_clips.json)")
+    assert summary.timings == [("00_data", "ran", 4.2), ("01_tokenizer_freezing", "reused", 61.4)]
+    assert ("**Ran:** 2 notebooks, 4 s (0.1 min) in this run (1 reused, 61 s when they ran): "
+            "00_data ran 4 s, 01_tokenizer_freezing reused 61 s.") in summary.to_markdown()
+
+
 def test_readme_quotes_the_demo_row_the_report_checks():
     readme = " ".join((ROOT / "README.md").read_text().split())
     row = (f"MoGeFlow R@3 {README_DEMO['R@3']} ± 0.016, FID {README_DEMO['FID']} ± 0.08, "
@@ -272,6 +298,10 @@ def test_parse_warnings_keeps_multiline_messages_whole():
     parsed = parse_warnings(text + text)
     assert [(w.category, w.message) for w in parsed] == [
         ("DataWarning", "first line\n  second line")] * 2
+    cell = "/tmp/ipykernel_4711/1234.py:2: UserWarning: from a cell\n  warnings.warn('x')\n"
+    parsed = parse_warnings(cell + "printed after it\n")
+    assert [(w.category, w.message) for w in parsed] == [("UserWarning", "from a cell"),
+                                                         ("stderr", "printed after it")]
     assert shorten("\n".join(f"line {i}" for i in range(9)), max_lines=4).endswith(
         "line 3\n... (5 more lines)")
 
