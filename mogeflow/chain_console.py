@@ -8,8 +8,9 @@ warning from five notebooks is one line, noting the others. Long messages are sh
 console (a comma-separated list to its first few items and a count, a message to its first
 lines); RUN/warnings.md keeps every warning in full with the notebooks that emitted it.
 
-Messages a kernel prints straight to the terminal, outside any cell, do not pass through here;
-the chain removes their causes instead (see `pipeline_runner._kernel_options`).
+A kernel process's own stderr (its start-up and shutdown log, outside any cell) goes to
+RUN/kernel_logs/NAME.log (`logged_kernel_manager`) and is shown the same way, each line once,
+less the lines in `KERNEL_NOISE`.
 """
 
 from __future__ import annotations
@@ -21,7 +22,15 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+REPO = Path(__file__).resolve().parents[1]
 WARNINGS_FILE = "warnings.md"
+KERNEL_LOGS = "kernel_logs"
+# Kernel log lines that are not about the notebook, and why (they stay in the kernel log).
+KERNEL_NOISE = {
+    "KeyboardInterrupt caught in kernel": "jupyter_client interrupts every kernel (SIGINT) "
+    "before its shutdown request; a kernel still inside a message handler then logs this, "
+    "after the notebook's last cell has finished",
+}
 MAX_ITEMS = 5       # items of a comma-separated list shown on the console
 MAX_LINES = 4       # lines of one warning shown on the console
 # `warnings.formatwarning`: "FILE:LINE: Category: message" then "  source line".
@@ -111,6 +120,37 @@ def shorten(message: str, max_items: int = MAX_ITEMS, max_lines: int = MAX_LINES
     return "\n".join(lines)
 
 
+def _short_path(where: str) -> str:
+    """FILE:LINE with FILE relative to the repository when it lies inside it."""
+    try:
+        return str(Path(where).relative_to(REPO))
+    except ValueError:
+        return where
+
+
+def logged_kernel_manager(log_path: str | Path) -> type:
+    """An AsyncKernelManager class whose kernel process writes its stderr to `log_path`."""
+    from jupyter_client.manager import AsyncKernelManager
+
+    class LoggedKernelManager(AsyncKernelManager):
+        async def _async_launch_kernel(self, kernel_cmd, **kw):
+            # the child keeps its own descriptor; the parent's closes after the launch
+            with open(log_path, "ab") as log:
+                await super()._async_launch_kernel(kernel_cmd, stderr=log, **kw)
+
+    return LoggedKernelManager
+
+
+def kernel_log_lines(path: str | Path) -> list[ChainWarning]:
+    """The lines of a kernel log, less `KERNEL_NOISE`, as category "kernel"."""
+    path = Path(path)
+    if not path.exists():
+        return []
+    lines = final_lines(path.read_text(errors="replace"))
+    return [ChainWarning("kernel", line.strip(), "kernel") for line in lines
+            if not any(noise in line for noise in KERNEL_NOISE)]
+
+
 class ChainConsole:
     """Prints the chain's progress through `log` (one call per line) and its warnings once.
 
@@ -126,15 +166,17 @@ class ChainConsole:
         self.shortened = False
 
     def notebook_done(self, index: int, name: str, status: str, seconds: float,
-                      executed: str | Path | None = None, note: str = "") -> None:
-        """The notebook's line, then the warnings its executed notebook holds that this run
-        has not shown yet."""
+                      executed: str | Path | None = None, kernel_log: str | Path | None = None,
+                      note: str = "") -> None:
+        """The notebook's line, then the warnings its executed notebook and its kernel log
+        hold that this run has not shown yet."""
         line = f"[{index}/{self.total}] {name:<26} {status:<7}"
         line += f" {seconds:7.1f} s" if status in ("ran", "failed") else ""
         self.log(line + (f"  {note}" if note else ""))
-        if executed is None or not Path(executed).exists():
-            return
-        for warning in parse_warnings(stderr_text(executed)):
+        found = kernel_log_lines(kernel_log) if kernel_log is not None else []
+        if executed is not None and Path(executed).exists():
+            found += parse_warnings(stderr_text(executed))
+        for warning in found:
             seen = self.warnings.get(warning.key)
             if seen is not None:
                 if name not in seen.notebooks:
@@ -144,8 +186,12 @@ class ChainConsole:
             self.warnings[warning.key] = warning
             text = shorten(warning.message)
             self.shortened |= text != warning.message
-            where = "" if warning.category == "stderr" else f" ({warning.where})"
-            self.log(f"    {warning.category}{where}: " + text.replace("\n", "\n      "))
+            where = ("" if warning.category in ("stderr", "kernel")
+                     else f" ({_short_path(warning.where)})")
+            first, *rest = text.split("\n")
+            self.log(f"    {warning.category}{where}: {first}")
+            for line in rest:
+                self.log(f"      {line}")
 
     def close(self) -> Path | None:
         """Write RUN/warnings.md (every distinct warning in full) and say how many there were

@@ -20,7 +20,7 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from mogeflow.chain_console import ChainConsole
+from mogeflow.chain_console import KERNEL_LOGS, ChainConsole, logged_kernel_manager
 from mogeflow.fingerprint import fingerprint_bytes, fingerprint_json
 from mogeflow.run_report import write_report
 
@@ -220,17 +220,23 @@ def _failure_message(name: str, exc: Exception) -> str:
     return f"notebook {name} failed in {where}: {ename}: {evalue}"
 
 
-def _kernel_options() -> dict:
-    """Kernel-manager settings for papermill: CurveZMQ transport encryption where pyzmq
-    has it (the kernelspec of ipykernel >= 7 declares support). An unencrypted TCP kernel
-    logs "Kernel is running over TCP without encryption" at every start, once per notebook;
-    encrypting removes the cause rather than hiding the line."""
+def _kernel_options(kernel_log: Path) -> dict:
+    """Kernel-manager settings for papermill.
+
+    - CurveZMQ transport encryption where pyzmq has it (the kernelspec of ipykernel >= 7
+      declares support): an unencrypted TCP kernel logs "Kernel is running over TCP without
+      encryption" at every start, once per notebook; encrypting removes the cause.
+    - The kernel process's own stderr (its start-up and shutdown log, C libraries writing to
+      fd 2; not the cells' output, which the executed notebook keeps) goes to `kernel_log`
+      instead of the terminal, and the console shows each of its lines once.
+    """
     import zmq
     from traitlets.config import Config
 
-    if not zmq.has("curve"):
-        return {}
-    return {"config": Config({"KernelManager": {"transport_encryption": "auto"}})}
+    options = {"kernel_manager_class": logged_kernel_manager(kernel_log)}
+    if zmq.has("curve"):
+        options["config"] = Config({"KernelManager": {"transport_encryption": "auto"}})
+    return options
 
 
 def run_chain(
@@ -302,6 +308,9 @@ def run_chain(
                              f"declares only {sorted(declared)}")
         out_dir.mkdir(parents=True, exist_ok=True)
         stamp_file.unlink(missing_ok=True)
+        kernel_log = run_dir / KERNEL_LOGS / f"{name}.log"
+        kernel_log.parent.mkdir(exist_ok=True)
+        kernel_log.unlink(missing_ok=True)
         start = time.perf_counter()
         try:
             papermill.execute_notebook(
@@ -309,19 +318,19 @@ def run_chain(
                 kernel_name="python3", log_output=False, cwd=str(NOTEBOOK_DIR.parent),
                 progress_bar={"desc": f"[{i}/{len(names)}] {name}", "leave": False,
                               "disable": None if progress else True},
-                **_kernel_options())
+                **_kernel_options(kernel_log))
         except Exception as exc:  # papermill wraps the cell's error; re-raise it named
             seconds = time.perf_counter() - start
             message = _failure_message(name, exc)
             result.notebooks.append(NotebookRun(name, "failed", seconds, str(executed),
                                                 message))
-            console.notebook_done(i, name, "failed", seconds, executed)
+            console.notebook_done(i, name, "failed", seconds, executed, kernel_log)
             console.close()
             write_report(result)
             raise NotebookFailed(f"{message}\nexecuted notebook: {executed}") from exc
         seconds = time.perf_counter() - start
         stamp_file.write_text(json.dumps({"stamp": stamp, "seconds": seconds}))
-        console.notebook_done(i, name, "ran", seconds, executed)
+        console.notebook_done(i, name, "ran", seconds, executed, kernel_log)
         result.notebooks.append(NotebookRun(name, "ran", seconds, str(executed)))
     console.close()
     result.report = str(write_report(result))

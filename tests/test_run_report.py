@@ -20,7 +20,13 @@ from pathlib import Path
 import nbformat
 import pytest
 
-from mogeflow.chain_console import WARNINGS_FILE, ChainConsole, parse_warnings, shorten
+from mogeflow.chain_console import (
+    WARNINGS_FILE,
+    ChainConsole,
+    kernel_log_lines,
+    parse_warnings,
+    shorten,
+)
 from mogeflow.data.problems import DataWarning
 from mogeflow.pipeline_runner import PRESETS, ChainResult, NotebookRun, run_chain
 from mogeflow.run_report import (
@@ -284,6 +290,9 @@ def test_console_prints_each_warning_once_and_shortens_id_lists(tmp_path):
     assert text.count("The given NumPy array is not writable") == 1
     assert "%|" not in text and "report.warn(" not in text  # bars and source lines dropped
     assert "000000, 000001, 000002, 000003, 000004, ... (55 more)" in text
+    assert re.fullmatch(r"    DataWarning \(mogeflow/data/windows\.py:\d+\): skipped 60 clips "
+                        r"in windows of split 'train':", lines[1])
+    assert lines[2].startswith("        60 x shorter than the 64-frame window: 000000, ")
     assert "000059" not in text
     assert lines[-3:-1] == ["[2/2] 01_tok                     ran         2.5 s",
                             "    stderr: plain stderr line"]
@@ -306,6 +315,15 @@ def test_parse_warnings_keeps_multiline_messages_whole():
         "line 3\n... (5 more lines)")
 
 
+def test_kernel_log_lines_leave_out_the_shutdown_interrupt(tmp_path):
+    log = tmp_path / "k.log"
+    log.write_text("[IPKernelApp] ERROR | KeyboardInterrupt caught in kernel.\n"
+                   "vtkEGLRenderWindow: no EGL device found\n")
+    assert [(w.category, w.message) for w in kernel_log_lines(log)] == [
+        ("kernel", "vtkEGLRenderWindow: no EGL device found")]
+    assert kernel_log_lines(tmp_path / "absent.log") == []
+
+
 def test_the_chain_console_has_one_line_per_notebook_and_no_kernel_noise(tmp_path, capfd):
     import zmq
 
@@ -315,7 +333,8 @@ def test_the_chain_console_has_one_line_per_notebook_and_no_kernel_noise(tmp_pat
         "dataset", "size", "seed", "out_dir", "preset", "kind", "steps")))
     params.metadata["tags"] = ["parameters"]
     nb.cells = [params, nbformat.v4.new_code_cell(
-        "import warnings\nwarnings.warn('the same warning in every notebook')")]
+        "import os, warnings\nwarnings.warn('the same warning in every notebook')\n"
+        "os.write(2, b'written to the kernel process stderr\\n')")]
     nbdir = tmp_path / "nbs"
     nbdir.mkdir()
     chain = ("00_data", "01_tokenizer_freezing")
@@ -327,9 +346,14 @@ def test_the_chain_console_has_one_line_per_notebook_and_no_kernel_noise(tmp_pat
     assert [ln.split()[:3] for ln in lines if ln.startswith("[")] == [
         ["[1/2]", "00_data", "ran"], ["[2/2]", "01_tokenizer_freezing", "ran"]]
     assert sum("the same warning in every notebook" in ln for ln in lines) == 1
-    assert lines[-1].startswith("1 distinct warning(s), each shown once; recurring: "
-                                "UserWarning in 2 notebooks")
+    assert lines.count("    kernel: written to the kernel process stderr") == 1
+    assert lines[-1].startswith("2 distinct warning(s), each shown once; recurring: "
+                                "kernel in 2 notebooks; UserWarning in 2 notebooks")
+    for name in chain:
+        log = (tmp_path / "run" / "kernel_logs" / f"{name}.log").read_text()
+        assert "written to the kernel process stderr" in log
     captured = capfd.readouterr()
+    assert "written to the kernel process stderr" not in captured.err
     if zmq.has("curve"):
         assert "without encryption" not in captured.err
     assert "Executing" not in captured.err
