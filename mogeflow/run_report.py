@@ -41,6 +41,7 @@ PAPER = {"R@3": 0.835, "real R@3": 0.797, "rho": 0.821, "shuffled rho": -0.026,
 README_DEMO = {"R@3": 0.759, "FID": 2.19, "attribute accuracy": 0.54}
 WITHIN_HALF_WIDTHS = 2.0  # a README number reproduces within this many 95% half-widths
 STAMP = ".chain_stamp.json"
+APPENDIX_ROWS = 40  # values per JSON file in the appendix (the file has them all)
 SAMPLE_HEIGHT = 260  # pixels: the animations side by side fit one screen's width
 
 
@@ -187,6 +188,9 @@ def headline_rows(run_dir: Path) -> list[dict[str, str]]:
     rows = []
     for key, label in HEADLINE_ROWS:
         if key not in protocol:
+            rows.append({"row": f"{label} (no '{key}' row in protocol.json)", "R@3": "-",
+                         "FID": "-", "attribute accuracy": "-", "yaw travel / real": "-",
+                         "jerk / real": "-"})
             continue
         values = protocol[key]
         attribute = attribute_interval(attributes[key]) if key in attributes else None
@@ -199,7 +203,7 @@ def headline_rows(run_dir: Path) -> list[dict[str, str]]:
             row[column] = (_pm(values[metric]["mean"], values[metric]["half_width"])
                            if metric in values else "1 (reference)" if key == REAL else "-")
         rows.append(row)
-    if not rows:
+    if not any(key in protocol for key, _ in HEADLINE_ROWS):
         raise Unavailable(f"{EVALUATION}/protocol.json has none of the rows "
                           f"{[k for k, _ in HEADLINE_ROWS]}")
     return rows
@@ -301,7 +305,11 @@ def _ablation_record(run_dir: Path) -> tuple[dict, str]:
         path = Path(committed)
         if not path.exists():
             raise Unavailable(f"{ABLATIONS} showed {committed}, which no longer exists")
-        return json.loads(path.read_text()), f"the committed benchmark {committed}, not this run"
+        try:
+            record = json.loads(path.read_text())
+        except (OSError, ValueError) as err:
+            raise Unavailable(f"{committed} could not be read ({err})") from err
+        return record, f"the committed benchmark {committed}, not this run"
     return _read_json(run_dir, f"{ABLATIONS}/quality.json"), "this run"
 
 
@@ -312,14 +320,17 @@ def _ablation_claims(run_dir: Path) -> list[Claim]:
     claims = []
     for rival, label, paper in (("categorical prior", "the categorical (masked) prior", "masked"),
                                 ("RVQ + flow", "the generic RVQ + flow", "RVQ")):
-        if flow not in summary or rival not in summary:
+        claim = f"MoGeFlow beats {label} on R@3 and FID"
+        stated = (f"{PAPER['S R@3']:.3f} / {PAPER['S FID']:.3f} against "
+                  f"{PAPER[f'{paper} R@3']:.3f} / {PAPER[f'{paper} FID']:.3f} (Table 5)")
+        absent = [row for row in (flow, rival) if row not in summary]
+        if absent:
+            claims.append(Claim(claim, stated, f"no {absent} row in {source}", None))
             continue
         ours = {m: _interval(summary, flow, m) for m in ("R@3", "FID")}
         theirs = {m: _interval(summary, rival, m) for m in ("R@3", "FID")}
         claims.append(Claim(
-            f"MoGeFlow beats {label} on R@3 and FID",
-            f"{PAPER['S R@3']:.3f} / {PAPER['S FID']:.3f} against "
-            f"{PAPER[f'{paper} R@3']:.3f} / {PAPER[f'{paper} FID']:.3f} (Table 5)",
+            claim, stated,
             f"{ours['R@3'][0]:.3f} / {ours['FID'][0]:.3f} against {theirs['R@3'][0]:.3f} / "
             f"{theirs['FID'][0]:.3f} ({source})",
             ours["R@3"][0] > theirs["R@3"][0] and ours["FID"][0] < theirs["FID"][0]))
@@ -389,6 +400,10 @@ def summarise_run(run_dir: str | Path, preset: str, notebooks: list) -> RunSumma
             state = f"; {notebook} {why}" if why != "ran" and why != "reused" else ""
             missing.append(f"{section}: {err}{state}")
             return default
+        except (KeyError, TypeError, ValueError) as err:  # an artifact of another layout
+            missing.append(f"{section}: {notebook}'s artifacts lack what the summary reads "
+                           f"({type(err).__name__}: {err})")
+            return default
 
     timings = [(nb.name, nb.status, nb.seconds if nb.status != "reused"
                 else _recorded_seconds(run_dir, nb.name)) for nb in notebooks]
@@ -438,10 +453,12 @@ def appendix(run_dir: Path, notebooks: list) -> list[str]:
         for table in sorted(out_dir.glob("*.md")):
             lines += [table.read_text().strip(), ""]
         for path in sorted(out_dir.glob("*.json")):
-            rows = _json_rows(json.loads(path.read_text()))[:40]
+            rows = _json_rows(json.loads(path.read_text()))
             if rows and not path.name.startswith("."):
-                lines += [f"`{path.name}`", "", "| key | value |", "| --- | --- |"]
-                lines += [f"| {k} | {v} |" for k, v in rows] + [""]
+                shown = f" (the first {APPENDIX_ROWS} of {len(rows)} values)" \
+                    if len(rows) > APPENDIX_ROWS else ""
+                lines += [f"`{path.name}`{shown}", "", "| key | value |", "| --- | --- |"]
+                lines += [f"| {k} | {v} |" for k, v in rows[:APPENDIX_ROWS]] + [""]
         for figure in sorted([*out_dir.glob("*.png"), *out_dir.glob("*.gif")]):
             rel = os.path.relpath(figure, run_dir)
             lines += [f"![{figure.stem}]({rel})", ""]

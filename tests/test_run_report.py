@@ -127,9 +127,13 @@ def test_an_empty_run_folder_gives_a_summary_of_what_is_missing(tmp_path):
 def test_an_unreadable_artifact_is_named(tmp_path):
     (tmp_path / "06_evaluation").mkdir()
     (tmp_path / "06_evaluation" / "protocol.json").write_text('{"summary": ')
+    (tmp_path / "02_geometry_diagnostics").mkdir()
+    (tmp_path / "02_geometry_diagnostics" / "geometry_test.json").write_text('{"rows": []}')
     summary = summarise_run(tmp_path, "tiny", [])
     assert any(m.startswith("headline: 06_evaluation/protocol.json could not be read (")
                for m in summary.missing)
+    assert "geometry verdict: 02_geometry_diagnostics's artifacts lack what the summary " \
+           "reads (KeyError: 'alignment')" in summary.missing
 
 
 def test_the_run_line_and_dataset_line_come_from_the_folder(tmp_path):
