@@ -17,9 +17,10 @@ from mogeflow.motion import Motion
 from mogeflow.motion.bvh import BVH, read_bvh, save_bvh
 from mogeflow.motion.bvh_retarget import retarget_to_rig
 from mogeflow.motion.features import joints_from_features
-from mogeflow.motion.rigs import BUILTIN_MAPPINGS, detect_mapping
+from mogeflow.motion.rigs import BUILTIN_MAPPINGS, detect_mapping, mapping_from_dict
+from mogeflow.motion.rotations import quat_to_axis_angle
 from tests.conftest import FIXTURES, fixture_path
-from tests.data.make_rigs import write_templates
+from tests.data.make_rigs import split_joint, write_templates
 
 LEGS = ((1, 4), (4, 7), (2, 5), (5, 8))
 FEET = [7, 8, 10, 11]
@@ -114,6 +115,54 @@ def test_unmapped_joints_keep_their_rest_rotation(templates, walk):
     fingers = [j for j, n in enumerate(bvh.joint_names) if "HandIndex" in n or "Top_End" in n]
     assert len(fingers) == 7
     np.testing.assert_allclose(np.abs(local[:, fingers, 0]), 1.0, atol=1e-12)
+
+
+def _unmapped_chain_rig(template: Path, tmp_path: Path) -> tuple[Path, dict]:
+    """The Mixamo template with an extra spine joint (Spine1b, halfway from Spine1 to Spine2)
+    and its clavicles (LeftShoulder, RightShoulder) left out of the mapping, the collars
+    being the clavicles' midpoints as on CMU rigs: two unmapped joints between mapped ones."""
+    rig = split_joint(read_bvh(template), "mixamorig:Spine2", "mixamorig:Spine1b")
+    joints = dict(BUILTIN_MAPPINGS["mixamo"], left_collar=["LeftShoulder", "LeftArm", 0.5],
+                  right_collar=["RightShoulder", "RightArm", 0.5])
+    return save_bvh(rig, tmp_path / "unmapped_chain.bvh"), {"joints": joints}
+
+
+@pytest.mark.parametrize("name", ["unmapped_chain", "cmu_cgspeed"])
+def test_unmapped_joints_between_mapped_ones_turn_so_the_next_mapped_joint_follows(
+        templates, walk, tmp_path, name):
+    """Clavicles and extra spine joints the mapping does not name: the shoulders follow the
+    motion's instead of moving rigidly with the chest (the CMU rig's shoulder line was 11.0
+    degrees off on this clip), and the feet stay on the floor."""
+    if name == "cmu_cgspeed":
+        rig, mapping = fixture_path("mocap/cmu_bvh/01_01.bvh"), None
+        clavicles, still = ["LeftShoulder", "RightShoulder"], ["LFingers", "RThumb"]
+    else:
+        rig, mapping = _unmapped_chain_rig(templates["mixamo_apose_cm"], tmp_path)
+        clavicles = ["mixamorig:LeftShoulder", "mixamorig:RightShoulder"]
+        still = [f"mixamorig:{side}HandIndex{i}" for side in ("Left", "Right") for i in (1, 2)]
+    result = retarget_to_rig(walk, rig, mapping=mapping)
+    path = save_bvh(result.bvh, tmp_path / "walk.bvh")
+    read_mapping = detect_mapping(read_bvh(rig)) if mapping is None else \
+        mapping_from_dict(mapping, "mapping")
+    back = convert_bvh(path, read_mapping, unit=1.0).joints
+    shoulder_line = (17, 16)
+    assert shoulder_line in result.bones and LIMBS <= set(result.bones)
+    error = _angles(walk, back, result.bones)
+    assert np.median(error) < 2.0 and error.max() < 10.0, (np.median(error), error.max())
+    assert error[result.bones.index(shoulder_line)].max() < 5.0
+    leg, motion_leg = _leg(back), _leg(walk)
+    rig_low = back[:, FEET, 1].min(axis=1) / leg
+    motion_low = walk[:, FEET, 1].min(axis=1) / motion_leg
+    assert abs(rig_low.min()) < 1e-4
+    assert np.abs(rig_low - (motion_low - motion_low.min())).max() < 0.04
+    # The clavicles turn (a shrug the chest does not make); joints off the chains do not.
+    local = result.bvh.local_rotations()
+    names = result.bvh.joint_names
+    turned = np.linalg.norm(quat_to_axis_angle(local[:, [names.index(n) for n in clavicles]]),
+                            axis=-1)
+    assert np.degrees(turned).max(axis=0).min() > 2.0
+    np.testing.assert_allclose(np.abs(local[:, [names.index(n) for n in still], 0]), 1.0,
+                               atol=1e-12)
 
 
 def test_an_independent_reader_sees_the_same_pose(templates, walk, tmp_path):

@@ -7,16 +7,27 @@ A-pose, bent elbows, anything) and each joint's channels, and solves the rotatio
   turn so that the template's bones point where the motion's bones point. The points that
   move with a driven joint are the mapped points below it up to the next driven joints (those
   joints, an End Site, a derived toe, an [A, B, w] point), reached through undriven joints in
-  their rest pose;
+  their rest pose (links, below, then correct what this leaves);
 - the bone aims at its farthest midline point (pelvis: spine; chest: neck), else its farthest
   point, by the shortest-arc swing in the parent's frame, then a twist about it: the widest
   left/right pair it carries (hips, collars or shoulders) onto the motion's, or else the rest
   bend plane (this bone and the next one, e.g. upper arm and forearm) onto the motion's,
   faded out where either chain is nearly straight (so T-pose limbs get no twist). Where a rig
   puts its other points (its hip joints below the pelvis, a collar point on a clavicle) is
-  its own design: they follow their joint and are not aimed;
-- every other joint keeps its rest rotation (zero channels); position channels hold the
-  OFFSETs, except on the joint that carries the root trajectory.
+  its own design: they follow their joint and are not aimed by it;
+- a joint the mapping does not name but that lies on the chain from a driven joint to the
+  next one ("link": a clavicle between chest and upper arm, an extra spine or neck joint, a
+  hip joint under the pelvis) turns so that the next driven joint goes where the motion puts
+  it: the driven joint above plus the motion's vector between the two, scaled by the rig's
+  rest length over the motion's mean length (a left/right pair shares one scale, so that it
+  keeps the motion's proportions). Of the links on one chain the deepest with a lever (the
+  next driven joint not on it) and three rotation channels aims there by the shortest arc;
+  the others keep their rest rotation, as does a link where the chain branches (its driven
+  joint above aims and twists what it carries). Without links, the shoulders and hips of
+  such rigs would move rigidly with the chest and pelvis;
+- every other joint (leaves, joints off the chains, e.g. fingers) keeps its rest rotation
+  (zero channels); position channels hold the OFFSETs, except on the joint that carries the
+  root trajectory.
 
 The root trajectory is the motion's pelvis scaled by the template's leg length over the
 motion's (hip to knee to ankle), so the character's steps fit its legs, and lifted so that the
@@ -136,12 +147,42 @@ def _nearest_driven(joint: int, parents: np.ndarray, driven: dict[int, int]) -> 
     return joint if joint >= 0 else None
 
 
+def _links(bvh: BVH, driven: dict[int, int], pelvis: int, rest: np.ndarray,
+           leg: float) -> dict[int, tuple[int, int]]:
+    """The undriven joints that turn (module docstring), from the (J, 3) rest positions and
+    the leg length: joint -> (the driven joint above, the next driven joint below, which it
+    aims at)."""
+    parents = bvh.parents
+    chains: dict[int, tuple[int, list[int]]] = {}  # driven below -> (driven above, links)
+    for below in sorted(driven):
+        chain, j = [], int(parents[below])
+        while j >= 0 and j not in driven:
+            chain.append(j)  # deepest first
+            j = int(parents[j])
+        if below != pelvis and chain:
+            chains[below] = (j, chain)
+    branches: dict[int, int] = {}
+    for _, chain in chains.values():
+        for j in chain:
+            branches[j] = branches.get(j, 0) + 1
+    links = {}
+    for below, (above, chain) in chains.items():
+        for j in chain:
+            rotations = [c for c in bvh.channels[j] if c.endswith("rotation")]
+            if branches[j] == 1 and len(rotations) == 3 and \
+                    np.linalg.norm(rest[below] - rest[j]) > 1e-6 * leg:
+                links[j] = (above, below)
+                break
+    return links
+
+
 @dataclass(frozen=True)
 class _Plan:
     """What a template gives before any motion: driven joints, their points, rest vectors."""
 
     driven: dict[int, int]  # template joint -> HumanML3D key of its position
     carried: dict[int, list[int]]  # driven joint -> keys of the points that move with it
+    links: dict[int, tuple[int, int]]  # aimed undriven joint -> (driven above, driven below)
     rest_keys: np.ndarray  # (22, 3) mapped rest pose, template units
     rest_joints: np.ndarray  # (J, 3) template rest positions
     pelvis: int
@@ -201,6 +242,8 @@ def _plan(bvh: BVH, mapping: JointMapping, source: str, up: str | None) -> _Plan
             raise ValueError(f"{source}: joint {bvh.joint_names[joint]!r} has to turn "
                              f"(it carries {[HUMANML3D_KEYS[k] for k in keys]}) but has only "
                              f"the rotation channels {rotations}; it needs X, Y and Z rotation")
+    rest_joints, leg = rest_transforms(bvh)[1][0], _leg_length(rest_keys)
+    links = _links(bvh, driven, pelvis, rest_joints, leg)
     path, j = [], pelvis
     while j >= 0:
         path.append(j)
@@ -211,9 +254,8 @@ def _plan(bvh: BVH, mapping: JointMapping, source: str, up: str | None) -> _Plan
         raise ValueError(f"{source}: no joint from the root to the pelvis joint "
                          f"{bvh.joint_names[pelvis]!r} has X, Y and Z position channels to "
                          "carry the root trajectory")
-    return _Plan(driven=driven, carried=carried, rest_keys=rest_keys,
-                 rest_joints=rest_transforms(bvh)[1][0], pelvis=pelvis, carrier=carrier, up=up,
-                 leg=_leg_length(rest_keys))
+    return _Plan(driven=driven, carried=carried, links=links, rest_keys=rest_keys,
+                 rest_joints=rest_joints, pelvis=pelvis, carrier=carrier, up=up, leg=leg)
 
 
 def check_template(template: BVH | str | Path, mapping: MappingLike = None,
@@ -280,37 +322,66 @@ def _aimed_keys(plan: _Plan, joint: int) -> tuple[int, tuple[int, int] | None]:
     return midline[int(np.argmax(reach))], pair
 
 
+def _driven_rotation(plan: _Plan, joint: int, motion: np.ndarray,
+                     to_parent: np.ndarray) -> np.ndarray:
+    """(T, 4) rotation of a driven joint that carries points, in its parent, given the
+    (T, 4) inverse of its parent's world rotation (module docstring)."""
+    key_joint = {key: j for j, key in plan.driven.items()}
+    main, pair = _aimed_keys(plan, joint)
+    rest = plan.rest_keys[main] - plan.rest_joints[joint]
+    target = qrot(to_parent, motion[:, main] - motion[:, plan.driven[joint]])
+    if pair is not None:
+        ref = pair
+    else:
+        nxt = key_joint.get(main)
+        ref = (main, plan.carried[nxt][0]) if nxt is not None and \
+            len(plan.carried[nxt]) == 1 else None
+    if ref is None:
+        return _aim(rest, target, None, None)
+    return _aim(rest, target, plan.rest_keys[ref[1]] - plan.rest_keys[ref[0]],
+                qrot(to_parent, motion[:, ref[1]] - motion[:, ref[0]]))
+
+
 def _local_rotations(plan: _Plan, bvh: BVH, motion: np.ndarray) -> dict[int, np.ndarray]:
-    """(T, 22, 3) motion in template axes -> driven joint -> (T, 4) rotation in its parent."""
+    """(T, 22, 3) motion in template axes -> driven joint or link -> (T, 4) rotation in its
+    parent."""
     t = len(motion)
-    key_joint = {key: joint for joint, key in plan.driven.items()}
-    world: dict[int, np.ndarray] = {}
-    local: dict[int, np.ndarray] = {}
     identity = np.broadcast_to([1.0, 0.0, 0.0, 0.0], (t, 4))
-    for joint in sorted(plan.driven):  # file order: parents first
-        above = _nearest_driven(int(bvh.parents[joint]), bvh.parents, plan.driven) \
-            if joint != plan.pelvis else None
-        parent_world = world[above] if above is not None else identity
+    world: dict[int, np.ndarray] = {}  # every joint, file order: parents first
+    at: dict[int, np.ndarray] = {}  # (T, 3) positions, template units, origin at the root
+    local: dict[int, np.ndarray] = {}
+    # Each link's target is scaled by its rest length over the motion's mean length; a
+    # left/right pair shares one scale, so that the pair keeps the motion's proportions.
+    groups: dict[tuple[int, str], list[int]] = {}
+    for above, below in plan.links.values():
+        side = HUMANML3D_KEYS[plan.driven[below]].removeprefix("left_").removeprefix("right_")
+        groups.setdefault((above, side), []).append(below)
+    link_scale = {}
+    for (above, _), ends in groups.items():
+        rest_length = sum(np.linalg.norm(plan.rest_joints[b] - plan.rest_joints[above])
+                          for b in ends)
+        motion_length = sum(np.linalg.norm(motion[:, plan.driven[b]] -
+                                           motion[:, plan.driven[above]], axis=-1).mean()
+                            for b in ends)
+        for b in ends:
+            link_scale[b] = rest_length / max(motion_length, 1e-12)
+    for joint in range(bvh.num_joints):
+        parent = int(bvh.parents[joint])
+        parent_world = world[parent] if parent >= 0 else identity
+        at[joint] = (at[parent] if parent >= 0 else 0.0) + qrot(
+            parent_world, np.broadcast_to(bvh.offsets[joint], (t, 3)))
         to_parent = qinv(parent_world)
-        own = plan.driven[joint]
-        if not plan.carried[joint]:
-            rotation = identity
-        else:
-            main, pair = _aimed_keys(plan, joint)
-            rest = plan.rest_keys[main] - plan.rest_joints[joint]
-            target = qrot(to_parent, motion[:, main] - motion[:, own])
-            if pair is not None:
-                ref = pair
-            else:
-                nxt = key_joint.get(main)
-                ref = (main, plan.carried[nxt][0]) if nxt is not None and \
-                    len(plan.carried[nxt]) == 1 else None
-            if ref is None:
-                rotation = _aim(rest, target, None, None)
-            else:
-                rotation = _aim(rest, target, plan.rest_keys[ref[1]] - plan.rest_keys[ref[0]],
-                                qrot(to_parent, motion[:, ref[1]] - motion[:, ref[0]]))
-        local[joint] = rotation
+        rotation = identity
+        if joint in plan.links:
+            above, below = plan.links[joint]
+            lever = plan.rest_joints[below] - plan.rest_joints[joint]
+            target = at[above] + link_scale[below] * (motion[:, plan.driven[below]] -
+                                                      motion[:, plan.driven[above]])
+            rotation = _aim(lever, qrot(to_parent, target - at[joint]), None, None)
+        elif joint in plan.driven and plan.carried[joint]:
+            rotation = _driven_rotation(plan, joint, motion, to_parent)
+        if joint in plan.links or joint in plan.driven:
+            local[joint] = rotation
         world[joint] = qmul(parent_world, rotation)
     return local
 
