@@ -347,7 +347,7 @@ def _local_rotations(plan: _Plan, bvh: BVH, motion: np.ndarray) -> dict[int, np.
     parent."""
     t = len(motion)
     identity = np.broadcast_to([1.0, 0.0, 0.0, 0.0], (t, 4))
-    world: dict[int, np.ndarray] = {}  # every joint, file order: parents first
+    world: dict[int, np.ndarray] = {}  # file order: parents first
     at: dict[int, np.ndarray] = {}  # (T, 3) positions, template units, origin at the root
     local: dict[int, np.ndarray] = {}
     # Each link's target is scaled by its rest length over the motion's mean length; a
@@ -365,7 +365,12 @@ def _local_rotations(plan: _Plan, bvh: BVH, motion: np.ndarray) -> dict[int, np.
                             for b in ends)
         for b in ends:
             link_scale[b] = rest_length / max(motion_length, 1e-12)
-    for joint in range(bvh.num_joints):
+    posed = set()  # the solved joints and their ancestors; the rest stay still
+    for joint in [*plan.driven, *plan.links]:
+        while joint >= 0 and joint not in posed:
+            posed.add(joint)
+            joint = int(bvh.parents[joint])
+    for joint in sorted(posed):
         parent = int(bvh.parents[joint])
         parent_world = world[parent] if parent >= 0 else identity
         at[joint] = (at[parent] if parent >= 0 else 0.0) + qrot(
