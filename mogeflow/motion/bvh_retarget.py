@@ -159,7 +159,7 @@ def _links(bvh: BVH, driven: dict[int, int], pelvis: int, rest: np.ndarray,
         while j >= 0 and j not in driven:
             chain.append(j)  # deepest first
             j = int(parents[j])
-        if below != pelvis and chain:
+        if below != pelvis and chain and j >= 0:
             chains[below] = (j, chain)
     branches: dict[int, int] = {}
     for _, chain in chains.values():
