@@ -1,11 +1,13 @@
 """Composition of long motions from timelines of built-in test captions (`pipe.compose`).
 
-Held-out sequences: chains of 3-4 whole test-split clips of the small built-in corpus (no
-real mocap), about 30 s each, fixed seeds; each row of a timeline is one clip's first
-caption for that clip's duration. Per sequence:
+Held-out sequences: 32 chains of 3-4 whole test-split clips of the small built-in corpus (no
+real mocap; 32 chains use most of its 188 such clips), about 30 s each, fixed seeds; each row
+of a timeline is one clip's first caption for that clip's duration. Per sequence:
 
-- `compose`: `pipe.compose(timeline)` (context 2 s, transition 2 s, blended prompts);
-- `no_transition`: the same without the transition pass (sequential continuation only);
+- `compose`: `pipe.compose(timeline)` (context 2 s, transition 2 s, blended prompts, planted
+  feet held over the transitions);
+- the variants of `VARIANTS`, one factor changed at a time against `before` (the method
+  without the foot lock): no transition pass, transition 1 s / 3 s, context 1 s / 4 s;
 - `stitched`: each row generated alone (`pipe([caption], [frames])`) and the features
   concatenated, then decoded to joints once (root trajectory continuous, poses jump);
 - `alone`: the rows generated alone, each its own motion.
@@ -28,6 +30,12 @@ Measures:
 - Foot skating (the protocol's measure, `physics_summary`: mean slide of feet in contact
   below 5 cm, m/frame) over +-0.5 s around each boundary against the same motion's frames
   away from boundaries, the alone motions, and real motion (whole test clips of the chains).
+
+Verdicts. Each target measure (median seam ratio <= 1.5, attribute accuracy >= 0.8x alone,
+skating added at the seams <= 0: the mean over sequences of seam skating minus the same
+sequence's skating away from seams) comes with a 95% percentile interval from resampling the
+sequences with replacement (2000 resamples, seed 0; a sequence's seams stay together): "met"
+or "not met" only when the whole interval lies on one side of the target, else "undecided".
 
 Artifacts: the cpu recipe's prior (800 steps, endpoint weighting + code cross-entropy) and its
 tokenizer from bench/flow_recipe.py's cache ($MOGEFLOW_CACHE/bench/flow_recipe); never
@@ -53,7 +61,25 @@ from bench.common import write_result  # noqa: E402
 
 SETTINGS = dict(steps=10, guidance=2.0, solver="euler", terminal="nearest")
 TRANSITION_SECONDS, CONTEXT_SECONDS = 2.0, 2.0
-SEQUENCES, TARGET_SECONDS, MIN_CLIP_FRAMES = 8, 30.0, 120
+SEQUENCES, TARGET_SECONDS, MIN_CLIP_FRAMES = 32, 30.0, 120
+BOOTSTRAP = 2000        # resamples of the sequences for the 95% intervals
+# pipe.compose settings compared, one factor at a time against `before` (the method without
+# the foot lock); MAIN is the method as shipped
+MAIN = "compose"
+VARIANTS = {
+    MAIN: dict(transition_seconds=TRANSITION_SECONDS, context_seconds=CONTEXT_SECONDS),
+    "before": dict(transition_seconds=TRANSITION_SECONDS, context_seconds=CONTEXT_SECONDS,
+                   foot_lock=False),
+    "no_transition": dict(transition_seconds=0.0, context_seconds=CONTEXT_SECONDS),
+    "transition_1s": dict(transition_seconds=1.0, context_seconds=CONTEXT_SECONDS,
+                          foot_lock=False),
+    "transition_3s": dict(transition_seconds=3.0, context_seconds=CONTEXT_SECONDS,
+                          foot_lock=False),
+    "context_1s": dict(transition_seconds=TRANSITION_SECONDS, context_seconds=1.0,
+                       foot_lock=False),
+    "context_4s": dict(transition_seconds=TRANSITION_SECONDS, context_seconds=4.0,
+                       foot_lock=False),
+}
 SKATE_HALF_WINDOW = 10  # frames each side of a boundary (0.5 s at 20 fps)
 TYPICAL_WINDOW = 20     # frames each side of a boundary for the typical step (1 s)
 
@@ -126,44 +152,76 @@ def summary(values) -> dict:
             "n": int(v.size)}
 
 
-def evaluate(pipe, dataset, sequences: list[list]) -> dict:
+def variant_rows(pipe, timeline, seed: int, kwargs: dict, bounds, typical, chain
+                 ) -> dict:
+    """One compose variant of a sequence: its seam, attribute and skating measures."""
+    m = pipe.compose(timeline, seed=seed, **SETTINGS, **kwargs)
+    info = m.meta["compose"]
+    if info["boundaries"] != bounds:
+        raise RuntimeError(f"variant {kwargs} moved the boundaries {bounds} -> "
+                           f"{info['boundaries']}")
+    frames = [seg["frames"] for seg in info["segments"]]
+    row = seam_measures(m.joints, bounds, typical)
+    row["attribute_checks"] = [accuracy(m.joints[a:b], attrs)
+                               for (a, b), (_, attrs) in zip(frames, chain, strict=True)]
+    return row | {"motion": m}
+
+
+def seam_measures(joints: np.ndarray, bounds: list[int], typical: list[float]) -> dict:
+    """Seam ratios and foot skating at / away from the seams of one motion's joints."""
+    near = np.zeros(len(joints), dtype=bool)
+    for b in bounds:
+        near[max(0, b - SKATE_HALF_WINDOW):b + SKATE_HALF_WINDOW] = True
+    return {
+        "seam_ratio": [spike(joints, b) / t for b, t in zip(bounds, typical, strict=True)],
+        "seam_ratio_local": [spike(joints, b) / local_step(joints, b) for b in bounds],
+        "skate_at_seams": [skating(joints[max(0, b - SKATE_HALF_WINDOW):b + SKATE_HALF_WINDOW])
+                           for b in bounds],
+        "skate_away_from_seams": float(np.nanmean([skating(joints[a:b])
+                                                    for a, b in _runs(~near)]))}
+
+
+def evaluate(pipe, dataset, sequences: list[list], variants: dict[str, dict]) -> dict:
     from mogeflow.eval.seams import seam_spike
+    from mogeflow.flow.compose import plan_timeline
     from mogeflow.motion.motion import Motion
 
     fps = dataset.fps
     rows = []
     for k, chain in enumerate(sequences):
         timeline = [(s.captions[0].text, s.length / fps) for s, _ in chain]
-        composed = pipe.compose(timeline, transition_seconds=TRANSITION_SECONDS,
-                                context_seconds=CONTEXT_SECONDS, seed=k, **SETTINGS)
-        plain = pipe.compose(timeline, transition_seconds=0.0, context_seconds=CONTEXT_SECONDS,
-                             seed=k, **SETTINGS)
-        info = composed.meta["compose"]
+        info = plan_timeline(timeline, fps, **{key: value for key, value in
+                                               variants[MAIN].items() if key != "foot_lock"}
+                             ).to_dict()
         frames = [seg["frames"] for seg in info["segments"]]
+        bounds = info["boundaries"]
+        num_frames = frames[-1][1]
         alone = [pipe([text], [b - a], seed=k, **SETTINGS)[0]
                  for (text, _), (a, b) in zip(timeline, frames, strict=True)]
         stitched = Motion.from_features(np.concatenate([m.features for m in alone]),
                                         fps=fps)
         real = [dataset.motion(s) for s, _ in chain]
-        bounds = info["boundaries"]
         typical = [typical_step(alone[i].joints, alone[i + 1].joints)
                    for i in range(len(alone) - 1)]
         row = {"sequence": k, "clips": [s.name for s, _ in chain],
                "timeline": [[t, round(sec, 2)] for t, sec in timeline],
-               "frames": composed.num_frames, "seconds": composed.num_frames / fps,
+               "frames": num_frames, "seconds": num_frames / fps,
                "boundaries": bounds, "transitions": info["transitions"],
-               "typical_step_m": typical}
-        for name, m in (("compose", composed), ("no_transition", plain),
-                        ("stitched", stitched)):
-            row[f"seam_ratio_{name}"] = [spike(m.joints, b) / t
-                                         for b, t in zip(bounds, typical, strict=True)]
-            row[f"seam_ratio_local_{name}"] = [spike(m.joints, b) / local_step(m.joints, b)
-                                               for b in bounds]
-            row[f"seam_spike_vs_source_median_{name}"] = seam_spike(stitched, m, bounds).tolist()
-        # every held/generated seam inside the composition (window edges), against its median
-        edges = sorted({e for w in info["windows"] for e in w["generated"]
-                        if 0 < e < composed.num_frames})
-        row["window_edge_spike_vs_own_median"] = seam_spike(composed, composed, edges).tolist()
+               "typical_step_m": typical, "variants": {}}
+        for name, kwargs in variants.items():
+            v = variant_rows(pipe, timeline, k, kwargs, bounds, typical, chain)
+            m = v.pop("motion")
+            v["seam_spike_vs_source_median"] = seam_spike(stitched, m, bounds).tolist()
+            if name == MAIN:
+                # every held/generated seam inside the composition (window edges)
+                edges = sorted({e for w in m.meta["compose"]["windows"]
+                                for e in w["generated"] if 0 < e < m.num_frames})
+                row["window_edge_spike_vs_own_median"] = seam_spike(m, m, edges).tolist()
+            row["variants"][name] = v
+        stitched_row = seam_measures(stitched.joints, bounds, typical)
+        stitched_row["seam_spike_vs_source_median"] = seam_spike(stitched, stitched,
+                                                                 bounds).tolist()
+        row["stitched"] = stitched_row
         # real motion at its own action changes (ground-truth segment starts inside a clip)
         real_ratios = []
         for m, (_, attrs) in zip(real, chain, strict=True):
@@ -172,31 +230,17 @@ def evaluate(pipe, dataset, sequences: list[list]) -> dict:
                 if TYPICAL_WINDOW < b < m.num_frames - TYPICAL_WINDOW - 1:
                     real_ratios.append(spike(m.joints, b) / local_step(m.joints, b))
         row["seam_ratio_real_action_changes"] = real_ratios
-        # attribute accuracy per row: composed frames vs the prompt alone vs real motion
-        for name, per_row in (
-                ("compose", [composed.joints[a:b] for a, b in frames]),
-                ("no_transition", [plain.joints[a:b] for a, b in frames]),
-                ("alone", [m.joints for m in alone]), ("real", [m.joints for m in real])):
-            row[f"attribute_checks_{name}"] = [accuracy(j, attrs) for j, (_, attrs) in
-                                               zip(per_row, chain, strict=True)]
-        # foot skating around the boundaries and away from them
-        near = np.zeros(composed.num_frames, dtype=bool)
-        for b in bounds:
-            near[max(0, b - SKATE_HALF_WINDOW):b + SKATE_HALF_WINDOW] = True
-        for name, m in (("compose", composed), ("no_transition", plain),
-                        ("stitched", stitched)):
-            row[f"skate_at_seams_{name}"] = [skating(m.joints[max(0, b - SKATE_HALF_WINDOW):
-                                                              b + SKATE_HALF_WINDOW])
-                                             for b in bounds]
-            row[f"skate_away_from_seams_{name}"] = float(np.nanmean(
-                [skating(m.joints[a:b]) for a, b in _runs(~near[:m.num_frames])]))
+        row["attribute_checks_alone"] = [accuracy(m.joints, attrs) for m, (_, attrs) in
+                                         zip(alone, chain, strict=True)]
+        row["attribute_checks_real"] = [accuracy(m.joints, attrs) for m, (_, attrs) in
+                                        zip(real, chain, strict=True)]
         row["skate_alone"] = [skating(m.joints) for m in alone]
         row["skate_real"] = [skating(m.joints) for m in real]
         rows.append(row)
-        print(f"{k + 1}/{len(sequences)}: {composed.num_frames / fps:.1f} s, seam ratio "
-              f"compose {np.round(row['seam_ratio_compose'], 2).tolist()} stitched "
-              f"{np.round(row['seam_ratio_stitched'], 2).tolist()}", flush=True)
-    return aggregate(rows)
+        print(f"{k + 1}/{len(sequences)}: {num_frames / fps:.1f} s, seam ratio "
+              + ", ".join(f"{n} {np.round(v['seam_ratio'], 2).tolist()}"
+                          for n, v in row["variants"].items()), flush=True)
+    return aggregate(rows, list(variants))
 
 
 def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
@@ -212,39 +256,78 @@ def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
     return out
 
 
-def aggregate(rows: list[dict]) -> dict:
+def _share(rows_checks: list[list[list[bool]]]) -> float:
+    flags = [ok for checks in rows_checks for row in checks for ok in row]
+    return float(np.mean(flags)) if flags else float("nan")
+
+
+def statistics(rows: list[dict], name: str) -> dict:
+    """The verdict measures of variant `name` over `rows` (one number each)."""
+    def flat(key):
+        return [x for r in rows for x in r["variants"][name][key]]
+
+    at = [float(np.mean(r["variants"][name]["skate_at_seams"])) for r in rows]
+    away = [r["variants"][name]["skate_away_from_seams"] for r in rows]
+    return {
+        "seam_ratio_median": float(np.median(flat("seam_ratio"))),
+        "seam_ratio_local_median": float(np.median(flat("seam_ratio_local"))),
+        "attribute_accuracy_ratio_vs_alone": (
+            _share([r["variants"][name]["attribute_checks"] for r in rows])
+            / _share([r["attribute_checks_alone"] for r in rows])),
+        "skate_at_seams_mean": float(np.mean(at)),
+        "skate_away_from_seams_mean": float(np.mean(away)),
+        "skate_added_at_seams": float(np.mean(np.subtract(at, away)))}
+
+
+# target side of each verdict measure: (bound, True when the measure must stay at or below it)
+TARGETS = {"seam_ratio_median": (1.5, True), "attribute_accuracy_ratio_vs_alone": (0.8, False),
+           "skate_added_at_seams": (0.0, True)}
+
+
+def bootstrap(rows: list[dict], name: str, resamples: int = BOOTSTRAP, seed: int = 0) -> dict:
+    """Each measure of `statistics` with a 95% percentile interval over sequences resampled
+    with replacement (a sequence's seams stay together) and a verdict against its target:
+    met / not met when the whole interval lies on one side, else undecided."""
+    rng = np.random.default_rng(seed)
+    point = statistics(rows, name)
+    draws = [statistics([rows[i] for i in rng.integers(0, len(rows), len(rows))], name)
+             for _ in range(resamples)]
+    out = {}
+    for key, value in point.items():
+        lo, hi = np.percentile([d[key] for d in draws], [2.5, 97.5])
+        entry = {"value": value, "ci95": [float(lo), float(hi)]}
+        if key in TARGETS:
+            bound, at_most = TARGETS[key]
+            inside = (hi <= bound, lo >= bound) if at_most else (lo >= bound, hi <= bound)
+            entry["target"] = f"{'<=' if at_most else '>='} {bound:g}"
+            entry["verdict"] = "met" if inside[0] else "not met" if inside[1] else \
+                "undecided (the interval spans the target)"
+        out[key] = entry
+    return out
+
+
+def aggregate(rows: list[dict], variants: list[str]) -> dict:
     def flat(key):
         return [v for r in rows for v in r[key]]
 
-    def share(key):
-        flags = [ok for r in rows for checks in r[key] for ok in checks]
-        return float(np.mean(flags)) if flags else float("nan")
-
-    def per_row_share(key):
-        return [float(np.mean(c)) if c else float("nan") for r in rows for c in r[key]]
-
     out = {"sequences": len(rows), "seconds": summary(r["seconds"] for r in rows),
-           "boundaries": len(flat("boundaries"))}
-    for name in ("compose", "no_transition", "stitched"):
-        out[f"seam_ratio_{name}"] = summary(flat(f"seam_ratio_{name}"))
-        out[f"seam_ratio_local_{name}"] = summary(flat(f"seam_ratio_local_{name}"))
-        out[f"seam_spike_vs_source_median_{name}"] = summary(
-            flat(f"seam_spike_vs_source_median_{name}"))
+           "boundaries": len(flat("boundaries")), "bootstrap_resamples": BOOTSTRAP,
+           "verdict": bootstrap(rows, MAIN),
+           "variants": {name: bootstrap(rows, name) for name in variants}}
+    for name in variants:
+        for key in ("seam_ratio", "seam_ratio_local", "seam_spike_vs_source_median",
+                    "skate_at_seams"):
+            out["variants"][name][key] = summary(v for r in rows
+                                                 for v in r["variants"][name][key])
+    for key in ("seam_ratio", "seam_ratio_local", "seam_spike_vs_source_median",
+                "skate_at_seams"):
+        out[f"stitched_{key}"] = summary(v for r in rows for v in r["stitched"][key])
+    out["stitched_skate_away_from_seams"] = summary(r["stitched"]["skate_away_from_seams"]
+                                                    for r in rows)
     out["seam_ratio_real_action_changes"] = summary(flat("seam_ratio_real_action_changes"))
     out["window_edge_spike_vs_own_median"] = summary(flat("window_edge_spike_vs_own_median"))
-    for name in ("compose", "no_transition", "alone", "real"):
-        out[f"attribute_accuracy_{name}"] = share(f"attribute_checks_{name}")
-    alone = per_row_share("attribute_checks_alone")
-    for name in ("compose", "no_transition"):
-        mine = per_row_share(f"attribute_checks_{name}")
-        out[f"attribute_accuracy_ratio_{name}_vs_alone"] = (
-            out[f"attribute_accuracy_{name}"] / out["attribute_accuracy_alone"])
-        out[f"rows_at_least_0.8x_alone_{name}"] = float(np.mean(
-            [m >= 0.8 * a for m, a in zip(mine, alone, strict=True) if np.isfinite(a)]))
-    for name in ("compose", "no_transition", "stitched"):
-        out[f"skate_at_seams_{name}"] = summary(flat(f"skate_at_seams_{name}"))
-        out[f"skate_away_from_seams_{name}"] = summary(r[f"skate_away_from_seams_{name}"]
-                                                       for r in rows)
+    out["attribute_accuracy_alone"] = _share([r["attribute_checks_alone"] for r in rows])
+    out["attribute_accuracy_real"] = _share([r["attribute_checks_real"] for r in rows])
     out["skate_alone"] = summary(flat("skate_alone"))
     out["skate_real"] = summary(flat("skate_real"))
     out["rows"] = rows
@@ -259,7 +342,10 @@ def main(argv: list[str] | None = None) -> None:
                              "flow_recipe)")
     parser.add_argument("--seed", type=int, default=0, help="draws the chains")
     parser.add_argument("--sequences", type=int, default=SEQUENCES)
+    parser.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS),
+                        help=f"compose settings to measure ({MAIN!r} is always measured)")
     args = parser.parse_args(argv if argv is not None else [])
+    variants = {name: VARIANTS[name] for name in dict.fromkeys([MAIN, *args.variants])}
 
     import torch
 
@@ -296,17 +382,20 @@ def main(argv: list[str] | None = None) -> None:
     pipe = MoGeFlowPipeline.from_pretrained(prior_dir, tokenizer=tokenizer)
     sequences = chains(dataset, np.random.default_rng(args.seed), args.sequences)
     start = time.perf_counter()
-    results = evaluate(pipe, dataset, sequences)
+    results = evaluate(pipe, dataset, sequences, variants)
     name = "compose" if args.sequences == SEQUENCES else f"compose_{args.sequences}"
     write_result(name, {
         "dataset": dataset.name, "dataset_fingerprint": dataset.fingerprint,
         "tokenizer": {"folder": str(tok_dir), "fingerprint": tokenizer.fingerprint},
         "prior": {"folder": str(prior_dir), "fingerprint": pipe.info.fingerprint,
                   "recipe": "cpu preset, 800 steps, endpoint weighting + code cross-entropy"},
-        "settings": SETTINGS, "transition_seconds": TRANSITION_SECONDS,
-        "context_seconds": CONTEXT_SECONDS, "chain_seed": args.seed,
+        "settings": SETTINGS, "variant_settings": variants, "chain_seed": args.seed,
         "evaluation_seconds": time.perf_counter() - start, **results,
-        "note": "seam_ratio_*: largest joint step within 1 frame of each boundary over the "
+        "note": "verdict / variants.*: each target measure with a 95% interval over "
+                "sequences resampled with replacement and met / not met / undecided (the "
+                "interval spans the target); skate_added_at_seams = mean over sequences of "
+                "(mean skating within 0.5 s of its seams - its skating away from them). "
+                "seam_ratio_*: largest joint step within 1 frame of each boundary over the "
                 "source's typical step at the same frames (source = the rows generated "
                 "alone; typical = median step of the outgoing row's last second and the "
                 "incoming row's first second); target <= 1.5. seam_ratio_local_*: the spike over "

@@ -70,6 +70,7 @@ from mogeflow.flow.sample import (
     terminal_codes,
 )
 from mogeflow.motion.features import features_from_joints
+from mogeflow.motion.foot_lock import lock_planted_feet
 from mogeflow.motion.motion import Motion
 from mogeflow.text.encoders import UNCONDITIONAL, TextEmbedding, TextEncoder, build_text_encoder
 
@@ -577,20 +578,25 @@ class MoGeFlowPipeline(TextToMotionPipeline):
 
     @torch.no_grad()
     def compose(self, timeline, *, transition_seconds: float = 2.0,
-                context_seconds: float = 2.0, steps: int | None = None,
-                guidance: float | None = None, solver: str | None = None,
-                terminal: str | None = None, seed: int = 0) -> Motion:
+                context_seconds: float = 2.0, foot_lock: bool = True,
+                steps: int | None = None, guidance: float | None = None,
+                solver: str | None = None, terminal: str | None = None, seed: int = 0
+                ) -> Motion:
         """One `Motion` of any length from a timeline of `(prompt, seconds)` rows
         (`mogeflow.flow.compose`): each segment generated through the editing ODE with the
         last `context_seconds` before it held, then `transition_seconds` around each
         boundary regenerated jointly (held on both sides, the two prompts' guided fields
-        blended across it); decoded once, so root trajectory and facing carry on.
+        blended across it); decoded once, so root trajectory and facing carry on. Inside the
+        transitions, feet the decoded features flag as planted are then held still by the
+        root's step (`mogeflow.motion.foot_lock`).
 
         Args:
             timeline: [(prompt, seconds), ...]; seconds rounded to whole latent frames (0.2 s
                 at 20 fps); every row lasts at least the transition.
             transition_seconds: regenerated around each boundary (0 = no transition pass).
             context_seconds: held before each new stretch of a segment.
+            foot_lock: hold planted feet still over the transitions' steps (False: the
+                decoded features as they are).
             steps, guidance, solver, terminal: as in the call (defaults: its defaults).
             seed: the noise of window k depends only on (seed, k).
 
@@ -602,6 +608,8 @@ class MoGeFlowPipeline(TextToMotionPipeline):
         settings = self.settings(steps=steps, guidance=guidance, solver=solver,
                                  terminal=terminal)
         check_seed(seed)
+        if not isinstance(foot_lock, bool):
+            raise ValueError(f"foot_lock must be True or False, got {foot_lock!r}")
         plan = plan_timeline(timeline, self._fps, transition_seconds=transition_seconds,
                              context_seconds=context_seconds)
         dev = self.device
@@ -630,8 +638,15 @@ class MoGeFlowPipeline(TextToMotionPipeline):
         # 5. frozen decoding of the whole sequence at once
         features = decode_at_lengths(self.tokenizer, inputs[None].to(dev),
                                      torch.tensor([plan.num_latent], device=dev))[0]
+        if foot_lock and plan.transitions():
+            # 6. planted feet held by the root over the regenerated transitions
+            steps_locked = np.zeros(len(features), dtype=bool)
+            for a, b in plan.transitions():
+                steps_locked[a * UNIT_FRAMES:b * UNIT_FRAMES] = True
+            features = lock_planted_feet(np.asarray(features), steps_locked,
+                                         self.tokenizer.skeleton)
         info = {**plan.to_dict(), "transition_seconds": float(transition_seconds),
-                "context_seconds": float(context_seconds)}
+                "context_seconds": float(context_seconds), "foot_lock": foot_lock}
         return make_motion(features, self.tokenizer, " | ".join(plan.prompts),
                            codes.numpy().astype(np.int64),
                            {"seed": int(seed), **self.sampling_meta(settings), "compose": info})

@@ -90,8 +90,41 @@ def test_compose_makes_one_long_motion(composed, pipe):
     assert [s["frames"] for s in info["segments"]] == [[0, 160], [160, 300], [300, 480],
                                                       [480, 640]]
     assert m.text == " | ".join(p for p, _ in TIMELINE)
+    assert info["foot_lock"] is True
     decoded = pipe.tokenizer.decode(torch.from_numpy(m.codes)[None])[0].numpy()
-    np.testing.assert_allclose(m.features, decoded, atol=1e-4)
+    # the foot lock rewrites only the root and local velocity dims of the transitions' steps
+    relocked = np.zeros(m.features.shape, dtype=bool)
+    for a, b in info["transitions"]:
+        relocked[a:b, 1:3] = relocked[a:b, 193:259] = True
+    np.testing.assert_allclose(m.features[~relocked], decoded[~relocked], atol=1e-4)
+
+
+def test_foot_lock_holds_planted_feet_over_the_transitions(pipe, composed):
+    unlocked = pipe.compose(TIMELINE, transition_seconds=1.0, steps=STEPS, seed=0,
+                            foot_lock=False)
+    assert unlocked.meta["compose"]["foot_lock"] is False
+    np.testing.assert_array_equal(unlocked.codes, composed.codes)
+    decoded = pipe.tokenizer.decode(torch.from_numpy(unlocked.codes)[None])[0].numpy()
+    np.testing.assert_allclose(unlocked.features, decoded, atol=1e-4)
+    feet = [*HUMANML3D.left_foot, *HUMANML3D.right_foot]
+    steps = np.zeros(composed.num_frames - 1, dtype=bool)
+    for a, b in composed.meta["compose"]["transitions"]:
+        steps[a:b] = True
+    planted = (unlocked.features[:-1, 259:263] > 0.5) & \
+        (unlocked.joints[:-1, feet, 1] <= 0.05) & steps[:, None]
+    assert planted.any(), "no planted foot in the transitions: the test shows nothing"
+
+    def slide(m):
+        step = np.diff(m.joints[:, feet].astype(np.float64), axis=0)
+        return np.linalg.norm(step[..., [0, 2]], axis=-1)[planted]
+
+    assert slide(composed).mean() < 0.5 * slide(unlocked).mean()
+    # outside the transitions the motion is the unlocked one up to a horizontal offset
+    away = np.flatnonzero(~steps)[:-1]
+    np.testing.assert_allclose(np.diff(composed.joints[away], axis=0)[..., 1],
+                               np.diff(unlocked.joints[away], axis=0)[..., 1], atol=1e-5)
+    with pytest.raises(ValueError, match="foot_lock must be True or False"):
+        pipe.compose(TIMELINE, foot_lock="yes")
 
 
 def test_root_and_facing_carry_on_across_segments(composed):
