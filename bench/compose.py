@@ -4,10 +4,11 @@ Held-out sequences: 32 chains of 3-4 whole test-split clips of the small built-i
 real mocap; 32 chains use most of its 188 such clips), about 30 s each, fixed seeds; each row
 of a timeline is one clip's first caption for that clip's duration. Per sequence:
 
-- `compose`: `pipe.compose(timeline)` (context 2 s, transition 2 s, blended prompts, planted
-  feet held over the transitions);
-- the variants of `VARIANTS`, one factor changed at a time against `before` (the method
-  without the foot lock): no transition pass, transition 1 s / 3 s, context 1 s / 4 s;
+- `compose`: `pipe.compose(timeline)` (context 2 s, transition 2 s, blended prompts at
+  guidance 1 over the transitions, planted feet held over the transitions);
+- the variants of `VARIANTS`, one factor changed at a time against `before` (guidance 2
+  over the transitions, no foot lock): the foot lock, transition guidance 0 / 1 / 1.5, no
+  transition pass, transition 1 s / 3 s, context 1 s / 4 s;
 - `stitched`: each row generated alone (`pipe([caption], [frames])`) and the features
   concatenated, then decoded to joints once (root trajectory continuous, poses jump);
 - `alone`: the rows generated alone, each its own motion.
@@ -63,22 +64,23 @@ SETTINGS = dict(steps=10, guidance=2.0, solver="euler", terminal="nearest")
 TRANSITION_SECONDS, CONTEXT_SECONDS = 2.0, 2.0
 SEQUENCES, TARGET_SECONDS, MIN_CLIP_FRAMES = 32, 30.0, 120
 BOOTSTRAP = 2000        # resamples of the sequences for the 95% intervals
-# pipe.compose settings compared, one factor at a time against `before` (the method without
-# the foot lock); MAIN is the method as shipped
+# pipe.compose settings compared, one factor at a time against `before` (the method before
+# the foot lock and the transition guidance); MAIN is the method as shipped
 MAIN = "compose"
+_BEFORE = dict(transition_seconds=TRANSITION_SECONDS, context_seconds=CONTEXT_SECONDS,
+               foot_lock=False, transition_guidance=None)
 VARIANTS = {
     MAIN: dict(transition_seconds=TRANSITION_SECONDS, context_seconds=CONTEXT_SECONDS),
-    "before": dict(transition_seconds=TRANSITION_SECONDS, context_seconds=CONTEXT_SECONDS,
-                   foot_lock=False),
-    "no_transition": dict(transition_seconds=0.0, context_seconds=CONTEXT_SECONDS),
-    "transition_1s": dict(transition_seconds=1.0, context_seconds=CONTEXT_SECONDS,
-                          foot_lock=False),
-    "transition_3s": dict(transition_seconds=3.0, context_seconds=CONTEXT_SECONDS,
-                          foot_lock=False),
-    "context_1s": dict(transition_seconds=TRANSITION_SECONDS, context_seconds=1.0,
-                       foot_lock=False),
-    "context_4s": dict(transition_seconds=TRANSITION_SECONDS, context_seconds=4.0,
-                       foot_lock=False),
+    "before": _BEFORE,
+    "foot_lock": _BEFORE | dict(foot_lock=True),
+    "transition_guidance_0": _BEFORE | dict(transition_guidance=0.0),
+    "transition_guidance_1": _BEFORE | dict(transition_guidance=1.0),
+    "transition_guidance_1.5": _BEFORE | dict(transition_guidance=1.5),
+    "no_transition": _BEFORE | dict(transition_seconds=0.0),
+    "transition_1s": _BEFORE | dict(transition_seconds=1.0),
+    "transition_3s": _BEFORE | dict(transition_seconds=3.0),
+    "context_1s": _BEFORE | dict(context_seconds=1.0),
+    "context_4s": _BEFORE | dict(context_seconds=4.0),
 }
 SKATE_HALF_WINDOW = 10  # frames each side of a boundary (0.5 s at 20 fps)
 TYPICAL_WINDOW = 20     # frames each side of a boundary for the typical step (1 s)
@@ -190,9 +192,9 @@ def evaluate(pipe, dataset, sequences: list[list], variants: dict[str, dict]) ->
     rows = []
     for k, chain in enumerate(sequences):
         timeline = [(s.captions[0].text, s.length / fps) for s, _ in chain]
-        info = plan_timeline(timeline, fps, **{key: value for key, value in
-                                               variants[MAIN].items() if key != "foot_lock"}
-                             ).to_dict()
+        info = plan_timeline(timeline, fps,
+                             transition_seconds=variants[MAIN]["transition_seconds"],
+                             context_seconds=variants[MAIN]["context_seconds"]).to_dict()
         frames = [seg["frames"] for seg in info["segments"]]
         bounds = info["boundaries"]
         num_frames = frames[-1][1]
@@ -391,6 +393,12 @@ def main(argv: list[str] | None = None) -> None:
                   "recipe": "cpu preset, 800 steps, endpoint weighting + code cross-entropy"},
         "settings": SETTINGS, "variant_settings": variants, "chain_seed": args.seed,
         "evaluation_seconds": time.perf_counter() - start, **results,
+        "tried_outside_variants": "a smoothstep blend schedule over the transition instead "
+                                  "of the linear one (Window.blend_weight patched, guidance 2 "
+                                  "over the transition, foot lock on, these 32 sequences): "
+                                  "seam ratio 1.88 [1.60, 2.36], local 1.33 [1.13, 1.50], "
+                                  "skating added -0.0030: no better than linear (1.76), "
+                                  "not shipped",
         "note": "verdict / variants.*: each target measure with a 95% interval over "
                 "sequences resampled with replacement and met / not met / undecided (the "
                 "interval spans the target); skate_added_at_seams = mean over sequences of "

@@ -31,7 +31,13 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from mogeflow.checks import check_lengths, check_prompts, check_sampling, check_seed
+from mogeflow.checks import (
+    check_lengths,
+    check_number,
+    check_prompts,
+    check_sampling,
+    check_seed,
+)
 from mogeflow.configs import config_to_dict
 from mogeflow.fingerprint import (
     check_fingerprint,
@@ -579,9 +585,9 @@ class MoGeFlowPipeline(TextToMotionPipeline):
     @torch.no_grad()
     def compose(self, timeline, *, transition_seconds: float = 2.0,
                 context_seconds: float = 2.0, foot_lock: bool = True,
-                steps: int | None = None, guidance: float | None = None,
-                solver: str | None = None, terminal: str | None = None, seed: int = 0
-                ) -> Motion:
+                transition_guidance: float | None = 1.0, steps: int | None = None,
+                guidance: float | None = None, solver: str | None = None,
+                terminal: str | None = None, seed: int = 0) -> Motion:
         """One `Motion` of any length from a timeline of `(prompt, seconds)` rows
         (`mogeflow.flow.compose`): each segment generated through the editing ODE with the
         last `context_seconds` before it held, then `transition_seconds` around each
@@ -597,6 +603,10 @@ class MoGeFlowPipeline(TextToMotionPipeline):
             context_seconds: held before each new stretch of a segment.
             foot_lock: hold planted feet still over the transitions' steps (False: the
                 decoded features as they are).
+            transition_guidance: guidance scale of the transition windows (None: `guidance`).
+                The default 1 follows each prompt's conditional field: guidance above 1
+                extrapolates both blended fields away from the unconditional one and made the
+                seams jump (bench/compose.py).
             steps, guidance, solver, terminal: as in the call (defaults: its defaults).
             seed: the noise of window k depends only on (seed, k).
 
@@ -607,6 +617,8 @@ class MoGeFlowPipeline(TextToMotionPipeline):
         # 1. check every input before any compute
         settings = self.settings(steps=steps, guidance=guidance, solver=solver,
                                  terminal=terminal)
+        transition_scale = settings.guidance if transition_guidance is None else \
+            check_number(transition_guidance, "transition_guidance")
         check_seed(seed)
         if not isinstance(foot_lock, bool):
             raise ValueError(f"foot_lock must be True or False, got {foot_lock!r}")
@@ -625,9 +637,10 @@ class MoGeFlowPipeline(TextToMotionPipeline):
             blend = None if window.to_prompt is None else PromptBlend(
                 cond_all.select(torch.tensor([window.to_prompt], device=dev)),
                 window.blend_weight()[None].to(dev))
+            scale = settings.guidance if blend is None else transition_scale
             end = regenerate(self.prior.field, self.space, self.tokenizer, x_0,
                              codes[None].to(dev), keep[None].to(dev), cond, uncond,
-                             steps=settings.steps, guidance=settings.guidance,
+                             steps=settings.steps, guidance=scale,
                              solver=settings.solver, terminal=settings.terminal, blend=blend)
             inputs = end.decoder_input if settings.terminal == "continuous" else \
                 self.tokenizer.embed(end.codes)
@@ -646,7 +659,8 @@ class MoGeFlowPipeline(TextToMotionPipeline):
             features = lock_planted_feet(np.asarray(features), steps_locked,
                                          self.tokenizer.skeleton)
         info = {**plan.to_dict(), "transition_seconds": float(transition_seconds),
-                "context_seconds": float(context_seconds), "foot_lock": foot_lock}
+                "context_seconds": float(context_seconds), "foot_lock": foot_lock,
+                "transition_guidance": transition_scale}
         return make_motion(features, self.tokenizer, " | ".join(plan.prompts),
                            codes.numpy().astype(np.int64),
                            {"seed": int(seed), **self.sampling_meta(settings), "compose": info})

@@ -162,6 +162,25 @@ def test_held_context_and_kept_codes_stay(pipe, composed):
     assert not np.array_equal(other.codes, composed.codes)
 
 
+def test_transition_guidance_changes_only_the_transitions(pipe, composed):
+    assert composed.meta["compose"]["transition_guidance"] == 1.0
+    assert pipe.settings().guidance != 1.0  # else the comparison below shows nothing
+    strong = pipe.compose(TIMELINE, transition_seconds=1.0, steps=STEPS, seed=0,
+                          transition_guidance=None)
+    assert strong.meta["compose"]["transition_guidance"] == pipe.settings().guidance
+    outside = np.ones(len(composed.codes), dtype=bool)
+    for a, b in composed.meta["compose"]["transitions"]:
+        outside[a // 4:b // 4] = False
+    np.testing.assert_array_equal(strong.codes[outside], composed.codes[outside])
+    assert (strong.codes[~outside] != composed.codes[~outside]).any()
+    # None follows the call's guidance
+    explicit = pipe.compose(TIMELINE, transition_seconds=1.0, steps=STEPS, seed=0,
+                            transition_guidance=pipe.settings().guidance)
+    np.testing.assert_array_equal(explicit.codes, strong.codes)
+    with pytest.raises(ValueError, match="transition_guidance must be a finite number"):
+        pipe.compose(TIMELINE, transition_guidance=-1.0)
+
+
 @pytest.mark.parametrize("timeline, kwargs, match", [
     ([], {}, "timeline is empty"),
     ("a person walks", {}, "list of"),
