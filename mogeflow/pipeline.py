@@ -31,13 +31,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from mogeflow.checks import (
-    check_lengths,
-    check_number,
-    check_prompts,
-    check_sampling,
-    check_seed,
-)
+from mogeflow.checks import check_lengths, check_number, check_prompts, check_sampling, check_seed
 from mogeflow.configs import config_to_dict
 from mogeflow.fingerprint import (
     check_fingerprint,
