@@ -38,8 +38,9 @@ def markdown(result: dict) -> str:
              f"({result['dataset']['name']})", "",
              "Test split (mean ± 95% half-width over "
              f"{result['preset']['repeats']} repeats):", "", comparison_table(result, "test"), "",
-             f"Parameters: flow field (PartVQ) {p['flow_field_partvq']:,}, flow field (RVQ) "
-             f"{p['flow_field_rvq']:,}, masked transformer {p['masked_transformer']:,} "
+             f"Parameters: flow field (PartVQ) {p['flow_field_partvq']:,}, "
+             + (f"flow field (RVQ) {p['flow_field_rvq']:,}, " if "flow_field_rvq" in p else "")
+             + f"masked transformer {p['masked_transformer']:,} "
              f"({100 * p['masked_vs_flow']:+.1f}% vs flow); length predictor "
              f"{p['flow_length_predictor']:,} (not used: lengths are given). Budget: "
              f"{result['budget']['flow']['steps']} steps, batch "
@@ -65,15 +66,22 @@ def main(argv: list[str] | None = None) -> None:
                                              f"tokenizer/{kind}/tokenizer)")
     parser.add_argument("--flow-steps", type=int, help="override the preset's prior steps")
     parser.add_argument("--repeats", type=int, help="override the preset's repeats")
+    parser.add_argument("--guidance", type=float, help="override the preset's guidance scale")
+    parser.add_argument("--no-rvq", action="store_true",
+                        help="the PartVQ rows only (no ResidualVQ, no RVQ + flow)")
     args = parser.parse_args(argv if argv is not None else [])
     preset = get_preset(args.preset)
-    changed = {k: v for k, v in (("flow_steps", args.flow_steps), ("repeats", args.repeats))
-               if v is not None}
-    if changed:  # a variant gets its own name, so it never overwrites the preset's results
-        suffix = "_".join(f"{k.split('_')[0]}{v}" for k, v in changed.items())
+    changed = {k: v for k, v in (("flow_steps", args.flow_steps), ("repeats", args.repeats),
+                                 ("guidance", args.guidance)) if v is not None}
+    # a variant gets its own name, so it never overwrites the preset's results; its
+    # artifacts are the preset's (same folder, same keys): only the scoring differs
+    suffix = "_".join([f"{k.split('_')[0]}{v:g}" for k, v in changed.items()]
+                      + (["partvq_only"] if args.no_rvq else []))
+    if suffix:
         preset = dataclasses.replace(preset, name=f"{preset.name}_{suffix}", **changed)
     given = {k: getattr(args, k) for k in ("partvq", "rvq") if getattr(args, k)}
-    result = run_comparison(preset, work_dir=args.work_dir, tokenizer_dirs=given)
+    result = run_comparison(preset, work_dir=args.work_dir, tokenizer_dirs=given,
+                            include_rvq=not args.no_rvq)
     result["table"] = comparison_table(result)
     write_result(f"quality_{preset.name}", result)
     (RESULTS / f"quality_{preset.name}.md").write_text(markdown(result))

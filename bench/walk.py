@@ -55,7 +55,8 @@ def traced_walk(prior: str, prompt: str, out: Path) -> tuple[set[str], set[str]]
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(prog="python bench/walk.py")
-    parser.add_argument("--prior", required=True, help="a trained prior folder")
+    parser.add_argument("--prior", default="builtin",
+                        help="a trained prior folder (default: the pretrained builtin one)")
     parser.add_argument("--prompt", default="a person walks forward and waves")
     parser.add_argument("--out", default=None, help="the GIF (default: a temporary file)")
     args = parser.parse_args(argv)

@@ -100,15 +100,18 @@ def check_lengths(lengths, count: int, name: str = "lengths", min_frames: int = 
 
 def check_sampling(*, steps, guidance, solver, terminal, batch_size=1,
                    names: Mapping[str, str] | None = None) -> None:
-    """The settings of a flow-pipeline call; `names` renames arguments in the messages
-    (e.g. {"steps": "--steps"} on the command line)."""
+    """The settings of a flow-pipeline call (None: the pipeline's default, checked when the
+    pipeline resolves it); `names` renames arguments in the messages (e.g. {"steps":
+    "--steps"} on the command line)."""
     from mogeflow.flow.sample import TERMINALS
     from mogeflow.flow.solvers import SOLVERS
 
     names = {k: k for k in ("steps", "guidance", "solver", "terminal", "batch_size")} | dict(
         names or {})
-    check_choice(solver, names["solver"], sorted(SOLVERS))
-    check_count(steps, names["steps"])
-    check_choice(terminal, names["terminal"], TERMINALS)
-    check_number(guidance, names["guidance"])
-    check_count(batch_size, names["batch_size"])
+    checks = ((solver, lambda v, n: check_choice(v, n, sorted(SOLVERS)), "solver"),
+              (steps, check_count, "steps"),
+              (terminal, lambda v, n: check_choice(v, n, TERMINALS), "terminal"),
+              (guidance, check_number, "guidance"), (batch_size, check_count, "batch_size"))
+    for value, check, key in checks:
+        if value is not None:
+            check(value, names[key])

@@ -68,6 +68,11 @@ def _check_sample_args(args) -> None:
     if not out.parent.is_dir():
         raise ValueError(f"--out: folder {str(out.parent)!r} does not exist")
     _check_bvh_args(args, out)
+    if args.prior == "builtin":
+        from mogeflow.pretrained import pretrained_folder
+
+        pretrained_folder("builtin")
+        return
     prior = Path(args.prior)
     if not prior.is_dir():
         raise ValueError(f"--prior: no trained prior at {args.prior}; train one with "
@@ -205,7 +210,9 @@ def build_parser() -> argparse.ArgumentParser:
                              "per line")
     sample.add_argument("--transition", type=float, default=2.0,
                         help="seconds regenerated around each --timeline boundary")
-    sample.add_argument("--prior", required=True, help="a trained prior folder")
+    sample.add_argument("--prior", default="builtin",
+                        help="a trained prior or pipeline folder (default: 'builtin', the "
+                             "pretrained pipeline that ships with the package)")
     sample.add_argument("--out", default="sample.mp4", help=".mp4 | .gif | .npy | .bvh | .npz")
     sample.add_argument("--bvh", nargs="?", const=True, default=None, metavar="PATH",
                         help="also write a BVH, at PATH or beside --out")
@@ -219,10 +226,12 @@ def build_parser() -> argparse.ArgumentParser:
     sample.add_argument("--frames", type=int, default=None,
                         help="length in frames (HumanML3D 40..196 at 20 fps, KIT-ML 24..196 "
                              "at 12.5 fps); default: predicted from the prompt")
-    sample.add_argument("--steps", type=int, default=25)
-    sample.add_argument("--guidance", type=float, default=4.0)
-    sample.add_argument("--solver", default="euler", help="euler | heun | midpoint")
-    sample.add_argument("--terminal", default="nearest", help="nearest | continuous")
+    sample.add_argument("--steps", type=int, default=None,
+                        help="ODE steps (default: the pipeline's; 10 for 'builtin')")
+    sample.add_argument("--guidance", type=float, default=None,
+                        help="guidance scale (default: the pipeline's; 2.0 for 'builtin')")
+    sample.add_argument("--solver", default=None, help="euler | heun | midpoint")
+    sample.add_argument("--terminal", default=None, help="nearest | continuous")
     sample.add_argument("--seed", type=int, default=0)
     sample.set_defaults(func=_cmd_sample)
 

@@ -401,6 +401,14 @@ def safetensors_file(tensors: Mapping[str, torch.Tensor]) -> bytes:
     return save_safetensors({k: v.detach().cpu().contiguous() for k, v in tensors.items()})
 
 
+def stored_as(tensors: Mapping[str, torch.Tensor], dtype: torch.dtype | None
+              ) -> dict[str, torch.Tensor]:
+    """`tensors` with the floating ones in `dtype` for storage (None: unchanged); loading
+    casts them back to the module's own dtype."""
+    return {k: v.to(dtype) if dtype is not None and v.is_floating_point() else v
+            for k, v in tensors.items()}
+
+
 def npy_file(array) -> bytes:
     """.npy bytes of an array (no object arrays)."""
     buffer = io.BytesIO()

@@ -72,6 +72,7 @@ from mogeflow.flow.sample import (
 from mogeflow.motion.features import features_from_joints
 from mogeflow.motion.foot_lock import lock_planted_feet
 from mogeflow.motion.motion import Motion
+from mogeflow.pretrained import is_pretrained_name, pipeline_folder
 from mogeflow.text.encoders import UNCONDITIONAL, TextEmbedding, TextEncoder, build_text_encoder
 
 PIPELINE_KIND = "pipeline"
@@ -230,8 +231,10 @@ class TextToMotionPipeline(ABC):
         """(constructor arguments before the tokenizer, info) of a verified prior folder."""
 
     @abstractmethod
-    def _prior_files(self, tokenizer_dir: Path | None) -> dict[str, bytes]:
-        """The prior folder's files, unsealed (`tokenizer_dir`: where the tokenizer will be)."""
+    def _prior_files(self, tokenizer_dir: Path | None, weights_dtype: torch.dtype | None
+                     ) -> dict[str, bytes]:
+        """The prior folder's files, unsealed (`tokenizer_dir`: where the tokenizer will be;
+        `weights_dtype`: the storage precision of the network's weights, None = as trained)."""
 
     @abstractmethod
     def _check(self, settings) -> None:
@@ -346,11 +349,14 @@ class TextToMotionPipeline(ABC):
         """Load a pipeline folder, or a prior folder (a trainer's output) plus its tokenizer.
 
         Args:
-            directory: a `save_pretrained` folder, or a prior folder (then pass the tokenizer,
-                unless the prior records its folder).
+            directory: a `save_pretrained` folder, a prior folder (then pass the tokenizer,
+                unless the prior records its folder), or "builtin": the pretrained pipeline
+                that ships with the package (`mogeflow.pretrained`).
             tokenizer: an already loaded frozen tokenizer (checked by fingerprint).
             tokenizer_dir: a tokenizer folder to load with `FrozenTokenizer.load`.
         """
+        if is_pretrained_name(directory):
+            directory = pipeline_folder(directory)
         directory = Path(directory)
         defaults, prior_dir = cls.settings_type(), directory
         if (directory / MANIFEST).is_file():
@@ -379,9 +385,11 @@ class TextToMotionPipeline(ABC):
                    defaults=defaults)
         return pipe.to(device)
 
-    def save_pretrained(self, directory: str | Path) -> Path:
+    def save_pretrained(self, directory: str | Path, *,
+                        weights_dtype: torch.dtype | None = None) -> Path:
         """Write pipeline.json, prior/ and tokenizer/ (a copy of `tokenizer_dir`, or the
-        frozen tokenizer's own files), sealed, atomically."""
+        frozen tokenizer's own files), sealed, atomically. `weights_dtype=torch.float16`
+        stores the prior's network in half precision (half the bytes; it loads as float32)."""
         directory = Path(directory)
         if self.tokenizer_dir is not None:
             tokenizer_files = folder_files(self.tokenizer_dir)
@@ -392,7 +400,8 @@ class TextToMotionPipeline(ABC):
         else:
             raise ValueError("save_pretrained needs the tokenizer's folder to copy: build the "
                              "pipeline with tokenizer_dir= (from_pretrained sets it)")
-        prior = seal(self._prior_files(directory / TOKENIZER_SUBDIR), kind=self.prior_kind,
+        # the manifest names the tokenizer: the prior inside records no machine path
+        prior = seal(self._prior_files(None, weights_dtype), kind=self.prior_kind,
                      format=self.prior_format)
         manifest = {"prior_kind": self.prior_kind, "prior": PRIOR_SUBDIR,
                     "tokenizer": TOKENIZER_SUBDIR,
@@ -443,11 +452,12 @@ class MoGeFlowPipeline(TextToMotionPipeline):
         prior, space, info = load_prior(directory, device=device)
         return (prior, space), info
 
-    def _prior_files(self, tokenizer_dir: Path | None) -> dict[str, bytes]:
+    def _prior_files(self, tokenizer_dir: Path | None, weights_dtype: torch.dtype | None
+                     ) -> dict[str, bytes]:
         return prior_files(self.prior, self.space, text_config=self.info.text,
                            tokenizer_fingerprint=self.info.tokenizer_fingerprint,
                            text_fingerprint=self.info.text_fingerprint, train=self.info.train,
-                           tokenizer_dir=tokenizer_dir)
+                           tokenizer_dir=tokenizer_dir, weights_dtype=weights_dtype)
 
     def _check(self, settings: SamplingSettings) -> None:
         _check_settings(settings)

@@ -140,6 +140,25 @@ def test_ablation_priors_open_as_pipelines(tiny_chain):
         assert motion.joints.shape == (40, 22, 3)
 
 
+@pytest.mark.notebooks
+def test_the_partvq_only_comparison_reuses_the_chains_artifacts(tiny_chain):
+    from mogeflow.baselines.comparison import run_comparison
+    from mogeflow.data import load_dataset
+
+    params = notebook_parameters(PRESETS["tiny"], Path(tiny_chain.run_dir))["07_ablations"]
+    work = Path(params["out_dir"]) / "work"
+    folders = sorted(p.name for p in work.iterdir())
+    dataset = load_dataset(params["dataset"], size=params["size"], seed=params["seed"],
+                           progress=False)
+    result = run_comparison(params["preset"], dataset=dataset, work_dir=work,
+                            tokenizer_dirs={"partvq": params["tokenizer_dir"]},
+                            include_rvq=False, progress=False)
+    assert sorted(p.name for p in work.iterdir()) == folders  # nothing trained again
+    rows = set(result["splits"]["test"]["summary"])
+    assert not any("RVQ" in row or "rvq" in row for row in rows), rows
+    assert len(rows) == 5 and "flow_rvq" not in result["artifacts"]
+
+
 def test_a_new_artifact_format_invalidates_the_chain_stamp(monkeypatch):
     """A run folder written in an older artifact format is rerun, not reused."""
     from mogeflow import pipeline_runner

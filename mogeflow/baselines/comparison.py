@@ -165,7 +165,8 @@ def timed_reconstruction(tokenizer) -> tuple[Reconstruction, TimedGenerator]:
 def run_comparison(preset: str | ComparisonPreset = "tiny", *, dataset=None,
                    work_dir: str | Path = "runs/comparison", seed: int = 0,
                    tokenizer_dirs: dict[str, str | Path] | None = None,
-                   device: str = "cpu", progress: bool = True) -> dict:
+                   include_rvq: bool = True, device: str = "cpu", progress: bool = True
+                   ) -> dict:
     """Train-or-reuse every artifact of `preset` and score all rows (see module docstring).
 
     Args:
@@ -175,6 +176,8 @@ def run_comparison(preset: str | ComparisonPreset = "tiny", *, dataset=None,
         tokenizer_dirs: frozen tokenizer folders to use instead of training, by kind
             ("partvq", "rvq"), e.g. those of `python -m bench tokenizer`; the RVQ folder is
             read only after the PartVQ priors are trained.
+        include_rvq: False leaves out the ResidualVQ and its prior (the PartVQ rows only:
+            MoGeFlow against the categorical prior on the same tokenizer).
 
     Returns:
         A JSON-ready dict: preset, dataset, artifacts (fingerprints, folders), parameters,
@@ -184,7 +187,7 @@ def run_comparison(preset: str | ComparisonPreset = "tiny", *, dataset=None,
     from mogeflow.data import load_dataset
 
     p = get_preset(preset) if isinstance(preset, str) else preset
-    root = Path(work_dir) / p.name
+    root = Path(work_dir)  # every folder in it is keyed by its inputs, so presets share it
     started = time.perf_counter()
     seconds = {}
     dataset = dataset or load_dataset("builtin", size=p.size, seed=seed, progress=progress)
@@ -237,15 +240,15 @@ def run_comparison(preset: str | ComparisonPreset = "tiny", *, dataset=None,
 
     # 3. a ResidualVQ matched to the PartVQ's parameter count, and its flow prior
     part_params = count_parameters(partvq.model)
-    width = matched_rvq_width(part_params, part_config)
-    rvq = tokenizer("rvq", dataclasses.replace(part_config, tokenizer=dataclasses.replace(
-        part_config.tokenizer, kind="rvq", width=width)))
-    priors["rvq"] = flow_prior("rvq", rvq)
-    lap("rvq_and_prior")
+    if include_rvq:
+        width = matched_rvq_width(part_params, part_config)
+        rvq = tokenizer("rvq", dataclasses.replace(part_config, tokenizer=dataclasses.replace(
+            part_config.tokenizer, kind="rvq", width=width)))
+        priors["rvq"] = flow_prior("rvq", rvq)
+        lap("rvq_and_prior")
 
     # 4. generate_fns, all scored by one code path
     flow = MoGeFlowPipeline.from_pretrained(priors["partvq"], tokenizer=partvq, device=device)
-    rvq_flow = rvq_flow_pipeline(priors["rvq"], rvq, device=device)
     masked = MaskedPriorPipeline.from_pretrained(masked_dir, partvq, device=device)
     sampling = {"steps": p.sample_steps, "guidance": p.guidance}
     generators = {
@@ -254,11 +257,13 @@ def run_comparison(preset: str | ComparisonPreset = "tiny", *, dataset=None,
         "flow_continuous": TimedGenerator(lambda c, n, s: flow.generate_fn(
             c, n, s, terminal="continuous", **sampling)),
         "categorical": TimedGenerator(lambda c, n, s: masked.generate_fn(c, n, s, **sampling)),
-        "rvq_flow": TimedGenerator(lambda c, n, s: rvq_flow.generate_fn(
-            c, n, s, terminal="nearest", **sampling)),
     }
-    reconstructions = {"partvq_reconstruction": timed_reconstruction(partvq),
-                       "rvq_reconstruction": timed_reconstruction(rvq)}
+    reconstructions = {"partvq_reconstruction": timed_reconstruction(partvq)}
+    if include_rvq:
+        rvq_flow = rvq_flow_pipeline(priors["rvq"], rvq, device=device)
+        generators["rvq_flow"] = TimedGenerator(lambda c, n, s: rvq_flow.generate_fn(
+            c, n, s, terminal="nearest", **sampling))
+        reconstructions["rvq_reconstruction"] = timed_reconstruction(rvq)
     timers = {**{k: v[1] for k, v in reconstructions.items()}, **generators}
 
     # 5. score: test split (every row), real subset (reconstruction rows)
@@ -291,23 +296,24 @@ def run_comparison(preset: str | ComparisonPreset = "tiny", *, dataset=None,
 
     flow_params = count_parameters(flow.prior.field)
     masked_params = count_parameters(masked.model)
+    artifacts = {"partvq": {"fingerprint": partvq.fingerprint, "parameters": part_params},
+                 "given_tokenizers": {k: str(v) for k, v in given.items()},
+                 "evaluator": evaluator.fingerprint, "flow_partvq": str(priors["partvq"]),
+                 "masked": str(masked_dir)}
+    parameters = {"flow_field_partvq": flow_params,
+                  "flow_length_predictor": count_parameters(flow.prior.length),
+                  "masked_transformer": masked_params,
+                  "masked_vs_flow": masked_params / flow_params - 1.0}
+    if include_rvq:
+        artifacts.update(rvq={"fingerprint": rvq.fingerprint, "width": rvq.config.width,
+                              "parameters": count_parameters(rvq.model)},
+                         flow_rvq=str(priors["rvq"]))
+        parameters["flow_field_rvq"] = count_parameters(rvq_flow.prior.field)
     return {
         "preset": asdict(p),
         "dataset": {"name": dataset.name, "fingerprint": dataset.fingerprint},
-        "artifacts": {
-            "partvq": {"fingerprint": partvq.fingerprint, "parameters": part_params},
-            "rvq": {"fingerprint": rvq.fingerprint, "width": rvq.config.width,
-                    "parameters": count_parameters(rvq.model)},
-            "given_tokenizers": {k: str(v) for k, v in given.items()},
-            "evaluator": evaluator.fingerprint,
-            "flow_partvq": str(priors["partvq"]), "flow_rvq": str(priors["rvq"]),
-            "masked": str(masked_dir)},
-        "parameters": {
-            "flow_field_partvq": flow_params,
-            "flow_field_rvq": count_parameters(rvq_flow.prior.field),
-            "flow_length_predictor": count_parameters(flow.prior.length),
-            "masked_transformer": masked_params,
-            "masked_vs_flow": masked_params / flow_params - 1.0},
+        "artifacts": artifacts,
+        "parameters": parameters,
         "budget": {"flow": config_to_dict(flow_config), "masked": config_to_dict(masked_config)},
         "sampling": {**sampling, "flow_solver": "euler", "masked_temperature":
                      masked.defaults.temperature},

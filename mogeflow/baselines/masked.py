@@ -39,7 +39,7 @@ from mogeflow.baselines.masking import (
 )
 from mogeflow.checks import check_count, check_number
 from mogeflow.configs import config_to_dict
-from mogeflow.fingerprint import json_file, safetensors_file, write_artifact
+from mogeflow.fingerprint import json_file, safetensors_file, stored_as, write_artifact
 from mogeflow.flow.code_captions import CodeCaptionSet
 from mogeflow.flow.length import MAX_FRAMES, UNIT_FRAMES
 from mogeflow.flow.prior import CONFIG_FILE, WEIGHTS_FILE, check_partners, read_prior_folder
@@ -273,12 +273,15 @@ class MaskedPriorInfo:
 
 def masked_prior_files(model: MaskedCodeTransformer, *, text_config: TextEncoderConfig,
                        tokenizer_fingerprint: str, text_fingerprint: str,
-                       train: dict | None = None) -> dict[str, bytes]:
-    """The files of a masked-prior folder (see module docstring), unsealed."""
+                       train: dict | None = None, weights_dtype: torch.dtype | None = None
+                       ) -> dict[str, bytes]:
+    """The files of a masked-prior folder (see module docstring), unsealed; `weights_dtype`
+    as in `mogeflow.flow.prior.prior_files`."""
     config = {"model": config_to_dict(model.config), "text": config_to_dict(text_config),
               "tokenizer_fingerprint": tokenizer_fingerprint,
               "text_fingerprint": text_fingerprint, "train": train or {}}
-    return {CONFIG_FILE: json_file(config), WEIGHTS_FILE: safetensors_file(model.state_dict())}
+    return {CONFIG_FILE: json_file(config),
+            WEIGHTS_FILE: safetensors_file(stored_as(model.state_dict(), weights_dtype))}
 
 
 def save_masked_prior(directory: str | Path, model: MaskedCodeTransformer, *,
@@ -363,10 +366,12 @@ class MaskedPriorPipeline(TextToMotionPipeline):
         model, info = load_masked_prior(directory, device=device)
         return (model,), info
 
-    def _prior_files(self, tokenizer_dir: Path | None) -> dict[str, bytes]:
+    def _prior_files(self, tokenizer_dir: Path | None, weights_dtype: torch.dtype | None
+                     ) -> dict[str, bytes]:
         return masked_prior_files(self.model, text_config=self.info.text,
                                   tokenizer_fingerprint=self.info.tokenizer_fingerprint,
                                   text_fingerprint=self.info.text_fingerprint,
+                                  weights_dtype=weights_dtype,
                                   train=self.info.train)
 
     def _check(self, settings: MaskedSampling) -> None:

@@ -22,6 +22,7 @@ from mogeflow.fingerprint import (
     json_file,
     read_artifact,
     safetensors_file,
+    stored_as,
     write_artifact,
 )
 from mogeflow.flow.codespace import CodeSpace
@@ -71,14 +72,18 @@ class PriorInfo:
 
 def prior_files(prior: FlowPrior, space: CodeSpace, *, text_config: TextEncoderConfig,
                 tokenizer_fingerprint: str, text_fingerprint: str, train: dict | None = None,
-                tokenizer_dir: str | Path | None = None) -> dict[str, bytes]:
-    """The files of a prior folder (see module docstring), unsealed."""
-    tensors = {**prior.state_dict(),
+                tokenizer_dir: str | Path | None = None,
+                weights_dtype: torch.dtype | None = None) -> dict[str, bytes]:
+    """The files of a prior folder (see module docstring), unsealed. `weights_dtype` (e.g.
+    torch.float16) stores the network's weights in that precision; the code-space
+    statistics stay float32, since the terminal projection measures distances with them."""
+    tensors = {**stored_as(prior.state_dict(), weights_dtype),
                **{f"code_space.{k}": v for k, v in space.state_dict().items()}}
     config = {"field": config_to_dict(prior.field.config), "text": config_to_dict(text_config),
               "tokenizer_fingerprint": tokenizer_fingerprint,
               "text_fingerprint": text_fingerprint, "train": train or {},
               "min_frames": prior.length.min_frames,
+              "weights_stored_as": str(weights_dtype or torch.float32).removeprefix("torch."),
               "tokenizer_dir": str(Path(tokenizer_dir).resolve()) if tokenizer_dir else None}
     return {CONFIG_FILE: json_file(config), WEIGHTS_FILE: safetensors_file(tensors)}
 

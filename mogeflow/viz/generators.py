@@ -4,13 +4,14 @@ trained MoGeFlow pipeline, the nearest-caption retrieval baseline, and any `gene
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from mogeflow.motion.motion import Motion
 from mogeflow.pipeline import MoGeFlowPipeline
+from mogeflow.pretrained import describe, is_pretrained_name
 from mogeflow.viz.retrieval import RetrievalGenerator
 
 PRIOR_CONTROLS = ("guidance", "steps", "solver", "terminal")
@@ -50,12 +51,15 @@ class MotionSource:
         sample: the callable.
         ignored: request fields the generator does not use (their controls are disabled).
         note: why this source was chosen when it is a fallback, else "".
+        defaults: the generator's own sampling settings (steps, guidance, solver, terminal),
+            where the app starts its controls.
     """
 
     name: str
     sample: Callable[[SampleRequest], list]
     ignored: tuple[str, ...] = ()
     note: str = ""
+    defaults: dict = field(default_factory=dict)
 
 
 def pipeline_source(pipeline: MoGeFlowPipeline, name: str = "MoGeFlow prior") -> MotionSource:
@@ -67,7 +71,8 @@ def pipeline_source(pipeline: MoGeFlowPipeline, name: str = "MoGeFlow prior") ->
         return pipeline([r.prompt] * r.num_samples, lengths, steps=r.steps,
                         guidance=r.guidance, solver=r.solver, terminal=r.terminal, seed=r.seed)
 
-    return MotionSource(name, sample)
+    settings = {k: v for k, v in asdict(pipeline.defaults).items() if k != "batch_size"}
+    return MotionSource(name, sample, defaults=settings)
 
 
 def retrieval_source(generator: RetrievalGenerator, note: str = "") -> MotionSource:
@@ -105,7 +110,8 @@ def as_source(generator) -> MotionSource:
 
 def open_source(prior_dir: str | Path | None = None, *, tokenizer_dir: str | Path | None = None,
                 dataset=None, split: str = "train") -> MotionSource:
-    """The trained prior in `prior_dir` if it loads, else the retrieval baseline over `dataset`.
+    """The trained prior in `prior_dir` ("builtin": the pretrained pipeline shipped with the
+    package) if it loads, else the retrieval baseline over `dataset`.
 
     A prior that fails to load (missing folder, no checkpoint, fingerprint mismatch) is not an
     error here: the reason goes into `note`. Without a dataset to fall back on, the returned
@@ -115,7 +121,8 @@ def open_source(prior_dir: str | Path | None = None, *, tokenizer_dir: str | Pat
     if prior_dir:
         try:
             pipe = MoGeFlowPipeline.from_pretrained(prior_dir, tokenizer_dir=tokenizer_dir)
-            return pipeline_source(pipe, f"MoGeFlow prior ({prior_dir})")
+            return pipeline_source(pipe, describe(prior_dir) if is_pretrained_name(prior_dir)
+                                   else f"MoGeFlow prior ({prior_dir})")
         except (OSError, ValueError, KeyError, RuntimeError) as error:
             reason = f"could not load the prior from {prior_dir}: {error}"
     if dataset is None:

@@ -70,13 +70,15 @@ class SamplerApp:
                                         description="Frames", style=style)
         self.predict = widgets.Checkbox(value=False, description="predict",
                                         indent=False, layout=widgets.Layout(width="90px"))
-        self.guidance = widgets.FloatSlider(value=6.0, min=0.0, max=12.0, step=0.5,
-                                            description="Guidance", style=style)
-        self.steps = widgets.IntSlider(value=32, min=2, max=128, description="Steps",
-                                       style=style)
-        self.solver = widgets.Dropdown(options=SOLVERS, value="euler", description="Solver",
-                                       style=style)
-        self.terminal = widgets.Dropdown(options=TERMINAL_MODES, value="continuous",
+        start = {"guidance": 6.0, "steps": 32, "solver": "euler", "terminal": "continuous",
+                 **self.source.defaults}  # a pipeline's own settings when it has them
+        self.guidance = widgets.FloatSlider(value=start["guidance"], min=0.0, max=12.0,
+                                            step=0.5, description="Guidance", style=style)
+        self.steps = widgets.IntSlider(value=start["steps"], min=2, max=128,
+                                       description="Steps", style=style)
+        self.solver = widgets.Dropdown(options=SOLVERS, value=start["solver"],
+                                       description="Solver", style=style)
+        self.terminal = widgets.Dropdown(options=TERMINAL_MODES, value=start["terminal"],
                                          description="Terminal", style=style)
         self.seed = widgets.IntText(value=0, description="Seed", style=style)
         self.num_samples = widgets.IntSlider(value=2, min=1, max=6, description="Samples",

@@ -1,0 +1,136 @@
+"""The pretrained artifacts that ship with the package (mogeflow/pretrained/builtin)."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from safetensors.torch import load_file
+
+from mogeflow import pretrained
+from mogeflow.cli import main
+from mogeflow.motion import Motion
+from mogeflow.pipeline import MoGeFlowPipeline
+from mogeflow.pretrained import (
+    PretrainedOutdated,
+    check_generator,
+    pretrained_evaluator,
+    pretrained_folder,
+    provenance,
+)
+
+PROMPT = "a person jumps twice"
+
+
+@pytest.fixture(scope="module")
+def builtin_pipe():
+    return MoGeFlowPipeline.from_pretrained("builtin")
+
+
+def test_the_artifacts_were_trained_on_the_corpus_this_generator_writes(builtin_tiny):
+    """A generator change that invalidates the artifacts fails here (rebuild them with
+    `python -m mogeflow.pretrained pack`)."""
+    check_generator("builtin", builtin_tiny)
+    record = provenance()
+    assert record["corpus"]["name"] == "builtin-small-0"
+    assert record["reproduce"]["train"] and record["reproduce"]["pack"].startswith(
+        "python -m mogeflow.pretrained pack")
+
+
+def test_the_check_fails_for_another_generator(builtin_tiny, monkeypatch):
+    from mogeflow.data import corpora
+
+    builder = corpora.corpus_builder("builtin")
+    monkeypatch.setattr(corpora, "corpus_builder",
+                        lambda name: replace(builder, version=builder.version + "-changed"))
+    with pytest.raises(PretrainedOutdated, match="corpus generator version"):
+        check_generator("builtin")
+    with pytest.warns(UserWarning, match="corpus generator version"):
+        pretrained.pipeline_folder("builtin")
+
+
+def test_the_check_fails_for_a_corpus_the_generator_did_not_write(builtin_tiny, monkeypatch):
+    monkeypatch.setattr(pretrained, "synthetic_fingerprint", lambda dataset: "0" * 64)
+    with pytest.raises(PretrainedOutdated, match="different tiny corpus"):
+        check_generator("builtin", builtin_tiny)
+
+
+def test_the_artifacts_are_small_and_the_prior_is_stored_in_half_precision():
+    folder = pretrained_folder("builtin")
+    total = sum(f.stat().st_size for f in folder.rglob("*") if f.is_file())
+    assert total < 15 * 2**20, total
+    weights = load_file(folder / "pipeline" / "prior" / "model.safetensors")
+    network = {k: v for k, v in weights.items() if not k.startswith("code_space.")}
+    assert {v.dtype for v in network.values() if v.is_floating_point()} == {torch.float16}
+    assert {v.dtype for k, v in weights.items() if k.startswith("code_space.")} == {
+        torch.float32}
+
+
+def test_half_precision_changes_no_measured_metric_beyond_its_interval():
+    rows = provenance()["protocol"]["rows"]
+    full, half = rows["prior float32"], rows["prior float16 (shipped)"]
+    for metric in ("R@3", "FID", "MM-Dist", "Diversity"):
+        (m32, h32), (m16, h16) = full[metric], half[metric]
+        assert abs(m32 - m16) <= h32 + h16, (metric, full[metric], half[metric])
+
+
+def test_from_pretrained_builtin_samples_with_its_defaults(builtin_pipe):
+    pipe = builtin_pipe
+    assert (pipe.defaults.steps, pipe.defaults.guidance) == (10, 2.0)
+    assert next(pipe.prior.parameters()).dtype == torch.float32
+    first = pipe([PROMPT], seed=3)[0]
+    again = pipe([PROMPT], seed=3)[0]
+    assert first.skeleton == "humanml3d" and 40 <= first.num_frames <= 196
+    assert np.isfinite(first.joints).all()
+    np.testing.assert_array_equal(first.codes, again.codes)
+    assert pipe.tokenizer.fingerprint == provenance()["artifacts"]["tokenizer"]["fingerprint"]
+
+
+def test_the_evaluator_is_the_corpus_one():
+    evaluator = pretrained_evaluator("builtin")
+    record = provenance()
+    assert evaluator.dataset_fingerprint == record["corpus"]["fingerprint"]
+    assert evaluator.fingerprint == record["artifacts"]["evaluator"]["fingerprint"]
+
+
+def test_mogeflow_sample_needs_no_prior(tmp_path, capsys):
+    out = tmp_path / "jump.npz"
+    assert main(["sample", PROMPT, "--out", str(out), "--frames", "80"]) == 0
+    motion = Motion.load(out)
+    assert motion.joints.shape == (80, 22, 3) and motion.text == PROMPT
+    assert (motion.meta["steps"], motion.meta["guidance"]) == (10, 2.0)
+    assert f"wrote {out}" in capsys.readouterr().out
+
+
+def test_an_unknown_pretrained_name_is_refused():
+    with pytest.raises(ValueError, match="unknown pretrained artifacts 'kit'"):
+        pretrained_folder("kit")
+    assert not Path("builtin").exists()  # "builtin" is a name, never a folder looked up
+
+
+def test_the_prompt_sampler_opens_on_the_pretrained_pipeline_by_default():
+    import nbformat
+
+    from mogeflow.viz import SampleRequest, open_source
+
+    notebook = Path(__file__).parents[1] / "notebooks" / "05_skeleton_visualization.ipynb"
+    parameters = next(c for c in nbformat.read(notebook, as_version=4).cells
+                      if "parameters" in c.metadata.get("tags", []))
+    declared = {}
+    exec(parameters.source, {}, declared)
+    assert declared["prior_dir"] == "builtin"
+    source = open_source(declared["prior_dir"])
+    assert source.name.startswith("the pretrained 'builtin' pipeline shipped with mogeflow")
+    motions = source.sample(SampleRequest(prompt=PROMPT, num_samples=2, length=60, seed=1))
+    assert [m.num_frames for m in motions] == [60, 60]
+
+
+def test_the_sampler_app_starts_at_the_pipelines_own_settings(builtin_pipe):
+    from mogeflow.viz import SamplerApp
+    from mogeflow.viz.generators import pipeline_source
+
+    app = SamplerApp(pipeline_source(builtin_pipe))
+    assert (app.steps.value, app.guidance.value, app.terminal.value) == (10, 2.0, "nearest")
