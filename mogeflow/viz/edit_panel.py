@@ -21,17 +21,16 @@ from IPython.display import Image, display
 from mogeflow.flow.length import MAX_FRAMES, UNIT_FRAMES
 from mogeflow.motion.motion import Motion
 from mogeflow.viz import media
-from mogeflow.viz.backend import get_renderer
 from mogeflow.viz.loading import dataset_motions
 from mogeflow.viz.renderer import Renderer
-from mogeflow.viz.widgets import SamplerApp, explain_error, status_html
+from mogeflow.viz.widgets import PanelRun, SamplerApp, status_html
 
 LAST_GENERATED = "last generated motion (sampler)"
 # panel mode -> where continue_motion adds frames (None: regenerate inside the source)
 MODES = {"regenerate": None, "continue after": "end", "prefix before": "start"}
 
 
-class EditPanel:
+class EditPanel(PanelRun):
     """Source + span + groups + prompt + strength -> before/after animation.
 
     Args:
@@ -161,50 +160,37 @@ class EditPanel:
     def run(self) -> Motion | None:
         """Edit with the current values and show before/after; None on failure (the status
         says why)."""
-        self.button.disabled = True
-        self.output.outputs = ()
-        self.last_error = None
-        started = time.perf_counter()
-        try:
-            source = self.chosen()
-            prompt = self.prompt.value.strip()
-            if not prompt:
-                raise ValueError("the prompt is empty: describe the edited motion, e.g. 'a "
-                                 "person walks forward while waving'")
-            settings = dict(steps=int(self.steps.value), guidance=float(self.guidance.value),
-                            seed=int(self.seed.value), splice=bool(self.splice.value))
-            side = MODES[self.mode.value]
-            if side is None:
-                groups = [name for name, box in self.groups.items() if box.value]
-                if not groups:
-                    raise ValueError("no group is ticked: tick the body parts to regenerate")
-                self.status.value = status_html("editing...", "info")
-                edited = self.pipeline.edit(source, prompt, seconds=tuple(self.span.value),
-                                            groups=groups, strength=float(self.strength.value),
-                                            **settings)
-            else:
-                self.status.value = status_html("continuing...", "info")
-                edited = self.pipeline.continue_motion(source, prompt, float(self.extra.value),
-                                                       at=side, **settings)
-            self.source_motion, self.edited = source, edited
-            self._show(source, edited)
-            info = edited.meta["edit"]
-            self.status.value = status_html(
-                f"done in {time.perf_counter() - started:.1f} s: frames {info['frames'][0]}-"
-                f"{info['frames'][1]}, groups {', '.join(info['groups'])}", "success")
-            return edited
-        except Exception as error:  # noqa: BLE001 - any failure must reach the user as text
-            self.last_error = error
-            self.status.value = status_html(explain_error(error), "error")
-            return None
-        finally:
-            self.button.disabled = False
+        return self._run(self._edit, None)
 
-    @property
-    def renderer(self) -> Renderer:
-        if self._renderer is None:
-            self._renderer = get_renderer(width=320, height=320)
-        return self._renderer
+    def _edit(self) -> Motion:
+        started = time.perf_counter()
+        source = self.chosen()
+        prompt = self.prompt.value.strip()
+        if not prompt:
+            raise ValueError("the prompt is empty: describe the edited motion, e.g. 'a "
+                             "person walks forward while waving'")
+        settings = dict(steps=int(self.steps.value), guidance=float(self.guidance.value),
+                        seed=int(self.seed.value), splice=bool(self.splice.value))
+        side = MODES[self.mode.value]
+        if side is None:
+            groups = [name for name, box in self.groups.items() if box.value]
+            if not groups:
+                raise ValueError("no group is ticked: tick the body parts to regenerate")
+            self.status.value = status_html("editing...", "info")
+            edited = self.pipeline.edit(source, prompt, seconds=tuple(self.span.value),
+                                        groups=groups, strength=float(self.strength.value),
+                                        **settings)
+        else:
+            self.status.value = status_html("continuing...", "info")
+            edited = self.pipeline.continue_motion(source, prompt, float(self.extra.value),
+                                                   at=side, **settings)
+        self.source_motion, self.edited = source, edited
+        self._show(source, edited)
+        info = edited.meta["edit"]
+        self.status.value = status_html(
+            f"done in {time.perf_counter() - started:.1f} s: frames {info['frames'][0]}-"
+            f"{info['frames'][1]}, groups {', '.join(info['groups'])}", "success")
+        return edited
 
     def _show(self, source: Motion, edited: Motion) -> None:
         frames = self.renderer.grid_frames([source, edited], labels=["before", "after"],

@@ -21,9 +21,8 @@ from IPython.display import Image, display
 from mogeflow.flow.length import UNIT_FRAMES
 from mogeflow.motion.motion import Motion
 from mogeflow.viz import export, media
-from mogeflow.viz.backend import get_renderer
 from mogeflow.viz.renderer import Renderer
-from mogeflow.viz.widgets import download_link, explain_error, status_html
+from mogeflow.viz.widgets import PanelRun, download_link, status_html
 
 DEFAULT_ROWS = (("a person walks forward", 6.0), ("a person jumps in place", 5.0),
                 ("a person turns around and walks back", 6.0))
@@ -42,7 +41,7 @@ class TimelineRow:
     box: widgets.HBox
 
 
-class TimelinePanel:
+class TimelinePanel(PanelRun):
     """Rows of prompt + seconds -> one composed motion, its animation and downloads.
 
     Args:
@@ -169,41 +168,28 @@ class TimelinePanel:
     def run(self) -> Motion | None:
         """Compose the rows, play the result, write the downloads; None on failure (the
         status says why)."""
-        self.button.disabled = True
-        self.output.outputs = ()
         self.downloads.value = ""
-        self.last_error = None
-        started = time.perf_counter()
-        try:
-            timeline = self.timeline()
-            self.status.value = status_html(f"composing {len(timeline)} row(s)...", "info")
-            motion = self.pipeline.compose(timeline,
-                                           transition_seconds=float(self.transition.value),
-                                           steps=int(self.steps.value),
-                                           guidance=float(self.guidance.value),
-                                           seed=int(self.seed.value))
-            self.motion = motion
-            frames = self.renderer.frames(motion, step=self.step,
-                                          label=f"{len(timeline)} rows, {motion.duration:.1f} s")
-            self.output.append_display_data(
-                Image(data=media.gif_bytes(frames, motion.fps / self.step), format="gif"))
-            self._export(motion, frames)
-            self.status.value = status_html(
-                f"done: {motion.num_frames} frames ({motion.duration:.1f} s) in "
-                f"{time.perf_counter() - started:.1f} s", "success")
-            return motion
-        except Exception as error:  # noqa: BLE001 - any failure must reach the user as text
-            self.last_error = error
-            self.status.value = status_html(explain_error(error), "error")
-            return None
-        finally:
-            self.button.disabled = False
+        return self._run(self._compose, None)
 
-    @property
-    def renderer(self) -> Renderer:
-        if self._renderer is None:
-            self._renderer = get_renderer(width=320, height=320)
-        return self._renderer
+    def _compose(self) -> Motion:
+        started = time.perf_counter()
+        timeline = self.timeline()
+        self.status.value = status_html(f"composing {len(timeline)} row(s)...", "info")
+        motion = self.pipeline.compose(timeline,
+                                       transition_seconds=float(self.transition.value),
+                                       steps=int(self.steps.value),
+                                       guidance=float(self.guidance.value),
+                                       seed=int(self.seed.value))
+        self.motion = motion
+        frames = self.renderer.frames(motion, step=self.step,
+                                      label=f"{len(timeline)} rows, {motion.duration:.1f} s")
+        self.output.append_display_data(
+            Image(data=media.gif_bytes(frames, motion.fps / self.step), format="gif"))
+        self._export(motion, frames)
+        self.status.value = status_html(
+            f"done: {motion.num_frames} frames ({motion.duration:.1f} s) in "
+            f"{time.perf_counter() - started:.1f} s", "success")
+        return motion
 
     def _export(self, motion: Motion, frames) -> None:
         self.out_dir.mkdir(parents=True, exist_ok=True)

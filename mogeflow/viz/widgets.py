@@ -33,7 +33,38 @@ SOLVERS = ("euler", "heun", "midpoint")
 TERMINAL_MODES = ("continuous", "nearest")
 
 
-class SamplerApp:
+class PanelRun:
+    """What the app's panels share: one button runs a job, any failure reaches the user as
+    text in the status line (and `last_error`), the renderer is made on first use. A panel
+    has `button`, `status`, `output`, `last_error` and `_renderer`."""
+
+    @property
+    def renderer(self) -> Renderer:
+        if self._renderer is None:
+            self._renderer = get_renderer(width=320, height=320)
+        return self._renderer
+
+    def _run(self, job, failed):
+        """`job()` with the button disabled and the output cleared; on failure the status
+        explains it and `failed` is returned."""
+        self.button.disabled = True
+        self.output.outputs = ()
+        self.last_error = None
+        try:
+            return job()
+        except Exception as error:  # noqa: BLE001 - any failure must reach the user as text
+            self.last_error = error
+            self._on_failure()
+            self.status.value = status_html(explain_error(error), "error")
+            return failed
+        finally:
+            self.button.disabled = False
+
+    def _on_failure(self) -> None:
+        """What else a failed job resets (nothing by default)."""
+
+
+class SamplerApp(PanelRun):
     """Prompt -> animations and BVH/MP4/NPY downloads.
 
     Args:
@@ -123,34 +154,29 @@ class SamplerApp:
     def sample(self) -> list[Motion]:
         """Generate with the current values, show the animation, write the downloads.
         Returns the motions ([] on failure; the status says why)."""
-        self.button.disabled = True
-        self.output.outputs = ()
         self.downloads.value = ""
-        self.last_error = None
+        return self._run(self._sample, [])
+
+    def _sample(self) -> list[Motion]:
         started = time.perf_counter()
-        try:
-            request = self.request()
-            self.progress.max, self.progress.value = 2 + 2 * request.num_samples, 0
-            self.status.value = status_html(f"sampling {request.num_samples} motion(s)...", "info")
-            motions = [self._as_motion(x, request) for x in self.source.sample(request)]
-            if not motions:
-                raise ValueError("the generator returned no motions")
-            self.progress.value += 1
-            self.motions, self.files = motions, []
-            frames = self._show(motions)
-            self._export(motions, frames)
-            self.progress.value = self.progress.max
-            self.status.value = status_html(
-                f"done: {len(motions)} motion(s) in {time.perf_counter() - started:.1f} s",
-                "success")
-            return motions
-        except Exception as error:  # noqa: BLE001 - any failure must reach the user as text
-            self.last_error = error
-            self.progress.value = 0
-            self.status.value = status_html(explain_error(error), "error")
-            return []
-        finally:
-            self.button.disabled = False
+        request = self.request()
+        self.progress.max, self.progress.value = 2 + 2 * request.num_samples, 0
+        self.status.value = status_html(f"sampling {request.num_samples} motion(s)...", "info")
+        motions = [self._as_motion(x, request) for x in self.source.sample(request)]
+        if not motions:
+            raise ValueError("the generator returned no motions")
+        self.progress.value += 1
+        self.motions, self.files = motions, []
+        frames = self._show(motions)
+        self._export(motions, frames)
+        self.progress.value = self.progress.max
+        self.status.value = status_html(
+            f"done: {len(motions)} motion(s) in {time.perf_counter() - started:.1f} s",
+            "success")
+        return motions
+
+    def _on_failure(self) -> None:
+        self.progress.value = 0
 
     def _as_motion(self, item, request: SampleRequest) -> Motion:
         if isinstance(item, Motion):
@@ -158,12 +184,6 @@ class SamplerApp:
         return Motion.from_features(np.asarray(item, dtype=np.float32), fps=self.fps,
                                     skeleton=self.skeleton, text=request.prompt,
                                     meta={"seed": request.seed})
-
-    @property
-    def renderer(self) -> Renderer:
-        if self._renderer is None:
-            self._renderer = get_renderer(width=320, height=320)
-        return self._renderer
 
     def _show(self, motions: list[Motion]) -> list[np.ndarray]:
         """Display one animated grid of all samples; return each sample's frames."""

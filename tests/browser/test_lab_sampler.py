@@ -245,13 +245,7 @@ def _sample_in_lab(browser, base: str, token: str):
         "the first click's result")
     if browser.find_elements(By.CSS_SELECTOR, ".mogeflow-status.mogeflow-error"):
         click_sample()
-    image = _until(browser, lambda d: _visible(
-        d, ".jp-Notebook .jupyter-widgets img[src^='data:image/gif']"), "the animation")
-    _until(browser, lambda d: d.execute_script(
-        "return arguments[0].complete && arguments[0].naturalWidth > 0", image),
-        "the animation to load")
-    _until(browser, lambda d: "done" in d.find_element(By.CSS_SELECTOR, ".mogeflow-status").text,
-           "the status to report success")
+    image = _animation_and_success(browser)
     return browser.find_element(By.CSS_SELECTOR, ".mogeflow-status").text, image
 
 
@@ -303,6 +297,12 @@ def _compose_in_lab(browser, base: str, token: str):
     total = browser.find_element(By.CSS_SELECTOR, ".mogeflow-total").text
     browser.find_element(By.XPATH, "//button[contains(@class,'jupyter-button') and "
                                    "contains(., 'Compose')]").click()
+    image = _animation_and_success(browser)
+    return prompts, total, browser.find_element(By.CSS_SELECTOR, ".mogeflow-status").text, image
+
+
+def _animation_and_success(browser):
+    """The animation once it has loaded, after the status reports success."""
     image = _until(browser, lambda d: _visible(
         d, ".jp-Notebook .jupyter-widgets img[src^='data:image/gif']"), "the animation")
     _until(browser, lambda d: d.execute_script(
@@ -310,7 +310,7 @@ def _compose_in_lab(browser, base: str, token: str):
         "the animation to load")
     _until(browser, lambda d: "done" in d.find_element(By.CSS_SELECTOR, ".mogeflow-status").text,
            "the status to report success")
-    return prompts, total, browser.find_element(By.CSS_SELECTOR, ".mogeflow-status").text, image
+    return image
 
 
 def _run_all_cells(driver, attempts: int = 4) -> None:
