@@ -108,10 +108,13 @@ def check_sampling(*, steps, guidance, solver, terminal, batch_size=1,
 
     names = {k: k for k in ("steps", "guidance", "solver", "terminal", "batch_size")} | dict(
         names or {})
-    checks = ((solver, lambda v, n: check_choice(v, n, sorted(SOLVERS)), "solver"),
-              (steps, check_count, "steps"),
-              (terminal, lambda v, n: check_choice(v, n, TERMINALS), "terminal"),
-              (guidance, check_number, "guidance"), (batch_size, check_count, "batch_size"))
-    for value, check, key in checks:
-        if value is not None:
-            check(value, names[key])
+    if solver is not None:
+        check_choice(solver, names["solver"], sorted(SOLVERS))
+    if steps is not None:
+        check_count(steps, names["steps"])
+    if terminal is not None:
+        check_choice(terminal, names["terminal"], TERMINALS)
+    if guidance is not None:
+        check_number(guidance, names["guidance"])
+    if batch_size is not None:
+        check_count(batch_size, names["batch_size"])

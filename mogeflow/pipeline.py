@@ -231,10 +231,10 @@ class TextToMotionPipeline(ABC):
         """(constructor arguments before the tokenizer, info) of a verified prior folder."""
 
     @abstractmethod
-    def _prior_files(self, tokenizer_dir: Path | None, weights_dtype: torch.dtype | None
-                     ) -> dict[str, bytes]:
-        """The prior folder's files, unsealed (`tokenizer_dir`: where the tokenizer will be;
-        `weights_dtype`: the storage precision of the network's weights, None = as trained)."""
+    def _prior_files(self, weights_dtype: torch.dtype | None) -> dict[str, bytes]:
+        """The files of the prior inside a pipeline folder, unsealed (`weights_dtype`: the
+        storage precision of the network's weights, None = as trained). The manifest names
+        the tokenizer, so the prior records no tokenizer folder."""
 
     @abstractmethod
     def _check(self, settings) -> None:
@@ -400,8 +400,7 @@ class TextToMotionPipeline(ABC):
         else:
             raise ValueError("save_pretrained needs the tokenizer's folder to copy: build the "
                              "pipeline with tokenizer_dir= (from_pretrained sets it)")
-        # the manifest names the tokenizer: the prior inside records no machine path
-        prior = seal(self._prior_files(None, weights_dtype), kind=self.prior_kind,
+        prior = seal(self._prior_files(weights_dtype), kind=self.prior_kind,
                      format=self.prior_format)
         manifest = {"prior_kind": self.prior_kind, "prior": PRIOR_SUBDIR,
                     "tokenizer": TOKENIZER_SUBDIR,
@@ -452,12 +451,11 @@ class MoGeFlowPipeline(TextToMotionPipeline):
         prior, space, info = load_prior(directory, device=device)
         return (prior, space), info
 
-    def _prior_files(self, tokenizer_dir: Path | None, weights_dtype: torch.dtype | None
-                     ) -> dict[str, bytes]:
+    def _prior_files(self, weights_dtype: torch.dtype | None) -> dict[str, bytes]:
         return prior_files(self.prior, self.space, text_config=self.info.text,
                            tokenizer_fingerprint=self.info.tokenizer_fingerprint,
                            text_fingerprint=self.info.text_fingerprint, train=self.info.train,
-                           tokenizer_dir=tokenizer_dir, weights_dtype=weights_dtype)
+                           weights_dtype=weights_dtype)
 
     def _check(self, settings: SamplingSettings) -> None:
         _check_settings(settings)

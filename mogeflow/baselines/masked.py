@@ -366,8 +366,7 @@ class MaskedPriorPipeline(TextToMotionPipeline):
         model, info = load_masked_prior(directory, device=device)
         return (model,), info
 
-    def _prior_files(self, tokenizer_dir: Path | None, weights_dtype: torch.dtype | None
-                     ) -> dict[str, bytes]:
+    def _prior_files(self, weights_dtype: torch.dtype | None) -> dict[str, bytes]:
         return masked_prior_files(self.model, text_config=self.info.text,
                                   tokenizer_fingerprint=self.info.tokenizer_fingerprint,
                                   text_fingerprint=self.info.text_fingerprint,
