@@ -2,12 +2,15 @@
 
     python -m bench quality                    # the `cpu` preset (small corpus; hours)
     python bench/quality.py --preset tiny      # minutes, plumbing only
+    python bench/quality.py --no-rvq --guidance 2   # PartVQ rows only, another guidance
 
 Trains or reuses (keyed by fingerprints, under runs/bench_quality/) the PartVQ and a
 parameter-matched ResidualVQ, the evaluator, MoGeFlow on each and the masked categorical prior
 on the PartVQ, all priors with the same steps, batch, optimiser and body size, and scores every
 row through `mogeflow.eval.protocol.evaluate`. Writes bench/results/quality_<preset>.json and
-quality_<preset>.md (test split; real subset for the reconstruction rows).
+quality_<preset>.md (test split; real subset for the reconstruction rows). A variant
+(`--no-rvq`, `--guidance`, `--repeats`) gets its own result name and reuses the preset's
+artifacts; `--flow-steps` trains new priors.
 """
 
 from __future__ import annotations
