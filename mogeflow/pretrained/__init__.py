@@ -119,8 +119,11 @@ def check_generator(name: str = "builtin", tiny_dataset=None) -> None:
             f"{record['generator_version']}, this install generates version {installed}"
             + rebuild)
     if tiny_dataset is not None:
-        found, expected = (synthetic_fingerprint(tiny_dataset),
-                           record["generator_check"]["fingerprint"])
+        # the generator mixes the real clips into its splits when the fixtures are there
+        check = record["generator_check"]
+        expected = (check["fingerprint"] if "real" in tiny_dataset.splits
+                    else check["fingerprint_without_fixtures"])
+        found = synthetic_fingerprint(tiny_dataset)
         if found != expected:
             raise PretrainedOutdated(
                 f"the built-in generator now writes a different tiny corpus (synthetic splits "
