@@ -40,6 +40,22 @@ def test_the_artifacts_were_trained_on_the_corpus_this_generator_writes(builtin_
         "python -m mogeflow.pretrained pack")
 
 
+def test_the_check_passes_on_a_corpus_built_without_the_fixtures(builtin_tiny, tmp_path,
+                                                                 monkeypatch):
+    """A clone without ../shared/fixtures builds the tiny corpus without its real subset; the
+    check hashes the synthetic clips only, so it passes there too."""
+    from mogeflow.data import load_dataset
+
+    monkeypatch.setenv("MOGEFLOW_FIXTURES", str(tmp_path / "no-fixtures"))
+    with pytest.warns(UserWarning, match="without its real subset"):
+        bare = load_dataset("builtin", size="tiny", seed=0, root=tmp_path / "tiny",
+                            progress=False)
+    assert bare.folder.real_names == []
+    check_generator("builtin", bare)
+    assert pretrained.synthetic_fingerprint(bare) == pretrained.synthetic_fingerprint(
+        builtin_tiny)
+
+
 def test_the_check_fails_for_another_generator(builtin_tiny, monkeypatch):
     from mogeflow.data import corpora
 

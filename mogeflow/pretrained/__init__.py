@@ -27,9 +27,10 @@ import time
 import warnings
 from pathlib import Path
 
+import numpy as np
 import torch
 
-from mogeflow.fingerprint import fingerprint_json
+from mogeflow.fingerprint import fingerprint_bytes
 
 ROOT = Path(__file__).resolve().parent
 NAMES = ("builtin",)
@@ -99,9 +100,19 @@ def pretrained_evaluator(name: str = "builtin", device: str | torch.device = "cp
 
 
 def synthetic_fingerprint(dataset) -> str:
-    """Fingerprint of a built-in corpus's synthetic splits (not the real subset, which is
-    there only where the fixtures are)."""
-    return fingerprint_json({s: dataset.clips(s).content_fingerprint for s in SYNTHETIC_SPLITS})
+    """Fingerprint of a built-in corpus's synthetic clips (names and feature values, split by
+    split): the real subset, in the test split only where the fixtures are, is left out, so a
+    clone with and one without ../shared/fixtures regenerate the same value."""
+    real = set(dataset.folder.real_names)
+    parts = []
+    for split in SYNTHETIC_SPLITS:
+        table = dataset.clips(split)
+        for i, name in enumerate(table.names):
+            if name not in real:
+                clip = table.features[table.offsets[i]:table.offsets[i + 1]]
+                parts += [f"{split}/{name}".encode(),
+                          np.ascontiguousarray(clip, dtype=np.float32).tobytes()]
+    return fingerprint_bytes(*parts)
 
 
 def check_generator(name: str = "builtin", tiny_dataset=None) -> None:
@@ -119,10 +130,7 @@ def check_generator(name: str = "builtin", tiny_dataset=None) -> None:
             f"{record['generator_version']}, this install generates version {installed}"
             + rebuild)
     if tiny_dataset is not None:
-        # the generator mixes the real clips into its splits when the fixtures are there
-        check = record["generator_check"]
-        expected = (check["fingerprint"] if "real" in tiny_dataset.splits
-                    else check["fingerprint_without_fixtures"])
+        expected = record["generator_check"]["fingerprint"]
         found = synthetic_fingerprint(tiny_dataset)
         if found != expected:
             raise PretrainedOutdated(
@@ -178,7 +186,7 @@ def pack(prior_dir: str | Path, evaluator_dir: str | Path, *, reproduce: str,
         "corpus": {"name": f"builtin-{size}-{seed}", "size": size, "seed": seed,
                    "generator_version": corpus_builder("builtin").version,
                    "fingerprint": dataset.fingerprint,
-                   "generator_check": {"corpus": "builtin-tiny-0, splits "
+                   "generator_check": {"corpus": "builtin-tiny-0, synthetic clips of "
                                                  + "/".join(SYNTHETIC_SPLITS),
                                        "fingerprint": synthetic_fingerprint(tiny)}},
         "artifacts": {
