@@ -3,10 +3,11 @@
     python bench/walk.py --prior PRIOR_DIR [--out walk.gif]
 
 With the pipeline module imported, loads a trained prior folder (it records its tokenizer),
-samples one prompt and writes a GIF, tracing which `mogeflow/` files run: `called` are the
-files where a function runs outside any import (what a reader follows from text to noise to
-ODE to projection to decoder to joints to picture); `imported` are the files whose module code
-runs on the way (imports made on use). Writes bench/results/walk.json.
+then samples one prompt and writes a GIF, tracing which `mogeflow/` files run in each of the
+two walks: loading (folder -> pipeline) and prompt -> picture (what a reader follows from text
+to noise to ODE to projection to decoder to joints to picture). `called` are the files where a
+function runs outside any import; `imported_on_use` the files whose module code runs on the way.
+Writes bench/results/walk.json.
 """
 
 from __future__ import annotations
@@ -24,33 +25,48 @@ sys.path.insert(0, str(ROOT))
 PACKAGE = str(ROOT / "mogeflow")
 
 
-def traced_walk(prior: str, prompt: str, out: Path) -> tuple[set[str], set[str]]:
-    """(files with a called function, files whose module code ran) under mogeflow/."""
-    from mogeflow.pipeline import MoGeFlowPipeline
+class FileTrace:
+    """Which `mogeflow/` files run while it is active: `called` holds the files where a
+    function runs outside any import, `imported` the files whose module code runs."""
 
-    called, imported, importing = set(), set(), [0]
+    def __init__(self) -> None:
+        self.called: set[str] = set()
+        self.imported: set[str] = set()
+        self._importing = 0
 
-    def tracer(frame, event, arg):
+    def _tracer(self, frame, event, arg):
         code = frame.f_code
         if code.co_name == "<module>":
-            importing[0] += {"call": 1, "return": -1}.get(event, 0)
+            self._importing += {"call": 1, "return": -1}.get(event, 0)
             if event == "call" and code.co_filename.startswith(PACKAGE):
-                imported.add(str(Path(code.co_filename).relative_to(ROOT)))
-        elif (event == "call" and not importing[0] and code.co_filename.startswith(PACKAGE)
+                self.imported.add(str(Path(code.co_filename).relative_to(ROOT)))
+        elif (event == "call" and not self._importing and code.co_filename.startswith(PACKAGE)
               and code.co_flags & inspect.CO_OPTIMIZED):  # a function, not a class body
-            called.add(str(Path(code.co_filename).relative_to(ROOT)))
+            self.called.add(str(Path(code.co_filename).relative_to(ROOT)))
         return None
 
-    sys.setprofile(tracer)
-    threading.setprofile(tracer)
-    try:
-        pipe = MoGeFlowPipeline.from_pretrained(prior)
-        motion = pipe([prompt], seed=0)[0]
-        motion.to_gif(out)
-    finally:
+    def __enter__(self) -> FileTrace:
+        sys.setprofile(self._tracer)
+        threading.setprofile(self._tracer)
+        return self
+
+    def __exit__(self, *exc) -> None:
         sys.setprofile(None)
         threading.setprofile(None)
-    return called, imported
+
+
+def traced_walk(prior: str, prompt: str, out: Path) -> dict[str, FileTrace]:
+    """The files of the two walks: "load" (a folder to a pipeline: reading, checking the
+    fingerprints and configs) and "prompt_to_picture" (a loaded pipeline's call on one prompt,
+    then the GIF: text, noise, ODE, projection, decoder, joints, picture)."""
+    from mogeflow.pipeline import MoGeFlowPipeline
+
+    with FileTrace() as load:
+        pipe = MoGeFlowPipeline.from_pretrained(prior)
+    with FileTrace() as walk:
+        motion = pipe([prompt], seed=0)[0]
+        motion.to_gif(out)
+    return {"load": load, "prompt_to_picture": walk}
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -62,13 +78,18 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(args.out or Path(tmp) / "walk.gif")
-        called, files = traced_walk(args.prior, args.prompt, out)
-    result = {"prompt": args.prompt, "called": len(called), "imported_on_use": len(files),
-              "called_files": sorted(called), "imported_files": sorted(files)}
+        traces = traced_walk(args.prior, args.prompt, out)
+    both = set().union(*(t.called for t in traces.values()))
+    result = {"prompt": args.prompt,
+              **{name: {"called": len(t.called), "called_files": sorted(t.called),
+                        "imported_on_use": sorted(t.imported)} for name, t in traces.items()},
+              "load_and_walk_called": len(both)}
     (ROOT / "bench" / "results" / "walk.json").write_text(json.dumps(result, indent=2) + "\n")
-    print(f"{len(called)} files with a called function; {len(files)} imported on use")
-    for f in sorted(called):
-        print("  ", f)
+    for name, t in traces.items():
+        print(f"{name}: {len(t.called)} files with a called function")
+        for f in sorted(t.called):
+            print("  ", f)
+    print(f"both walks together: {len(both)} files")
 
 
 if __name__ == "__main__":
