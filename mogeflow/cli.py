@@ -117,7 +117,7 @@ def _check_bvh_args(args, out: Path) -> None:
 def _cmd_sample(args) -> int:
     _check_sample_args(args)
     from mogeflow.pipeline import MoGeFlowPipeline
-    from mogeflow.viz import export
+    from mogeflow.viz import to_gif, to_mp4, to_npy
 
     pipeline = MoGeFlowPipeline.from_pretrained(args.prior)
     settings = dict(steps=args.steps, guidance=args.guidance, solver=args.solver,
@@ -131,7 +131,7 @@ def _cmd_sample(args) -> int:
     else:
         motion = pipeline([args.prompt], lengths=args.frames, **settings)[0]
     out = Path(args.out)
-    writers = {".mp4": export.to_mp4, ".gif": export.to_gif, ".npy": export.to_npy,
+    writers = {".mp4": to_mp4, ".gif": to_gif, ".npy": to_npy,
                ".npz": lambda m, p: m.save(p)}
     bvh_paths = _bvh_outputs(args, out)
     if out.suffix != ".bvh":

@@ -214,7 +214,7 @@ def test_partition_objects_of_the_tokenizer_are_accepted():
 
 
 def test_auto_backend_falls_back_to_matplotlib_with_one_warning(monkeypatch):
-    import mogeflow.viz.backend as backend
+    import mogeflow.viz.renderer as backend
 
     monkeypatch.setattr(backend, "pyvista_status", lambda: (False, "no EGL display"))
     with warnings.catch_warnings(record=True) as caught:

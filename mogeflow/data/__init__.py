@@ -16,12 +16,12 @@ from mogeflow.data.dataset import MotionDataset
 from mogeflow.data.folder import DatasetFolder
 from mogeflow.data.lengths import MAX_MOTION_FRAMES, LengthPolicy, unit_crop
 from mogeflow.data.loading import builtin_folder, ensure_builtin, load_dataset
-from mogeflow.data.normalization import Normalizer, tokenizer_std
 from mogeflow.data.problems import DataWarning, Skipped
 from mogeflow.data.samples import MotionSample
 from mogeflow.data.statistics import feature_statistics, write_statistics
 from mogeflow.data.text_motion import TextMotionDataset
 from mogeflow.data.windows import TOKENIZER_WINDOW, WindowDataset
+from mogeflow.motion.features import Normalizer, tokenizer_std
 
 __all__ = [
     "MAX_MOTION_FRAMES", "TOKENIZER_WINDOW", "Caption", "ClipTable", "DataWarning",

@@ -11,11 +11,11 @@ from mogeflow.data.card import DatasetCard, SplitSummary, length_histogram
 from mogeflow.data.clip_table import ClipTable
 from mogeflow.data.folder import DatasetFolder
 from mogeflow.data.lengths import LengthPolicy
-from mogeflow.data.normalization import Normalizer
 from mogeflow.data.problems import Skipped, SkipReport
 from mogeflow.data.samples import MotionSample, build_samples, sample_lengths
 from mogeflow.data.split_cache import load_split_table
 from mogeflow.fingerprint import fingerprint_arrays, fingerprint_json, short
+from mogeflow.motion.features import Normalizer
 from mogeflow.motion.motion import Motion
 from mogeflow.motion.skeleton import Skeleton
 

@@ -159,13 +159,13 @@ class Motion:
 
     # The renderers live in mogeflow.viz, which imports this module; import them on use.
     def to_mp4(self, path: str | Path, **kwargs) -> Path:
-        """Render an MP4 with the default renderer (see `mogeflow.viz.export.to_mp4`)."""
-        from mogeflow.viz.export import to_mp4
+        """Render an MP4 with the default renderer (see `mogeflow.viz.renderer.to_mp4`)."""
+        from mogeflow.viz.renderer import to_mp4
 
         return to_mp4(self, path, **kwargs)
 
     def to_gif(self, path: str | Path, **kwargs) -> Path:
-        """Render a looping GIF with the default renderer (see `mogeflow.viz.export.to_gif`)."""
-        from mogeflow.viz.export import to_gif
+        """Render a looping GIF with the default renderer (see `mogeflow.viz.renderer.to_gif`)."""
+        from mogeflow.viz.renderer import to_gif
 
         return to_gif(self, path, **kwargs)

@@ -32,7 +32,6 @@ import torch
 from tqdm.auto import tqdm
 
 from mogeflow.configs import config_to_dict
-from mogeflow.data.normalization import Normalizer
 from mogeflow.fingerprint import (
     check_fingerprint,
     content_fingerprint,
@@ -43,6 +42,7 @@ from mogeflow.fingerprint import (
     short,
     write_artifact,
 )
+from mogeflow.motion.features import Normalizer
 from mogeflow.motion.skeleton import get_skeleton
 from mogeflow.tokenizer.base import CodebookTokenizer
 from mogeflow.tokenizer.config import TokenizerConfig

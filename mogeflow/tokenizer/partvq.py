@@ -11,9 +11,8 @@ from collections.abc import Sequence
 import torch
 from torch import nn
 
-from mogeflow.tokenizer.base import CodebookTokenizer, make_codebooks
+from mogeflow.tokenizer.base import CodebookTokenizer, ConvDecoder, ConvEncoder, make_codebooks
 from mogeflow.tokenizer.config import TokenizerConfig
-from mogeflow.tokenizer.layers import ConvDecoder, ConvEncoder
 from mogeflow.tokenizer.outputs import QuantizerOutput
 
 

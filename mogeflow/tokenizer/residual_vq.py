@@ -10,9 +10,8 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from mogeflow.tokenizer.base import CodebookTokenizer
+from mogeflow.tokenizer.base import CodebookTokenizer, ConvDecoder, ConvEncoder
 from mogeflow.tokenizer.config import TokenizerConfig
-from mogeflow.tokenizer.layers import ConvDecoder, ConvEncoder
 from mogeflow.tokenizer.outputs import QuantizerOutput
 from mogeflow.tokenizer.residual_quantizer import ResidualQuantizer
 

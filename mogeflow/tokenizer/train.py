@@ -28,8 +28,7 @@ from mogeflow import training as T
 from mogeflow.configs import config_from_dict
 from mogeflow.data import WindowDataset, load_dataset
 from mogeflow.data.dataset import MotionDataset
-from mogeflow.data.normalization import Normalizer
-from mogeflow.motion.features import FeatureSlices
+from mogeflow.motion.features import FeatureSlices, Normalizer
 from mogeflow.tokenizer.base import CodebookTokenizer
 from mogeflow.tokenizer.config import PRESETS, TrainConfig, train_preset
 from mogeflow.tokenizer.frozen import FrozenTokenizer, build_tokenizer

@@ -10,16 +10,22 @@ sampler app.
     show(motion)                              # inline GIF that survives papermill
 """
 
-from mogeflow.viz.backend import get_renderer, pyvista_status
-from mogeflow.viz.export import export_formats, to_bvh, to_gif, to_mp4, to_npy
+from mogeflow.viz.export import export_formats, to_bvh, to_npy
 from mogeflow.viz.generators import MotionSource, SampleRequest, as_source, open_source
 from mogeflow.viz.loading import dataset_motions, load_motion
 from mogeflow.viz.matplotlib_renderer import MatplotlibRenderer
 from mogeflow.viz.notebook import animation_display, show
-from mogeflow.viz.renderer import Renderer
+from mogeflow.viz.renderer import Renderer, get_renderer, pyvista_status, to_gif, to_mp4
 from mogeflow.viz.retrieval import RetrievalGenerator
-from mogeflow.viz.scene import CameraView, as_motion, camera_views, project
-from mogeflow.viz.style import JointGroups, RenderStyle, skeleton_colours
+from mogeflow.viz.scene import (
+    CameraView,
+    JointGroups,
+    RenderStyle,
+    as_motion,
+    camera_views,
+    project,
+    skeleton_colours,
+)
 from mogeflow.viz.widgets import SamplerApp
 
 __all__ = [

@@ -1,13 +1,13 @@
-"""Export a motion to the files researchers pass around: BVH for Blender, MP4/GIF to watch,
-NPY joints (T, 22, 3) as MoMask's generation scripts write them."""
+"""Export a motion to the files researchers pass around: BVH for Blender, NPY joints
+(T, 22, 3) as MoMask's generation scripts write them, and the set of BVH + MP4 + NPY at once
+(the MP4 and GIF writers render, so they live with the renderer: `mogeflow.viz.renderer`)."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
 from mogeflow.motion.skeleton import get_skeleton
-from mogeflow.viz.backend import get_renderer
-from mogeflow.viz.renderer import Renderer
+from mogeflow.viz.renderer import Renderer, to_mp4
 from mogeflow.viz.scene import as_motion
 
 
@@ -36,25 +36,3 @@ def export_formats(motion, stem: str | Path, *, renderer: Renderer | None = None
     written.append(to_mp4(m, stem.with_suffix(".mp4"), renderer=renderer, step=step))
     written.append(to_npy(m, stem.with_suffix(".npy")))
     return written, skipped
-
-
-def _renderer(renderer: Renderer | None) -> Renderer:
-    return renderer if renderer is not None else get_renderer()
-
-
-def to_mp4(motion, path: str | Path, *, renderer: Renderer | None = None, step: int = 1,
-           **kwargs) -> Path:
-    """Render and write an H.264 MP4 (frame size a multiple of 16)."""
-    path = Path(path)
-    if path.suffix.lower() != ".mp4":
-        raise ValueError(f"to_mp4 writes .mp4 files, got {path}")
-    return _renderer(renderer).animation(motion, path, step=step, **kwargs)
-
-
-def to_gif(motion, path: str | Path, *, renderer: Renderer | None = None, step: int = 1,
-           **kwargs) -> Path:
-    """Render and write a looping GIF."""
-    path = Path(path)
-    if path.suffix.lower() != ".gif":
-        raise ValueError(f"to_gif writes .gif files, got {path}")
-    return _renderer(renderer).animation(motion, path, step=step, **kwargs)

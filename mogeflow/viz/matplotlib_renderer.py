@@ -10,8 +10,7 @@ from mpl_toolkits.mplot3d import proj3d
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
 from mogeflow.viz.renderer import DrawJob, Renderer
-from mogeflow.viz.scene import as_motion, ground_extent, wrap_caption
-from mogeflow.viz.style import hex_to_rgb
+from mogeflow.viz.scene import as_motion, ground_extent, hex_to_rgb, wrap_caption
 
 _DPI = 100
 _FLOOR_MARGIN = 1.5

@@ -17,7 +17,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from PIL import Image as PILImage
 
-from mogeflow.viz.style import hex_to_rgb
+from mogeflow.viz.scene import hex_to_rgb
 
 BLOCK = 16
 

@@ -13,8 +13,7 @@ from pathlib import Path
 from IPython.display import HTML, Image, display
 
 from mogeflow.viz import media
-from mogeflow.viz.backend import get_renderer
-from mogeflow.viz.renderer import Renderer
+from mogeflow.viz.renderer import Renderer, get_renderer
 from mogeflow.viz.scene import as_motion_list
 
 FORMATS = ("gif", "mp4")

@@ -16,8 +16,7 @@ import pyvista as pv  # noqa: E402
 from scipy.ndimage import zoom  # noqa: E402
 
 from mogeflow.viz.renderer import DrawJob, Renderer  # noqa: E402
-from mogeflow.viz.scene import ground_extent, wrap_caption  # noqa: E402
-from mogeflow.viz.style import hex_to_rgb  # noqa: E402
+from mogeflow.viz.scene import ground_extent, hex_to_rgb, wrap_caption  # noqa: E402
 
 _FLOOR_PIXELS_PER_METRE = 48
 _FLOOR_MARGIN = 6.0

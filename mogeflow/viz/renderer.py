@@ -1,12 +1,22 @@
-"""The renderer API every backend shares: frames, stills, animations, strips and grids.
+"""The renderer API every backend shares (frames, stills, animations, strips and grids), which
+backend you get, and rendering a motion to a GIF or MP4 with it.
 
 A backend implements only `_draw`, which turns metre joints and per-frame cameras into
 images; everything composed from frames (files, contact sheets, side-by-side grids) lives here
 so the pyvista and matplotlib renderers behave the same.
+
+`get_renderer` prefers pyvista when an off-screen OpenGL context can be made, else matplotlib.
+Its probe renders one tiny frame in a child process, because a VTK build that cannot open a
+context may abort the whole process (a notebook kernel would die) rather than raise.
 """
 
 from __future__ import annotations
 
+import functools
+import os
+import subprocess
+import sys
+import warnings
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -18,13 +28,15 @@ from mogeflow.motion.skeleton import get_skeleton
 from mogeflow.viz import media
 from mogeflow.viz.scene import (
     CameraView,
+    RenderStyle,
+    SkeletonColours,
     as_motion,
     as_motion_list,
     camera_views,
     joints_in_metres,
     project,
+    skeleton_colours,
 )
-from mogeflow.viz.style import RenderStyle, SkeletonColours, skeleton_colours
 
 
 @dataclass(frozen=True)
@@ -239,3 +251,85 @@ def _labels(labels, n: int) -> list:
     if len(labels) != n:
         raise ValueError(f"got {len(labels)} labels for {n} motions")
     return labels
+
+
+# ---------------------------------------------------------------- choosing a renderer
+BACKENDS = ("auto", "pyvista", "matplotlib")
+
+_PROBE = """
+import os
+os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
+import pyvista as pv
+p = pv.Plotter(off_screen=True, window_size=(16, 16))
+p.add_mesh(pv.Sphere(), color="red")
+img = p.screenshot(return_img=True)
+p.close()
+assert img.shape == (16, 16, 3) and img.max() > 0
+"""
+
+
+@functools.cache
+def pyvista_status() -> tuple[bool, str]:
+    """(works, reason): whether pyvista can render off-screen here, and why not."""
+    env = dict(os.environ)
+    env.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
+    try:
+        done = subprocess.run([sys.executable, "-c", _PROBE], env=env, capture_output=True,
+                              text=True, timeout=120)
+    except subprocess.TimeoutExpired:
+        return False, "the off-screen render probe timed out"
+    if done.returncode == 0:
+        return True, "ok"
+    last = (done.stderr.strip().splitlines() or [f"exit status {done.returncode}"])[-1]
+    return False, last
+
+
+def get_renderer(backend: str = "auto", **kwargs) -> Renderer:
+    """A renderer by name; "auto" (or $MOGEFLOW_VIZ_BACKEND) prefers pyvista and falls back to
+    matplotlib with one warning when no off-screen OpenGL context can be made.
+
+    Keyword arguments go to the renderer (`RenderStyle` fields, `partition`).
+    """
+    backend = os.environ.get("MOGEFLOW_VIZ_BACKEND", backend) if backend == "auto" else backend
+    if backend not in BACKENDS:
+        raise ValueError(f"unknown renderer backend {backend!r}; choose one of {BACKENDS}")
+    if backend in ("auto", "pyvista"):
+        works, reason = pyvista_status()
+        if works:
+            from mogeflow.viz.pyvista_renderer import PyVistaRenderer
+
+            return PyVistaRenderer(**kwargs)
+        if backend == "pyvista":
+            raise RuntimeError(
+                f"pyvista cannot render off-screen here ({reason}). On Debian/Ubuntu install "
+                "the Mesa EGL driver: apt-get install libegl1 libegl-mesa0 libgl1-mesa-dri; or "
+                "use backend='matplotlib'")
+        warnings.warn(f"pyvista cannot render off-screen ({reason}); using the matplotlib "
+                      "renderer (apt-get install libegl1 libegl-mesa0 libgl1-mesa-dri for 3D)",
+                      RuntimeWarning, stacklevel=2)
+    from mogeflow.viz.matplotlib_renderer import MatplotlibRenderer
+
+    return MatplotlibRenderer(**kwargs)
+
+
+# ------------------------------------------------------- a motion to a GIF or an MP4
+def _renderer(renderer: Renderer | None) -> Renderer:
+    return renderer if renderer is not None else get_renderer()
+
+
+def to_mp4(motion, path: str | Path, *, renderer: Renderer | None = None, step: int = 1,
+           **kwargs) -> Path:
+    """Render and write an H.264 MP4 (frame size a multiple of 16)."""
+    path = Path(path)
+    if path.suffix.lower() != ".mp4":
+        raise ValueError(f"to_mp4 writes .mp4 files, got {path}")
+    return _renderer(renderer).animation(motion, path, step=step, **kwargs)
+
+
+def to_gif(motion, path: str | Path, *, renderer: Renderer | None = None, step: int = 1,
+           **kwargs) -> Path:
+    """Render and write a looping GIF."""
+    path = Path(path)
+    if path.suffix.lower() != ".gif":
+        raise ValueError(f"to_gif writes .gif files, got {path}")
+    return _renderer(renderer).animation(motion, path, step=step, **kwargs)

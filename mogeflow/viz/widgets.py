@@ -25,9 +25,8 @@ from IPython.display import HTML, Image, display
 from mogeflow.motion.motion import Motion
 from mogeflow.motion.skeleton import get_skeleton
 from mogeflow.viz import export, media
-from mogeflow.viz.backend import get_renderer
 from mogeflow.viz.generators import SampleRequest, as_source
-from mogeflow.viz.renderer import Renderer
+from mogeflow.viz.renderer import Renderer, get_renderer
 
 SOLVERS = ("euler", "heun", "midpoint")
 TERMINAL_MODES = ("continuous", "nearest")
