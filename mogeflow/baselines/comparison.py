@@ -81,9 +81,10 @@ PRESETS = {
                              flow="tiny", flow_steps=30, evaluator_steps=30, repeats=2,
                              mm_prompts=2, mm_samples=10, sample_steps=4),
     # the benchmark: the small corpus at the cpu sizes (hours on 2 idle cores)
+    # guidance 2: the cpu recipe's best scale for both priors (flow_quality, flow_recipe_800)
     "cpu": ComparisonPreset("cpu", size="small", tokenizer="cpu", tokenizer_steps=None,
                             flow="cpu", flow_steps=None, evaluator_steps=None, repeats=10,
-                            mm_prompts=16, mm_samples=10),
+                            mm_prompts=16, mm_samples=10, guidance=2.0),
     # the small corpus and cpu tokenizers with tiny priors: what a busy shared CPU finishes
     # in about an hour
     "small_tiny_prior": ComparisonPreset("small_tiny_prior", size="small", tokenizer="cpu",
