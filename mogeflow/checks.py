@@ -98,7 +98,17 @@ def check_lengths(lengths, count: int, name: str = "lengths", min_frames: int = 
     return out
 
 
-def check_sampling(*, steps, guidance, solver, terminal, batch_size=1,
+def check_interval(value, name: str) -> tuple[float, float]:
+    """A (lo, hi) pair of numbers with 0 <= lo < hi <= 1 (a flow-time interval)."""
+    if isinstance(value, (str, bytes)) or not isinstance(value, Sequence) or len(value) != 2:
+        raise ValueError(f"{name} must be a pair (lo, hi), got {value!r}")
+    lo, hi = (check_number(v, name) for v in value)
+    if not lo < hi <= 1.0:
+        raise ValueError(f"{name} must satisfy 0 <= lo < hi <= 1, got ({lo}, {hi})")
+    return lo, hi
+
+
+def check_sampling(*, steps, guidance, solver, terminal, batch_size=1, guidance_interval=None,
                    names: Mapping[str, str] | None = None) -> None:
     """The settings of a flow-pipeline call (None: the pipeline's default, checked when the
     pipeline resolves it); `names` renames arguments in the messages (e.g. {"steps":
@@ -106,8 +116,8 @@ def check_sampling(*, steps, guidance, solver, terminal, batch_size=1,
     from mogeflow.flow.sample import TERMINALS
     from mogeflow.flow.solvers import SOLVERS
 
-    names = {k: k for k in ("steps", "guidance", "solver", "terminal", "batch_size")} | dict(
-        names or {})
+    names = {k: k for k in ("steps", "guidance", "solver", "terminal", "batch_size",
+                            "guidance_interval")} | dict(names or {})
     if solver is not None:
         check_choice(solver, names["solver"], sorted(SOLVERS))
     if steps is not None:
@@ -118,3 +128,5 @@ def check_sampling(*, steps, guidance, solver, terminal, batch_size=1,
         check_number(guidance, names["guidance"])
     if batch_size is not None:
         check_count(batch_size, names["batch_size"])
+    if guidance_interval is not None:
+        check_interval(guidance_interval, names["guidance_interval"])

@@ -59,8 +59,12 @@ def _check_sample_args(args) -> None:
     check_lengths(args.frames, 1, name="--frames",
                   min_frames=min(min_frames_for(s) for s in SKELETONS))
     check_sampling(steps=args.steps, guidance=args.guidance, solver=args.solver,
-                   terminal=args.terminal, names={k: f"--{k}" for k in
-                                                  ("steps", "guidance", "solver", "terminal")})
+                   terminal=args.terminal, guidance_interval=args.guidance_interval,
+                   names={k: f"--{k.replace('_', '-')}" for k in
+                          ("steps", "guidance", "solver", "terminal", "guidance_interval")})
+    if args.guidance_interval is not None and args.timeline is not None:
+        raise ValueError("--guidance-interval applies to one prompt, not to --timeline (its "
+                         "transitions set their own guidance)")
     check_seed(args.seed, name="--seed")
     out = Path(args.out)
     if out.suffix not in WRITERS:
@@ -129,7 +133,8 @@ def _cmd_sample(args) -> int:
         except ValueError as err:
             raise ValueError(f"--timeline {args.timeline}: {err}") from None
     else:
-        motion = pipeline([args.prompt], lengths=args.frames, **settings)[0]
+        motion = pipeline([args.prompt], lengths=args.frames,
+                          guidance_interval=args.guidance_interval, **settings)[0]
     out = Path(args.out)
     writers = {".mp4": to_mp4, ".gif": to_gif, ".npy": to_npy,
                ".npz": lambda m, p: m.save(p)}
@@ -230,6 +235,10 @@ def build_parser() -> argparse.ArgumentParser:
                         help="ODE steps (default: the pipeline's; 10 for 'builtin')")
     sample.add_argument("--guidance", type=float, default=None,
                         help="guidance scale (default: the pipeline's; 2.0 for 'builtin')")
+    sample.add_argument("--guidance-interval", type=float, nargs=2, default=None,
+                        metavar=("LO", "HI"),
+                        help="guide only for flow time LO <= t <= HI (t = 0 noise, 1 data); "
+                             "default: everywhere")
     sample.add_argument("--solver", default=None, help="euler | heun | midpoint")
     sample.add_argument("--terminal", default=None, help="nearest | continuous")
     sample.add_argument("--seed", type=int, default=0)

@@ -90,11 +90,12 @@ class SamplingSettings:
     solver: str = "euler"
     terminal: str = "nearest"
     batch_size: int = 32
+    guidance_interval: tuple[float, float] = (0.0, 1.0)
 
 
 def _check_settings(s: SamplingSettings) -> None:
     check_sampling(steps=s.steps, guidance=s.guidance, solver=s.solver, terminal=s.terminal,
-                   batch_size=s.batch_size)
+                   batch_size=s.batch_size, guidance_interval=s.guidance_interval)
 
 
 # ---------------------------------------------------------------------------- shared steps
@@ -477,14 +478,16 @@ class MoGeFlowPipeline(TextToMotionPipeline):
         x_0 = request.noise[rows.cpu(), :int(latent.max())].to(self.device)
         # 5. integrate the guided ODE from t=0 to t=1; terminal projection
         states = sample_states(self.prior.field, x_0, cond, uncond, latent, steps=s.steps,
-                               guidance=s.guidance, solver=s.solver)
+                               guidance=s.guidance, solver=s.solver,
+                               guidance_interval=s.guidance_interval)
         return terminal_codes(states, self.space, self.tokenizer, s.terminal)
 
     @torch.no_grad()
     def __call__(self, prompts: list[str] | str, lengths=None, *, steps: int | None = None,
                  guidance: float | None = None, solver: str | None = None,
                  terminal: str | None = None, seed: int = 0,
-                 batch_size: int | None = None) -> list[Motion]:
+                 batch_size: int | None = None,
+                 guidance_interval: tuple[float, float] | None = None) -> list[Motion]:
         """Generate one `Motion` per prompt ("" = unconditional).
 
         Args:
@@ -494,6 +497,8 @@ class MoGeFlowPipeline(TextToMotionPipeline):
                 them from the text.
             steps, solver: ODE steps (>= 1) and solver ("euler", "heun", "midpoint").
             guidance: classifier-free guidance scale s >= 0 in v_u + s (v_c - v_u).
+            guidance_interval: (lo, hi): guide only where lo <= t <= hi (t = 0 noise), the
+                conditional field alone elsewhere; default (0, 1), everywhere.
             terminal: "nearest" (project to codes, decode codes) or "continuous".
             seed: the noise of prompt i depends only on (seed, i): same inputs, same motions.
 
@@ -502,7 +507,8 @@ class MoGeFlowPipeline(TextToMotionPipeline):
             text, and the sampling settings in `meta`.
         """
         return super().__call__(prompts, lengths, seed=seed, steps=steps, guidance=guidance,
-                                solver=solver, terminal=terminal, batch_size=batch_size)
+                                solver=solver, terminal=terminal, batch_size=batch_size,
+                                guidance_interval=guidance_interval)
 
     # -- editing ----------------------------------------------------------------------------
     def edit(self, motion: Motion, prompt: str, *, frames=None, seconds=None, groups=None,

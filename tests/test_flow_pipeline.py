@@ -47,6 +47,22 @@ def test_prior_learned_the_text(trained):
     assert (walk.codes < 64).mean() > 0.8
 
 
+def test_a_guidance_interval_changes_only_the_guided_steps(trained):
+    pipe, _ = trained
+    prompts, call = ["a person jumps up", "a person walks forward"], dict(steps=4, seed=0)
+    everywhere = pipe(prompts, [80, 80], guidance=3.0, **call)
+    default = pipe(prompts, [80, 80], guidance=3.0, guidance_interval=(0.0, 1.0), **call)
+    nowhere = pipe(prompts, [80, 80], guidance=3.0, guidance_interval=(0.9, 1.0), **call)
+    conditional = pipe(prompts, [80, 80], guidance=1.0, **call)
+    late = pipe(prompts, [80, 80], guidance=3.0, guidance_interval=(0.5, 1.0), **call)
+    for a, b, c, d, e in zip(everywhere, default, nowhere, conditional, late, strict=True):
+        np.testing.assert_array_equal(a.features, b.features)
+        # 4 Euler steps evaluate t = 0, .25, .5, .75: none inside (0.9, 1)
+        np.testing.assert_allclose(c.features, d.features, atol=1e-5)
+        assert not np.allclose(e.features, a.features) and not np.allclose(e.features, d.features)
+        assert e.meta["guidance_interval"] == (0.5, 1.0)
+
+
 def test_motions_are_typed_and_deterministic(trained):
     pipe, tok = trained
     prompts = ["a person jumps up", "someone strolls ahead", ""]
@@ -141,6 +157,9 @@ class _CountingEncoder:
     (dict(solver="rk4"), "solver"),
     (dict(terminal="snap"), "terminal"),
     (dict(seed="zero"), "seed"),
+    (dict(guidance_interval=(0.8, 0.2)), "guidance_interval"),
+    (dict(guidance_interval=(0.0, 1.5)), "guidance_interval"),
+    (dict(guidance_interval=0.5), "guidance_interval"),
 ])
 def test_bad_input_fails_before_compute(trained, kwargs, match):
     pipe, _ = trained

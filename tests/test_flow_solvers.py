@@ -98,3 +98,29 @@ def test_guidance_convention_and_single_batched_forward():
     torch.testing.assert_close(GuidedVelocity(model, cond, uncond, 0.0, mask)(x, t), v_u)
     with pytest.raises(ValueError, match="guidance"):
         GuidedVelocity(model, cond, uncond, -0.5, mask)
+
+
+def test_guidance_interval_guides_inside_and_runs_the_conditional_field_alone_outside():
+    model = _TextShiftModel()
+    x = torch.randn(2, 5, 6, 8)
+    mask = torch.ones(2, 5, dtype=torch.bool)
+    cond, uncond = _emb(2, 3.0), _emb(1, -1.0)
+    guided = GuidedVelocity(model, cond, uncond, 4.0, mask, interval=(0.25, 0.75))
+    for at, inside in ((0.1, False), (0.25, True), (0.5, True), (0.75, True), (0.9, False)):
+        t = torch.full((2,), at)
+        v_c = model(x, t, **cond.as_conditions(), frame_mask=mask)
+        v_u = model(x, t, **_emb(2, -1.0).as_conditions(), frame_mask=mask)
+        model.calls = 0
+        v = guided(x, t)
+        assert model.calls == 1
+        torch.testing.assert_close(v, v_u + 4.0 * (v_c - v_u) if inside else v_c)
+    # rows at different times: each row guided by its own t
+    t = torch.tensor([0.1, 0.5])
+    v_c = model(x, t, **cond.as_conditions(), frame_mask=mask)
+    v_u = model(x, t, **_emb(2, -1.0).as_conditions(), frame_mask=mask)
+    v = guided(x, t)
+    torch.testing.assert_close(v[0], v_c[0])
+    torch.testing.assert_close(v[1], (v_u + 4.0 * (v_c - v_u))[1])
+    for bad in ((0.5, 0.5), (0.8, 0.2), (-0.1, 0.5), (0.2, 1.5)):
+        with pytest.raises(ValueError, match="guidance interval"):
+            GuidedVelocity(model, cond, uncond, 4.0, mask, interval=bad)

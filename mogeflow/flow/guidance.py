@@ -4,6 +4,10 @@ Convention (the paper's): v = v_uncond + s * (v_cond - v_uncond). s = 1 is the c
 field, s = 0 the unconditional one, s > 1 extrapolates away from the unconditional field.
 (Not the `(1 + w) v_cond - w v_uncond` form; that one's w equals s - 1.)
 The conditional and unconditional passes run as ONE batched forward of size 2B.
+
+Guidance can be limited to an interval of flow time t (t = 0 noise, t = 1 data): outside it
+the conditional field runs alone (s = 1, one forward of size B), as in image models where
+guidance at high noise costs diversity and near the data changes little.
 """
 
 from __future__ import annotations
@@ -36,17 +40,30 @@ class GuidedVelocity:
         uncond: text embedding of "" (one row, broadcast to B, or B rows).
         scale: guidance scale s >= 0.
         frame_mask: (B, T) bool valid latent frames.
+        interval: (lo, hi), 0 <= lo < hi <= 1: guidance where lo <= t <= hi, the conditional
+            field alone elsewhere; (0, 1) guides everywhere.
     """
 
     def __init__(self, model: nn.Module, cond: TextEmbedding, uncond: TextEmbedding,
-                 scale: float, frame_mask: torch.Tensor) -> None:
+                 scale: float, frame_mask: torch.Tensor,
+                 interval: tuple[float, float] = (0.0, 1.0)) -> None:
         uncond = broadcast_unconditional(cond, uncond, scale)
+        lo, hi = (float(v) for v in interval)
+        if not 0.0 <= lo < hi <= 1.0:
+            raise ValueError(f"guidance interval must satisfy 0 <= lo < hi <= 1, got {interval}")
         self.model = model
         self.scale = float(scale)
+        self.interval = (lo, hi)
         self.conditions = TextEmbedding.cat([cond, uncond]).as_conditions()
         self.conditions["frame_mask"] = torch.cat([frame_mask, frame_mask])
+        self.cond_conditions = {**cond.as_conditions(), "frame_mask": frame_mask}
 
     def __call__(self, x: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+        lo, hi = self.interval
+        guided = (t >= lo) & (t <= hi)
+        if not guided.any():
+            return self.model(x, t, **self.cond_conditions)
         v_cond, v_uncond = self.model(torch.cat([x, x]), torch.cat([t, t]),
                                       **self.conditions).chunk(2)
-        return v_uncond + self.scale * (v_cond - v_uncond)
+        scale = torch.where(guided, self.scale, 1.0).to(x.dtype).view(-1, *[1] * (x.ndim - 1))
+        return v_uncond + scale * (v_cond - v_uncond)

@@ -48,11 +48,13 @@ def seeded_noise(count: int, max_frames: int, num_groups: int, dim: int, seed: i
 @torch.no_grad()
 def sample_states(field: FlowField, x_0: torch.Tensor, cond: TextEmbedding,
                   uncond: TextEmbedding, latent_lengths: torch.Tensor, *, steps: int,
-                  guidance: float, solver: str = "euler") -> torch.Tensor:
+                  guidance: float, solver: str = "euler",
+                  guidance_interval: tuple[float, float] = (0.0, 1.0)) -> torch.Tensor:
     """Integrate the (guided) field from noise x_0 (B, T, P, D) at t=0 to t=1.
 
     Guidance convention: v = v_uncond + s (v_cond - v_uncond); s = 1 runs the conditional
-    field alone (no unconditional pass is needed for it).
+    field alone (no unconditional pass is needed for it). `guidance_interval` (lo, hi) limits
+    guidance to lo <= t <= hi (`GuidedVelocity`).
 
     Returns:
         (B, T, P, D) terminal states in the normalised code space; padded frames are zero.
@@ -64,7 +66,7 @@ def sample_states(field: FlowField, x_0: torch.Tensor, cond: TextEmbedding,
         def velocity(x, t):
             return field(x, t, **conditions)
     else:
-        velocity = GuidedVelocity(field, cond, uncond, guidance, mask)
+        velocity = GuidedVelocity(field, cond, uncond, guidance, mask, guidance_interval)
     return integrate(velocity, x_0 * mask[..., None, None], steps=steps, solver=solver)
 
 
