@@ -38,11 +38,10 @@ def agreement(row: dict, reference: dict, metrics=("R@3", "FID")) -> dict[str, b
     return {m: abs(row[m][0] - reference[m][0]) <= reference[m][1] for m in metrics}
 
 
-def run(prior: str, evaluator_dir: str | None, rows: list[str], repeats: int,
-        guidance: float | None) -> dict:
+def load_scored_prior(prior: str, evaluator_dir: str | None):
+    """(pipeline, frozen evaluator, dataset, corpus) for a pretrained name or a folder."""
     from mogeflow.data import load_dataset
     from mogeflow.eval.evaluator import TextMotionEvaluator
-    from mogeflow.eval.protocol import evaluate
     from mogeflow.pipeline import MoGeFlowPipeline
     from mogeflow.pretrained import is_pretrained_name, pretrained_evaluator, provenance
 
@@ -56,18 +55,34 @@ def run(prior: str, evaluator_dir: str | None, rows: list[str], repeats: int,
     corpus = (provenance(prior)["corpus"] if is_pretrained_name(prior)
               else {"size": "small", "seed": 0})
     dataset = load_dataset("builtin", size=corpus["size"], seed=corpus["seed"])
-    scale = pipe.defaults.guidance if guidance is None else guidance
+    return pipe, evaluator, dataset, {"size": corpus["size"], "seed": corpus["seed"]}
+
+
+def score_settings(pipe, evaluator, dataset, rows: dict[str, dict], repeats: int,
+                   metrics=METRICS) -> tuple[dict, dict]:
+    """Per row name: the protocol's [mean, 95% half-width] of `metrics` for the pipeline
+    sampled with that row's settings (test split, same draws for every row), and seconds."""
+    from mogeflow.eval.protocol import evaluate
+
     measured, seconds = {}, {}
-    for name in rows:
-        solver, steps = ROWS[name]
+    for name, settings in rows.items():
         began = time.perf_counter()
-        result = evaluate({name: partial(pipe.generate_fn, steps=steps, solver=solver,
-                                         guidance=scale)},
-                          dataset, split="test", repeats=repeats, evaluator=evaluator,
-                          mm_prompts=0, include_real=False)
+        result = evaluate({name: partial(pipe.generate_fn, **settings)}, dataset, split="test",
+                          repeats=repeats, evaluator=evaluator, mm_prompts=0,
+                          include_real=False)
         seconds[name] = round(time.perf_counter() - began, 1)
         measured[name] = {m: [round(iv.mean, 4), round(iv.half_width, 4)]
-                          for m, iv in result.summary()[name].items() if m in METRICS}
+                          for m, iv in result.summary()[name].items() if m in metrics}
+    return measured, seconds
+
+
+def run(prior: str, evaluator_dir: str | None, rows: list[str], repeats: int,
+        guidance: float | None) -> dict:
+    pipe, evaluator, dataset, corpus = load_scored_prior(prior, evaluator_dir)
+    scale = pipe.defaults.guidance if guidance is None else guidance
+    measured, seconds = score_settings(
+        pipe, evaluator, dataset, {name: {"solver": ROWS[name][0], "steps": ROWS[name][1],
+                                          "guidance": scale} for name in rows}, repeats)
     reference = measured.get(REFERENCE)
     table = {name: {"solver": ROWS[name][0], "steps": ROWS[name][1],
                     "field_evaluations": ROWS[name][1] * EVALUATIONS_PER_STEP[ROWS[name][0]],
