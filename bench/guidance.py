@@ -12,14 +12,13 @@ bench/results/guidance.{json,md}.
 
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench.common import RESULTS, write_result  # noqa: E402
-from bench.solvers import load_scored_prior, score_settings  # noqa: E402
+from bench.solvers import load_scored_prior, score_settings, scoring_parser  # noqa: E402
 
 # name -> (guidance scale, guidance interval)
 ROWS = {"s=1": (1.0, (0.0, 1.0)), "s=1.5": (1.5, (0.0, 1.0)), "s=2": (2.0, (0.0, 1.0)),
@@ -57,14 +56,7 @@ def markdown(result: dict) -> str:
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(prog="python bench/guidance.py")
-    parser.add_argument("--prior", default="builtin",
-                        help="a pipeline or prior folder, or a pretrained name (default builtin)")
-    parser.add_argument("--evaluator", default=None,
-                        help="an evaluator folder (default: the pretrained prior's own)")
-    parser.add_argument("--rows", nargs="+", default=list(ROWS), choices=list(ROWS))
-    parser.add_argument("--repeats", type=int, default=5)
-    args = parser.parse_args(argv if argv is not None else [])
+    args = scoring_parser("python bench/guidance.py", ROWS, repeats=5).parse_args(argv if argv is not None else [])
     result = run(args.prior, args.evaluator, args.rows, args.repeats)
     write_result("guidance", result)
     (RESULTS / "guidance.md").write_text(markdown(result))

@@ -112,14 +112,20 @@ def markdown(result: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(prog="python bench/solvers.py")
+def scoring_parser(prog: str, rows, repeats: int) -> argparse.ArgumentParser:
+    """--prior, --evaluator, --rows (of `rows`) and --repeats, as the sampling benches take."""
+    parser = argparse.ArgumentParser(prog=prog)
     parser.add_argument("--prior", default="builtin",
                         help="a pipeline or prior folder, or a pretrained name (default builtin)")
     parser.add_argument("--evaluator", default=None,
                         help="an evaluator folder (default: the pretrained prior's own)")
-    parser.add_argument("--rows", nargs="+", default=list(ROWS), choices=list(ROWS))
-    parser.add_argument("--repeats", type=int, default=10)
+    parser.add_argument("--rows", nargs="+", default=list(rows), choices=list(rows))
+    parser.add_argument("--repeats", type=int, default=repeats)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = scoring_parser("python bench/solvers.py", ROWS, repeats=10)
     parser.add_argument("--guidance", type=float, default=None,
                         help="guidance scale (default: the pipeline's own)")
     args = parser.parse_args(argv if argv is not None else [])
