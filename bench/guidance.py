@@ -21,10 +21,10 @@ from bench.common import RESULTS, write_result  # noqa: E402
 from bench.solvers import load_scored_prior, score_settings, scoring_parser  # noqa: E402
 
 # name -> (guidance scale, guidance interval)
-ROWS = {"s=1": (1.0, (0.0, 1.0)), "s=1.5": (1.5, (0.0, 1.0)), "s=2": (2.0, (0.0, 1.0)),
-        "s=3": (3.0, (0.0, 1.0)), "s=2 t>=0.2": (2.0, (0.2, 1.0)),
-        "s=3 t>=0.2": (3.0, (0.2, 1.0)), "s=3 0.2<=t<=0.8": (3.0, (0.2, 0.8)),
-        "s=2.5 t<=0.8": (2.5, (0.0, 0.8))}
+ROWS = {"s1": (1.0, (0.0, 1.0)), "s1.5": (1.5, (0.0, 1.0)), "s2": (2.0, (0.0, 1.0)),
+        "s3": (3.0, (0.0, 1.0)), "s2_from0.2": (2.0, (0.2, 1.0)),
+        "s3_from0.2": (3.0, (0.2, 1.0)), "s3_0.2to0.8": (3.0, (0.2, 0.8)),
+        "s2.5_to0.8": (2.5, (0.0, 0.8))}
 METRICS = ("R@3", "FID", "MM-Dist", "Diversity", "jerk_ratio", "yaw_travel_ratio")
 
 
@@ -56,7 +56,8 @@ def markdown(result: dict) -> str:
 
 
 def main(argv: list[str] | None = None) -> None:
-    args = scoring_parser("python bench/guidance.py", ROWS, repeats=5).parse_args(argv if argv is not None else [])
+    parser = scoring_parser("python bench/guidance.py", ROWS, repeats=5)
+    args = parser.parse_args(argv if argv is not None else [])
     result = run(args.prior, args.evaluator, args.rows, args.repeats)
     write_result("guidance", result)
     (RESULTS / "guidance.md").write_text(markdown(result))
