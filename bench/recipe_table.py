@@ -1,0 +1,119 @@
+"""The flow-recipe ablation in one table: every lever tried, from the benchmarks' own results.
+
+    python bench/recipe_table.py
+
+Reads, from bench/results:
+- flow_recipe_800.json  training levers, one factor each, 800 steps (`bench/flow_recipe.py`);
+- quality_cpu.json      the cpu recipe at 3000 steps against the categorical prior
+                        (`bench/quality.py --preset cpu`);
+- guidance.json         guidance scale and interval on the shipped prior (`bench/guidance.py`);
+- solvers.json          solver and step budget on the shipped prior (`bench/solvers.py`).
+Each section compares its rows with its own baseline on FID and R@3: "better" / "worse" when
+the 95% intervals are apart, "same" when they overlap. Writes bench/results/flow_recipe.{json,md}.
+A missing result file is named in the table, not skipped silently.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from bench.common import RESULTS, write_result  # noqa: E402
+
+METRICS = ("R@3", "FID", "jerk_ratio")
+REFERENCE_ROWS = {"real motion"}  # and every "... reconstruction" row: floors, not levers
+
+
+def verdict(row: dict, base: dict, metric: str) -> str:
+    """better / worse / same for `metric` of row against base ([mean, half-width] each)."""
+    (m, h), (bm, bh) = row[metric], base[metric]
+    if abs(m - bm) <= h + bh:
+        return "same"
+    lower_is_better = metric == "FID"
+    return "better" if (m < bm) == lower_is_better else "worse"
+
+
+def _pairs(summary: dict) -> dict:
+    """{row: {metric: {mean, half_width}}} -> {row: {metric: [mean, half_width]}}."""
+    return {row: {m: [v["mean"], v["half_width"]] for m, v in metrics.items()}
+            for row, metrics in summary.items()}
+
+
+def sections() -> list[dict]:
+    out = []
+    path = RESULTS / "flow_recipe_800.json"
+    if path.is_file():
+        record = json.loads(path.read_text())
+        rows = _pairs(record["table"]["summary"])
+        out.append({"name": "training levers, one factor each (800 steps)",
+                    "source": path.name, "baseline": "paper s=2", "rows": rows,
+                    "context": f"tokenizer {record['tokenizer_fingerprint'][:12]} "
+                               f"({record['tokenizer_steps']} steps), evaluator "
+                               f"{record['evaluator_fingerprint'][:12]}, "
+                               f"{record['repeats']} repeats",
+                    "departs": [r for r in rows if r.split(" ")[0] in
+                                record["departs_from_paper"]]})
+    path = RESULTS / "quality_cpu.json"
+    if path.is_file():
+        record = json.loads(path.read_text())
+        out.append({"name": "the cpu recipe at the comparison's budget",
+                    "source": path.name, "baseline": "categorical prior",
+                    "rows": _pairs(record["splits"]["test"]["summary"]),
+                    "context": f"{record['budget']['flow']['steps']} steps, guidance "
+                               f"{record['sampling']['guidance']}, evaluator "
+                               f"{record['artifacts']['evaluator'][:12]}, "
+                               f"{record['preset']['repeats']} repeats", "departs": []})
+    for name, title, baseline in (("guidance", "guidance scale and interval (sampling only)",
+                                   "s2"),
+                                  ("solvers", "solver and steps (sampling only)", "euler96")):
+        path = RESULTS / f"{name}.json"
+        if path.is_file():
+            record = json.loads(path.read_text())
+            out.append({"name": title, "source": path.name, "baseline": baseline,
+                        "rows": {r: v["metrics"] for r, v in record["rows"].items()},
+                        "context": f"prior {record['prior']}, tokenizer {record['tokenizer']}, "
+                                   f"evaluator {record['evaluator']}, "
+                                   f"{record['repeats']} repeats", "departs": []})
+    return out
+
+
+def markdown(found: list[dict], missing: list[str]) -> str:
+    lines = ["# Flow recipe: every lever tried", "",
+             "Verdicts against each section's baseline: better / worse when the 95% intervals "
+             "are apart, same when they overlap. Rows marked * add a loss the paper does not "
+             "have.", ""]
+    for sec in found:
+        lines += [f"## {sec['name']}", "", f"`{sec['source']}`: {sec['context']}; baseline "
+                  f"`{sec['baseline']}`.", "",
+                  "| row | " + " | ".join(METRICS) + " | FID vs baseline | R@3 vs baseline |",
+                  "|---" * (len(METRICS) + 3) + "|"]
+        base = sec["rows"].get(sec["baseline"])
+        for row, metrics in sec["rows"].items():
+            cells = [f"{metrics[m][0]:.3f} ± {metrics[m][1]:.3f}" if m in metrics else "-"
+                     for m in METRICS]
+            judged = (["baseline"] * 2 if row == sec["baseline"] else ["reference"] * 2
+                      if row in REFERENCE_ROWS or "reconstruction" in row else [
+                          verdict(metrics, base, m) if base and m in metrics and m in base
+                          else "-" for m in ("FID", "R@3")])
+            star = "*" if row in sec["departs"] else ""
+            lines.append(f"| {row}{star} | " + " | ".join(cells) + " | " + " | ".join(judged)
+                         + " |")
+        lines.append("")
+    for name in missing:
+        lines.append(f"- not measured: `{name}` is not in bench/results")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> None:
+    found = sections()
+    expected = ("flow_recipe_800.json", "quality_cpu.json", "guidance.json", "solvers.json")
+    missing = [n for n in expected if n not in {s["source"] for s in found}]
+    write_result("flow_recipe", {"sections": found, "missing": missing})
+    (RESULTS / "flow_recipe.md").write_text(markdown(found, missing))
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])
