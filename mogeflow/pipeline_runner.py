@@ -77,12 +77,13 @@ PRESETS: dict[str, Preset] = {
                    sample_steps=4, guidance=2.5, n_min=3, n_replacements=20, mm_prompts=2,
                    ablation_preset="tiny", eval_steps=4),
     # `make demo`: the whole method on the small built-in corpus within 20 minutes on 2 idle
-    # cores, .venv included. The prior's steps set both its quality and the run time: 800 steps
-    # gave R@3 0.773 / FID 2.47 in 9 min, 2000 steps 0.952 / 0.710 in 20 min 42 s (its training
-    # 0.33 s/step), so 1600. Guidance 2: with the cpu recipe at 800 steps FID 2.66 at s = 2
-    # against 4.34 at s = 4 (bench/results/flow_recipe_800.md).
+    # cores, .venv included. The prior's steps set both its quality and the run time (fresh
+    # clones): 800 steps R@3 0.773 / FID 2.47 in 9 min 3 s; 1600 steps 0.897 / 1.23 in
+    # 15 min 58 s (0.29 s/step); 2000 steps 0.952 / 0.710 in 20 min 42 s (0.33 s/step); so
+    # 1800. Guidance 2: with the cpu recipe at 800 steps FID 2.66 at s = 2 against 4.34 at
+    # s = 4 (bench/results/flow_recipe_800.md).
     "demo": Preset("demo", dataset_size="small", tokenizer_preset="cpu", tokenizer_steps=1000,
-                   flow_preset="cpu", flow_steps=1600, evaluator_steps=800, repeats=3,
+                   flow_preset="cpu", flow_steps=1800, evaluator_steps=800, repeats=3,
                    n_perm=200, sample_steps=25, guidance=2.0, n_min=20, n_replacements=100,
                    mm_prompts=4, ablation_preset="tiny",
                    ablation_results="bench/results/quality_cpu.json"),
