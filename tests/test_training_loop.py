@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import os
 import sys
 from dataclasses import dataclass
@@ -27,6 +28,7 @@ from mogeflow.training import (
     TrainTask,
     fit,
     init_distributed,
+    plateau,
     read_jsonl,
     shutdown_distributed,
 )
@@ -152,6 +154,32 @@ def test_history_figure_draws_every_trainer_panel_and_refuses_foreign_keys():
     assert [len(line.get_xdata()) for line in lines] == [20, 4]
     with pytest.raises(ValueError, match="none of the panels' keys"):
         history_figure(history, (Panel("loss", ("flow",)),))
+
+
+def _mpjpe_curve(steps: int, every: int = 250, seed: int = 0) -> list[dict]:
+    """Validation MPJPE shaped like the cpu PartVQ's (124 mm at step 500, falling towards
+    ~25 mm), with +-0.5 mm of run-to-run noise."""
+    g = torch.Generator().manual_seed(seed)
+    return [{"step": s, "val_mpjpe_mm": 25.0 + 140.0 * math.exp(-s / 1500)
+             + 0.5 * float(torch.randn((), generator=g))} for s in range(every, steps + 1, every)]
+
+
+def test_plateau_tells_a_falling_curve_from_a_flat_one():
+    # the 2000-step tokenizer was still falling (60 mm at its end); 12000 steps have levelled
+    falling = plateau(_mpjpe_curve(2000, every=100), "val_mpjpe_mm")
+    levelled = plateau(_mpjpe_curve(12000), "val_mpjpe_mm")
+    assert (falling.first, falling.last, falling.points) == (1600, 2000, 5)
+    assert not falling.flat and falling.change < -2 * falling.noise
+    assert levelled.flat and (levelled.first, levelled.points) == (9750, 10)
+    assert abs(levelled.relative_change) < 0.05
+
+
+def test_plateau_needs_four_points_in_its_window():
+    history = [{"step": s, "val_l1": 1.0 / s} for s in (500, 1000, 1500, 2000)]
+    with pytest.raises(ValueError, match="1 records of 'val_l1' in the last 20%"):
+        plateau(history, "val_l1")
+    with pytest.raises(ValueError, match="no record of 'val_mse'"):
+        plateau(history, "val_mse")
 
 
 # ---- every trainer through the loop: resume and DDP ---------------------------------------

@@ -4,7 +4,7 @@
 - `checkpoint`: atomic, resumable checkpoints with every RNG state (`weights_only` loads).
 - `ema`, `schedule`: the weight average and the learning-rate function.
 - `distributed`: torchrun context, collectives, `GlobalBatchSampler`.
-- `progress`, `history`: the progress bar and the JSON-lines metric history.
+- `progress`, `history`: the progress bar, the JSON-lines metric history and its plateau test.
 """
 
 from mogeflow.training.checkpoint import (
@@ -30,7 +30,7 @@ from mogeflow.training.distributed import (
     wrap_ddp,
 )
 from mogeflow.training.ema import EMA
-from mogeflow.training.history import append_jsonl, read_jsonl
+from mogeflow.training.history import Plateau, append_jsonl, plateau, read_jsonl
 from mogeflow.training.loop import (
     CHECKPOINT,
     HISTORY,
@@ -45,9 +45,9 @@ from mogeflow.training.schedule import lr_at, set_lr
 
 __all__ = [
     "CHECKPOINT", "HISTORY", "EMA", "Checkpoint", "DistContext", "FitResult",
-    "GlobalBatchSampler", "LoopConfig", "Progress", "StepOutput", "TrainTask", "all_gather_cat",
+    "GlobalBatchSampler", "LoopConfig", "Plateau", "Progress", "StepOutput", "TrainTask", "all_gather_cat",
     "all_reduce_mean", "all_reduce_sum_", "append_jsonl", "fit", "init_distributed", "is_main",
-    "load_checkpoint", "log", "lr_at", "read_jsonl", "rng_state", "save_checkpoint",
+    "load_checkpoint", "log", "lr_at", "plateau", "read_jsonl", "rng_state", "save_checkpoint",
     "seed_everything", "set_lr", "set_rng_state", "shutdown_distributed", "unwrap",
     "world_size", "wrap_ddp",
 ]
