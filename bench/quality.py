@@ -9,8 +9,9 @@ parameter-matched ResidualVQ, the evaluator, MoGeFlow on each and the masked cat
 on the PartVQ, all priors with the same steps, batch, optimiser and body size, and scores every
 row through `mogeflow.eval.protocol.evaluate`. Writes bench/results/quality_<preset>.json and
 quality_<preset>.md (test split; real subset for the reconstruction rows). A variant
-(`--no-rvq`, `--guidance`, `--repeats`) gets its own result name and reuses the preset's
-artifacts; `--flow-steps` trains new priors.
+(`--no-rvq`, `--guidance`, `--repeats`, `--tag`) gets its own result name and reuses the
+preset's artifacts; `--flow-steps` trains new priors, and so do tokenizers given with
+`--partvq`/`--rvq` (e.g. those of bench/tokenizer_plateau.py, named with `--tag plateau`).
 """
 
 from __future__ import annotations
@@ -72,6 +73,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--guidance", type=float, help="override the preset's guidance scale")
     parser.add_argument("--no-rvq", action="store_true",
                         help="the PartVQ rows only (no ResidualVQ, no RVQ + flow)")
+    parser.add_argument("--tag", help="added to the result's name, e.g. what the given "
+                                      "tokenizers are (--partvq ... --tag plateau)")
     args = parser.parse_args(argv if argv is not None else [])
     preset = get_preset(args.preset)
     changed = {k: v for k, v in (("flow_steps", args.flow_steps), ("repeats", args.repeats),
@@ -79,7 +82,8 @@ def main(argv: list[str] | None = None) -> None:
     # a variant gets its own name, so it never overwrites the preset's results; its
     # artifacts are the preset's (same folder, same keys): only the scoring differs
     suffix = "_".join([f"{k.split('_')[0]}{v:g}" for k, v in changed.items()]
-                      + (["partvq_only"] if args.no_rvq else []))
+                      + (["partvq_only"] if args.no_rvq else [])
+                      + ([args.tag] if args.tag else []))
     if suffix:
         preset = dataclasses.replace(preset, name=f"{preset.name}_{suffix}", **changed)
     given = {k: getattr(args, k) for k in ("partvq", "rvq") if getattr(args, k)}

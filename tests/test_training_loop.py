@@ -172,6 +172,8 @@ def test_plateau_tells_a_falling_curve_from_a_flat_one():
     assert not falling.flat and falling.change < -2 * falling.noise
     assert levelled.flat and (levelled.first, levelled.points) == (9750, 10)
     assert abs(levelled.relative_change) < 0.05
+    # the benches write it as JSON
+    assert json.loads(json.dumps({**dataclasses.asdict(levelled), "flat": levelled.flat}))["flat"]
 
 
 def test_plateau_needs_four_points_in_its_window():

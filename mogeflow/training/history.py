@@ -58,7 +58,7 @@ class Plateau:
 
     @property
     def flat(self) -> bool:
-        return abs(self.change) <= 2 * self.noise
+        return bool(abs(self.change) <= 2 * self.noise)
 
     @property
     def relative_change(self) -> float:
@@ -87,4 +87,5 @@ def plateau(history: list[dict], key: str, last: float = 0.2) -> Plateau:
     slope_se = float(np.sqrt((residuals ** 2).sum() / (len(steps) - 2) / spread))
     span = steps[-1] - steps[0]
     return Plateau(key=key, first=int(steps[0]), last=int(steps[-1]), points=len(steps),
-                   change=float(slope * span), noise=slope_se * span, mean=float(values.mean()))
+                   change=float(slope * span), noise=float(slope_se * span),
+                   mean=float(values.mean()))
