@@ -6,6 +6,7 @@ Reads, from bench/results:
 - flow_recipe_800.json  training levers, one factor each, 800 steps (`bench/flow_recipe.py`);
 - quality_cpu.json      the cpu recipe at 3000 steps against the categorical prior
                         (`bench/quality.py --preset cpu`);
+- quality_cpu_plateau.json  the same on the 6000-step tokenizers (`--tag plateau`);
 - guidance.json         guidance scale and interval on the shipped prior (`bench/guidance.py`);
 - solvers.json          solver and step budget on the shipped prior (`bench/solvers.py`).
 Each section compares its rows with its own baseline on FID and R@3: "better" / "worse" when
@@ -56,16 +57,18 @@ def sections() -> list[dict]:
                                f"{record['repeats']} repeats",
                     "departs": [r for r in rows if r.split(" ")[0] in
                                 record["departs_from_paper"]]})
-    path = RESULTS / "quality_cpu.json"
-    if path.is_file():
-        record = json.loads(path.read_text())
-        out.append({"name": "the cpu recipe at the comparison's budget",
-                    "source": path.name, "baseline": "categorical prior",
-                    "rows": _pairs(record["splits"]["test"]["summary"]),
-                    "context": f"{record['budget']['flow']['steps']} steps, guidance "
-                               f"{record['sampling']['guidance']}, evaluator "
-                               f"{record['artifacts']['evaluator'][:12]}, "
-                               f"{record['preset']['repeats']} repeats", "departs": []})
+    for name, title in (("quality_cpu", "the cpu recipe at the comparison's budget"),
+                        ("quality_cpu_plateau", "the same comparison on the 6000-step "
+                                                "tokenizers (bench/tokenizer_plateau.py)")):
+        path = RESULTS / f"{name}.json"
+        if path.is_file():
+            record = json.loads(path.read_text())
+            out.append({"name": title, "source": path.name, "baseline": "categorical prior",
+                        "rows": _pairs(record["splits"]["test"]["summary"]),
+                        "context": f"{record['budget']['flow']['steps']} steps, guidance "
+                                   f"{record['sampling']['guidance']}, evaluator "
+                                   f"{record['artifacts']['evaluator'][:12]}, "
+                                   f"{record['preset']['repeats']} repeats", "departs": []})
     for name, title, baseline in (("guidance", "guidance scale and interval (sampling only)",
                                    "s2"),
                                   ("solvers", "solver and steps (sampling only)", "euler96")):
