@@ -36,10 +36,10 @@ KINDS = ("partvq", "rvq")
 def configs(dataset, steps: int, val_every: int) -> dict:
     """The cpu preset at `steps` for each kind; the RVQ's width matches the PartVQ's size."""
     from mogeflow.baselines.comparison import matched_rvq_width
+    from mogeflow.flow.model import count_parameters
     from mogeflow.tokenizer.config import train_preset
     from mogeflow.tokenizer.partition import resolve_partition
     from mogeflow.tokenizer.partvq import PartVQ
-    from mogeflow.flow.model import count_parameters
 
     part = train_preset("cpu", steps=steps, val_every=val_every, skeleton=dataset.skeleton)
     table = dataset.clips("train")

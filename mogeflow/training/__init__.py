@@ -44,10 +44,10 @@ from mogeflow.training.progress import Progress
 from mogeflow.training.schedule import lr_at, set_lr
 
 __all__ = [
-    "CHECKPOINT", "HISTORY", "EMA", "Checkpoint", "DistContext", "FitResult",
-    "GlobalBatchSampler", "LoopConfig", "Plateau", "Progress", "StepOutput", "TrainTask", "all_gather_cat",
+    "CHECKPOINT", "HISTORY", "EMA", "Checkpoint", "DistContext", "FitResult", "GlobalBatchSampler",
+    "LoopConfig", "Plateau", "Progress", "StepOutput", "TrainTask", "all_gather_cat",
     "all_reduce_mean", "all_reduce_sum_", "append_jsonl", "fit", "init_distributed", "is_main",
     "load_checkpoint", "log", "lr_at", "plateau", "read_jsonl", "rng_state", "save_checkpoint",
-    "seed_everything", "set_lr", "set_rng_state", "shutdown_distributed", "unwrap",
-    "world_size", "wrap_ddp",
+    "seed_everything", "set_lr", "set_rng_state", "shutdown_distributed", "unwrap", "world_size",
+    "wrap_ddp",
 ]
