@@ -10,7 +10,6 @@ Run: `nice -n 10 python -m bench tokenizer` (runs go to runs/bench_tokenizer/).
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import shutil
 import time
@@ -19,7 +18,7 @@ from pathlib import Path
 import torch
 
 from bench.common import write_result
-from mogeflow.baselines.comparison import matched_rvq_width
+from mogeflow.baselines.comparison import matched_rvq_config
 from mogeflow.configs import config_to_dict
 from mogeflow.data import load_dataset
 from mogeflow.tokenizer.config import train_preset
@@ -81,9 +80,7 @@ def main() -> None:
     config = train_preset("cpu")
     partvq = run(dataset, config, "partvq")
     part = Partition.load(RUNS / "partvq" / "partition.json")
-    width = matched_rvq_width(param_count(PartVQ(config.tokenizer, part.dims)), config)
-    rvq_config = dataclasses.replace(
-        config, tokenizer=dataclasses.replace(config.tokenizer, kind="rvq", width=width))
+    rvq_config = matched_rvq_config(config, param_count(PartVQ(config.tokenizer, part.dims)))
     rvq = run(dataset, rvq_config, "rvq")
     test = partvq["test"]
     write_result("tokenizer", {

@@ -35,7 +35,7 @@ KINDS = ("partvq", "rvq")
 
 def configs(dataset, steps: int, val_every: int) -> dict:
     """The cpu preset at `steps` for each kind; the RVQ's width matches the PartVQ's size."""
-    from mogeflow.baselines.comparison import matched_rvq_width
+    from mogeflow.baselines.comparison import matched_rvq_config
     from mogeflow.flow.model import count_parameters
     from mogeflow.tokenizer.config import train_preset
     from mogeflow.tokenizer.partition import resolve_partition
@@ -45,9 +45,7 @@ def configs(dataset, steps: int, val_every: int) -> dict:
     table = dataset.clips("train")
     partition = resolve_partition(part.partition, [table.clip(i) for i in range(len(table))],
                                   dataset.skeleton, num_groups=part.num_groups, seed=part.seed)
-    width = matched_rvq_width(count_parameters(PartVQ(part.tokenizer, partition.dims)), part)
-    rvq = dataclasses.replace(part, tokenizer=dataclasses.replace(part.tokenizer, kind="rvq",
-                                                                  width=width))
+    rvq = matched_rvq_config(part, count_parameters(PartVQ(part.tokenizer, partition.dims)))
     return {"partvq": part, "rvq": rvq}
 
 

@@ -113,6 +113,13 @@ def matched_rvq_width(partvq_params: int, config: TrainConfig) -> int:
                key=lambda w: abs(count(w) - partvq_params))
 
 
+def matched_rvq_config(config: TrainConfig, partvq_params: int) -> TrainConfig:
+    """`config` (a PartVQ's) for the ResidualVQ whose parameter count matches `partvq_params`."""
+    width = matched_rvq_width(partvq_params, config)
+    return dataclasses.replace(config, tokenizer=dataclasses.replace(config.tokenizer,
+                                                                     kind="rvq", width=width))
+
+
 def cached_tokenizer(dataset, config: TrainConfig, root: Path, *, progress: bool = True
                      ) -> Path:
     """The frozen folder of `config`'s tokenizer on `dataset`, `root/tokenizer-<kind>-<key>/
@@ -242,9 +249,7 @@ def run_comparison(preset: str | ComparisonPreset = "tiny", *, dataset=None,
     # 3. a ResidualVQ matched to the PartVQ's parameter count, and its flow prior
     part_params = count_parameters(partvq.model)
     if include_rvq:
-        width = matched_rvq_width(part_params, part_config)
-        rvq = tokenizer("rvq", dataclasses.replace(part_config, tokenizer=dataclasses.replace(
-            part_config.tokenizer, kind="rvq", width=width)))
+        rvq = tokenizer("rvq", matched_rvq_config(part_config, part_params))
         priors["rvq"] = flow_prior("rvq", rvq)
         lap("rvq_and_prior")
 
