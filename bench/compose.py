@@ -351,13 +351,12 @@ def main(argv: list[str] | None = None) -> None:
 
     import torch
 
-    from bench.flow_recipe import LEVERS
+    from bench.flow_recipe import lever_config
     from mogeflow.baselines.comparison import cached_tokenizer
     from mogeflow.configs import config_to_dict
     from mogeflow.data import load_dataset
     from mogeflow.data.split_cache import cache_root
     from mogeflow.fingerprint import fingerprint_json, short
-    from mogeflow.flow.train import FlowTrainConfig
     from mogeflow.pipeline import MoGeFlowPipeline
     from mogeflow.tokenizer.config import train_preset
     from mogeflow.tokenizer.frozen import FrozenTokenizer
@@ -374,7 +373,7 @@ def main(argv: list[str] | None = None) -> None:
                      "flow_recipe` first (this benchmark does not train)")
     tok_dir = cached_tokenizer(dataset, config, root)
     tokenizer = FrozenTokenizer.load(tok_dir)
-    flow = FlowTrainConfig.for_preset("cpu", steps=800, **LEVERS["endpoint_code_ce"])
+    flow = lever_config("endpoint_code_ce", 800)
     key = short(fingerprint_json({"tokenizer": tokenizer.fingerprint,
                                   "config": config_to_dict(flow)}))
     prior_dir = root / f"flow-endpoint_code_ce-{key}" / "prior"

@@ -2,17 +2,24 @@
 
     python -m bench flow_recipe                   # demo-size: 1000-step tokenizer, 800 steps
     python bench/flow_recipe.py --steps 3000 --repeats 10 --levers paper code_ce
+    python bench/flow_recipe.py --steps 3000 --repeats 5 --default-evaluator \
+        --tokenizer runs/bench_plateau/tokenizer-partvq-<key>/tokenizer \
+        --root runs/bench_quality --levers endpoint_code_ce ema0.9995 --tag plateau
 
-Every row shares one frozen PartVQ (cpu preset, `--tokenizer-steps`), one frozen evaluator
-(`--evaluator-steps`), the small built-in corpus and `--steps` optimiser steps through the one
-training loop; each lever changes one `FlowTrainConfig` field from the cpu preset (the paper's
-recipe: t ~ U(0, 1), velocity MSE, no code loss). The masked categorical prior is trained with
-`MaskedTrainConfig.matching` of the same flow config. Scored on the test split with the
-standard protocol (`--repeats` repeats, 95% intervals, no MultiModality), 10 Euler steps for
-the flows and 10 decoding steps for the masked prior, at each `--guidance`.
+Every row shares one frozen PartVQ (cpu preset, `--tokenizer-steps`, or a given `--tokenizer`
+folder), one frozen evaluator (`--evaluator-steps`, or the shipped one with
+`--default-evaluator`, as bench/quality.py uses), the small built-in corpus and `--steps`
+optimiser steps through the one training loop. Each lever names a whole set of
+`FlowTrainConfig` overrides of the cpu preset: the first group rebuilds the paper's recipe
+(t ~ U(0, 1), velocity MSE, no code loss) and changes one thing of it; `endpoint_code_ce` is
+the cpu preset itself, and the second group changes one thing of that. The masked categorical
+prior is trained with `MaskedTrainConfig.matching` of the cpu preset. Scored on the test split
+with the standard protocol (`--repeats` repeats, 95% intervals, no MultiModality), 10 Euler
+steps for the flows and 10 decoding steps for the masked prior, at each `--guidance`.
 
-Artifacts are cached under `--root` (keyed by config), so a rerun scores without retraining.
-Results: bench/results/flow_recipe_<steps>.{json,md}.
+Artifacts are cached under `--root` (keyed by tokenizer and config), so a rerun scores without
+retraining, and `--train-only` lets levers train in separate processes side by side. Results:
+bench/results/flow_recipe_<steps>[_<tag>].{json,md}.
 """
 
 from __future__ import annotations
@@ -29,16 +36,35 @@ os.environ.setdefault("TRANSFORMERS_OFFLINE", "1")
 
 from bench.common import RESULTS, write_result  # noqa: E402
 
-# one factor each, relative to the cpu preset (the paper's recipe)
+# the paper's recipe, spelled out: the cpu preset departs from it (endpoint weighting + code CE)
+PAPER = {"loss_weighting": "velocity", "code_ce_weight": 0.0}
 LEVERS = {
-    "paper": {},
-    "logit_normal": {"time_sampling": "logit_normal"},
-    "logit_normal_late": {"time_sampling": "logit_normal", "time_loc": 1.0},
-    "endpoint": {"loss_weighting": "endpoint"},
-    "code_ce": {"code_ce_weight": 1.0},
-    "endpoint_code_ce": {"loss_weighting": "endpoint", "code_ce_weight": 1.0},
+    # one factor each relative to the paper's recipe
+    "paper": PAPER,
+    "logit_normal": {**PAPER, "time_sampling": "logit_normal"},
+    "logit_normal_late": {**PAPER, "time_sampling": "logit_normal", "time_loc": 1.0},
+    "endpoint": {**PAPER, "loss_weighting": "endpoint"},
+    "code_ce": {**PAPER, "code_ce_weight": 1.0},
+    # the cpu preset itself
+    "endpoint_code_ce": {},
+    # one factor each relative to the cpu preset
+    "ema0.9995": {"ema_decay": 0.9995},
+    "lr5e-4": {"lr": 5e-4},
+    "cpu_logit_normal": {"time_sampling": "logit_normal"},
+    "self_cond": {"field": {"self_condition": True}},
 }
-DEPARTS = {"code_ce", "endpoint_code_ce"}  # add a loss the paper does not have
+
+
+def lever_config(name: str, steps: int):
+    """The `FlowTrainConfig` of lever `name` at `steps` (a "field" entry overrides the cpu
+    preset's architecture)."""
+    from mogeflow.flow.model import preset_config
+    from mogeflow.flow.train import FlowTrainConfig
+
+    overrides = dict(LEVERS[name])
+    if "field" in overrides:
+        overrides["field_config"] = preset_config("cpu", **overrides.pop("field"))
+    return FlowTrainConfig.for_preset("cpu", steps=steps, **overrides)
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -46,13 +72,21 @@ def main(argv: list[str] | None = None) -> None:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--steps", type=int, default=800, help="optimiser steps per prior")
     parser.add_argument("--tokenizer-steps", type=int, default=1000)
+    parser.add_argument("--tokenizer", help="a frozen PartVQ folder to use instead of training "
+                                            "one (e.g. bench/tokenizer_plateau.py's)")
     parser.add_argument("--evaluator-steps", type=int, default=800)
+    parser.add_argument("--default-evaluator", action="store_true",
+                        help="score with the shipped evaluator (bench/quality.py's) instead of "
+                             "one trained for --evaluator-steps")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--guidance", type=float, nargs="+", default=[2.0, 4.0])
     parser.add_argument("--levers", nargs="+", default=list(LEVERS), choices=list(LEVERS))
     parser.add_argument("--no-masked", action="store_true", help="skip the categorical row")
     parser.add_argument("--root", default=None,
                         help="artifact cache (default $MOGEFLOW_CACHE/bench/flow_recipe)")
+    parser.add_argument("--train-only", action="store_true",
+                        help="train (or find) the levers' priors and stop before scoring")
+    parser.add_argument("--tag", help="added to the result's name")
     parser.add_argument("--threads", type=int, default=1)
     args = parser.parse_args(argv if argv is not None else [])
 
@@ -67,6 +101,7 @@ def main(argv: list[str] | None = None) -> None:
     from mogeflow.eval.train_evaluator import EvaluatorTrainConfig, load_evaluator
     from mogeflow.fingerprint import fingerprint_json, short
     from mogeflow.flow.code_captions import code_caption_sets
+    from mogeflow.flow.model import count_parameters
     from mogeflow.flow.train import FlowTrainConfig, train_flow
     from mogeflow.pipeline import MoGeFlowPipeline
     from mogeflow.tokenizer.config import train_preset
@@ -77,16 +112,18 @@ def main(argv: list[str] | None = None) -> None:
     seconds: dict[str, float] = {}
     start = time.perf_counter()
     dataset = load_dataset("builtin", size="small")
-    tok_dir = cached_tokenizer(dataset, train_preset("cpu", steps=args.tokenizer_steps), root)
+    tok_dir = (Path(args.tokenizer) if args.tokenizer else
+               cached_tokenizer(dataset, train_preset("cpu", steps=args.tokenizer_steps), root))
     tokenizer = FrozenTokenizer.load(tok_dir)
-    evaluator = load_evaluator(dataset, cache_dir=root / "evaluators",
-                               config=EvaluatorTrainConfig(steps=args.evaluator_steps))
+    evaluator = (load_evaluator(dataset) if args.default_evaluator else
+                 load_evaluator(dataset, cache_dir=root / "evaluators",
+                                config=EvaluatorTrainConfig(steps=args.evaluator_steps)))
     sets = code_caption_sets(tokenizer, dataset, root / f"codes-{short(tokenizer.fingerprint)}")
     seconds["tokenizer_evaluator"] = time.perf_counter() - start
 
-    rows, configs = {}, {}
+    rows, configs, parameters, departs = {}, {}, {}, []
     for name in args.levers:
-        config = FlowTrainConfig.for_preset("cpu", steps=args.steps, **LEVERS[name])
+        config = lever_config(name, args.steps)
         key = short(fingerprint_json({"tokenizer": tokenizer.fingerprint,
                                       "config": config_to_dict(config)}))
         run = root / f"flow-{name}-{key}"
@@ -95,8 +132,11 @@ def main(argv: list[str] | None = None) -> None:
                  train_flow(tokenizer, *sets, config, run, cache_dir=root / "text_cache",
                             tokenizer_dir=tok_dir))
         seconds[f"train_{name}"] = time.perf_counter() - began
-        pipe = MoGeFlowPipeline.from_pretrained(prior, tokenizer=tokenizer)
         configs[name] = LEVERS[name]
+        if config.code_ce_weight > 0:
+            departs.append(name)
+        pipe = MoGeFlowPipeline.from_pretrained(prior, tokenizer=tokenizer)
+        parameters[name] = count_parameters(pipe.prior.field)
         for s in args.guidance:
             rows[f"{name} s={s:g}"] = (lambda c, n, seed, pipe=pipe, s=s: pipe.generate_fn(
                 c, n, seed, steps=10, guidance=s, terminal="nearest"))
@@ -110,9 +150,13 @@ def main(argv: list[str] | None = None) -> None:
                   train_masked(tokenizer, *sets, config, run, cache_dir=root / "text_cache"))
         seconds["train_masked"] = time.perf_counter() - began
         masked = MaskedPriorPipeline.from_pretrained(folder, tokenizer)
+        parameters["categorical"] = count_parameters(masked.model)
         for s in args.guidance:
             rows[f"categorical s={s:g}"] = (lambda c, n, seed, s=s: masked.generate_fn(
                 c, n, seed, steps=10, guidance=s))
+    if args.train_only:
+        print(f"trained: {', '.join(configs)} under {root}")
+        return
     rows["tokenizer reconstruction"] = tokenizer_reconstruction(tokenizer)
 
     began = time.perf_counter()
@@ -121,28 +165,34 @@ def main(argv: list[str] | None = None) -> None:
     seconds["scoring"] = time.perf_counter() - began
     print(result.table())
     table = result.to_dict()
-    name = f"flow_recipe_{args.steps}"
+    name = f"flow_recipe_{args.steps}" + (f"_{args.tag}" if args.tag else "")
+    tokenizer_text = (f"tokenizer {tok_dir}" if args.tokenizer else
+                      f"tokenizer {args.tokenizer_steps} steps")
+    evaluator_text = ("the shipped evaluator" if args.default_evaluator else
+                      f"evaluator {args.evaluator_steps} steps")
     write_result(name, {"steps": args.steps, "tokenizer_steps": args.tokenizer_steps,
-                        "evaluator_steps": args.evaluator_steps, "repeats": args.repeats,
+                        "evaluator_steps": None if args.default_evaluator else
+                        args.evaluator_steps, "repeats": args.repeats,
                         "tokenizer": str(tok_dir), "tokenizer_fingerprint": tokenizer.fingerprint,
                         "evaluator_fingerprint": evaluator.fingerprint, "levers": configs,
-                        "departs_from_paper": sorted(DEPARTS & set(configs)),
+                        "departs_from_paper": departs, "parameters": parameters,
                         "table": table, "seconds": seconds})
     summary = table["summary"]
     floor = summary["tokenizer reconstruction"]["FID"]["mean"]
-    metrics = ("R@3", "FID", "MM-Dist", "Diversity")
+    metrics = ("R@3", "FID", "MM-Dist", "Diversity", "jerk_ratio")
     lines = [f"# Flow recipe levers: {args.steps} steps, {args.repeats} repeats (test split, "
-             f"small corpus; tokenizer {args.tokenizer_steps} steps, fingerprint "
-             f"{short(tokenizer.fingerprint)}; evaluator {args.evaluator_steps} steps, "
-             f"{short(evaluator.fingerprint)})", "",
-             "Rows marked * add a loss the paper does not have.", "",
-             "| row | " + " | ".join(metrics) + " | FID / reconstruction FID |",
-             "|---" * (len(metrics) + 2) + "|"]
+             f"small corpus; {tokenizer_text}, fingerprint {short(tokenizer.fingerprint)}; "
+             f"{evaluator_text}, {short(evaluator.fingerprint)})", "",
+             "Rows marked * add a loss the paper does not have (the code cross-entropy).", "",
+             "| row | " + " | ".join(metrics) + " | FID / reconstruction FID | parameters |",
+             "|---" * (len(metrics) + 3) + "|"]
     for row, values in summary.items():
-        mark = "*" if row.split(" ")[0] in DEPARTS else ""
+        lever = row.split(" ")[0]
+        mark = "*" if lever in departs else ""
+        count = f"{parameters[lever]:,}" if lever in parameters else "-"
         lines.append(f"| {row}{mark} | " + " | ".join(interval_cell(values.get(m))
                                                       for m in metrics)
-                     + f" | {values['FID']['mean'] / floor:.2f} |")
+                     + f" | {values['FID']['mean'] / floor:.2f} | {count} |")
     (RESULTS / f"{name}.md").write_text("\n".join(lines) + "\n")
 
 

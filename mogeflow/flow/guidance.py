@@ -58,12 +58,18 @@ class GuidedVelocity:
         self.conditions["frame_mask"] = torch.cat([frame_mask, frame_mask])
         self.cond_conditions = {**cond.as_conditions(), "frame_mask": frame_mask}
 
-    def __call__(self, x: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+    def __call__(self, x: torch.Tensor, t: torch.Tensor,
+                 self_cond: torch.Tensor | None = None) -> torch.Tensor:
+        """Guided velocity (B, ...) at x (B, ...), t (B,); `self_cond` (B, ...), the endpoint
+        estimate of a self-conditioning field, goes to both passes."""
         lo, hi = self.interval
         guided = (t >= lo) & (t <= hi)
+        extra = {} if self_cond is None else {"self_cond": self_cond}
         if not guided.any():
-            return self.model(x, t, **self.cond_conditions)
+            return self.model(x, t, **self.cond_conditions, **extra)
+        if self_cond is not None:
+            extra = {"self_cond": torch.cat([self_cond, self_cond])}
         v_cond, v_uncond = self.model(torch.cat([x, x]), torch.cat([t, t]),
-                                      **self.conditions).chunk(2)
+                                      **self.conditions, **extra).chunk(2)
         scale = torch.where(guided, self.scale, 1.0).to(x.dtype).view(-1, *[1] * (x.ndim - 1))
         return v_uncond + scale * (v_cond - v_uncond)

@@ -64,6 +64,10 @@ class FlowFieldConfig:
             a softmax mixture of the frozen codebook entries; see the module docstring).
         num_codes: K, entries per codebook (read by the codebook head only).
         min_remaining_time: the codebook head's floor on 1 - t.
+        self_condition: the field also reads an earlier estimate of the endpoint x_1
+            (`self_cond`, B, T, P, D; zeros = none), through per-group projections added to
+            the input ones (self-conditioning, Chen et al. 2022, "Analog Bits"). Training
+            feeds it half the time; the sampler feeds the previous evaluation's estimate.
     """
 
     num_groups: int = 6
@@ -78,6 +82,7 @@ class FlowFieldConfig:
     velocity_head: str = "linear"
     num_codes: int = 128
     min_remaining_time: float = 0.05
+    self_condition: bool = False
 
     def __post_init__(self) -> None:
         if self.velocity_head not in VELOCITY_HEADS:
@@ -211,6 +216,10 @@ class FlowField(nn.Module):
         self.group_in = nn.ModuleList(
             nn.Sequential(nn.LayerNorm(c.group_dim), nn.Linear(c.group_dim, h // c.num_groups))
             for _ in range(c.num_groups))
+        if c.self_condition:
+            self.self_cond_in = nn.ModuleList(
+                nn.Linear(c.group_dim, h // c.num_groups, bias=False)
+                for _ in range(c.num_groups))
         self.time_mlp = nn.Sequential(nn.Linear(c.time_freq_dim, h), nn.SiLU(), nn.Linear(h, h))
         self.pooled_in = nn.Linear(c.pooled_dim, h)
         self.text_in = nn.Sequential(nn.LayerNorm(c.text_dim), nn.Linear(c.text_dim, h))
@@ -229,27 +238,34 @@ class FlowField(nn.Module):
         self.reset_parameters()
 
     def reset_parameters(self) -> None:
-        """Xavier linears; AdaLN-Zero: modulations and output heads start at zero."""
+        """Xavier linears; AdaLN-Zero: modulations and output heads start at zero, and so do
+        the self-conditioning projections (the field starts as one without them)."""
         for m in self.modules():
             if isinstance(m, nn.Linear):
                 nn.init.xavier_uniform_(m.weight)
-                nn.init.zeros_(m.bias)
+                if m.bias is not None:
+                    nn.init.zeros_(m.bias)
         zeroed = [b.modulation[-1] for b in self.blocks]
         zeroed += [self.modulation_out[-1], *self.group_out]
+        zeroed += list(self.self_cond_in) if self.config.self_condition else []
         for m in zeroed:
             nn.init.zeros_(m.weight)
-            nn.init.zeros_(m.bias)
+            if m.bias is not None:
+                nn.init.zeros_(m.bias)
 
     def forward(self, x: torch.Tensor, t: torch.Tensor | float, *, text_tokens: torch.Tensor,
                 text_mask: torch.Tensor, text_pooled: torch.Tensor,
-                frame_mask: torch.Tensor | None = None) -> torch.Tensor:
+                frame_mask: torch.Tensor | None = None,
+                self_cond: torch.Tensor | None = None) -> torch.Tensor:
         """Velocity (B, T, P, D) at state x and flow time t (see `velocity_and_logits`)."""
         return self.velocity_and_logits(x, t, text_tokens=text_tokens, text_mask=text_mask,
-                                        text_pooled=text_pooled, frame_mask=frame_mask)[0]
+                                        text_pooled=text_pooled, frame_mask=frame_mask,
+                                        self_cond=self_cond)[0]
 
     def velocity_and_logits(self, x: torch.Tensor, t: torch.Tensor | float, *,
                             text_tokens: torch.Tensor, text_mask: torch.Tensor,
-                            text_pooled: torch.Tensor, frame_mask: torch.Tensor | None = None
+                            text_pooled: torch.Tensor, frame_mask: torch.Tensor | None = None,
+                            self_cond: torch.Tensor | None = None
                             ) -> tuple[torch.Tensor, torch.Tensor | None]:
         """Velocity at state x and flow time t, and the codebook head's code logits.
 
@@ -259,6 +275,8 @@ class FlowField(nn.Module):
             text_tokens: (B, L, C) text token states; text_mask: (B, L) bool, True = real.
             text_pooled: (B, C_pooled) sentence vector.
             frame_mask: (B, T) bool, True = valid latent frame (None = all valid).
+            self_cond: (B, T, P, D) earlier endpoint estimate, for a `self_condition` field
+                only (None = zeros, i.e. no estimate yet).
 
         Returns:
             (B, T, P, D) velocity, zero at padded frames, which never influence valid ones;
@@ -277,6 +295,17 @@ class FlowField(nn.Module):
                              "for the unconditional input)")
 
         h = torch.cat([proj(x[:, :, g]) for g, proj in enumerate(self.group_in)], dim=-1)
+        if self_cond is not None and not self.config.self_condition:
+            raise ValueError("self_cond was given but this field was built without "
+                             "self_condition (FlowFieldConfig.self_condition=False)")
+        if self.config.self_condition:
+            # zeros when there is no estimate yet, so the projection is in every graph (DDP)
+            sc = torch.zeros_like(x) if self_cond is None else self_cond
+            if sc.shape != x.shape:
+                raise ValueError(f"self_cond must have x's shape {tuple(x.shape)}, got "
+                                 f"{tuple(sc.shape)}")
+            h = h + torch.cat([proj(sc[:, :, g]) for g, proj in enumerate(self.self_cond_in)],
+                              dim=-1)
         h = h * frame_mask[..., None]
         cond = self.time_mlp(timestep_features(t, self.config.time_freq_dim).to(x.dtype))
         cond = cond + self.pooled_in(text_pooled)

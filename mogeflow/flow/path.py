@@ -54,3 +54,11 @@ class RectifiedPath:
         x_1_hat; x (B, ...), t (B,), with 1 - t floored at `min_remaining` (no blow-up at 1)."""
         remaining = (1 - t).clamp_min(min_remaining).to(x_t.dtype)
         return (x_1_hat - x_t) / remaining.view(-1, *([1] * (x_t.dim() - 1)))
+
+    @staticmethod
+    def endpoint_from(velocity: torch.Tensor, x_t: torch.Tensor, t: torch.Tensor,
+                      min_remaining: float) -> torch.Tensor:
+        """x_t + (1 - t) v: the endpoint a velocity points at (the inverse of
+        `velocity_toward`, with the same floor on 1 - t); x, v (B, ...), t (B,)."""
+        remaining = (1 - t).clamp_min(min_remaining).to(x_t.dtype)
+        return x_t + remaining.view(-1, *([1] * (x_t.dim() - 1))) * velocity

@@ -46,13 +46,14 @@ class FlowPrior(nn.Module):
 
     def forward(self, x_t: torch.Tensor, t: torch.Tensor, *, text_tokens: torch.Tensor,
                 text_mask: torch.Tensor, text_pooled: torch.Tensor, frame_mask: torch.Tensor,
-                length_pooled: torch.Tensor
+                length_pooled: torch.Tensor, self_cond: torch.Tensor | None = None
                 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
         """Velocity (B, T, P, D), length logits (B, L) and the codebook head's code logits
-        (B, T, P, K; None for the linear head) in one call (one DDP forward)."""
+        (B, T, P, K; None for the linear head) in one call (one DDP forward). `self_cond`:
+        (B, T, P, D) endpoint estimate of a self-conditioning field (None = zeros)."""
         v, code_logits = self.field.velocity_and_logits(
             x_t, t, text_tokens=text_tokens, text_mask=text_mask, text_pooled=text_pooled,
-            frame_mask=frame_mask)
+            frame_mask=frame_mask, self_cond=self_cond)
         return v, self.length(length_pooled), code_logits
 
 

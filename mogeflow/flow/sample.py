@@ -21,6 +21,7 @@ from mogeflow.checks import check_choice
 from mogeflow.flow.codespace import CodeSpace
 from mogeflow.flow.guidance import GuidedVelocity
 from mogeflow.flow.model import FlowField
+from mogeflow.flow.path import RectifiedPath
 from mogeflow.flow.solvers import integrate
 from mogeflow.text.encoders import TextEmbedding
 
@@ -45,6 +46,25 @@ def seeded_noise(count: int, max_frames: int, num_groups: int, dim: int, seed: i
     return torch.randn(count, max_frames, num_groups, dim, generator=g)
 
 
+class SelfConditionedVelocity:
+    """`velocity(x, t)` for the solvers that hands a self-conditioning field the endpoint
+    estimate of its previous evaluation (zeros before the first), as in training.
+
+    Args:
+        velocity: `velocity(x, t, self_cond=...)` (the guided or plain field).
+        min_remaining_time: the field's floor on 1 - t, used to turn v into an endpoint.
+    """
+
+    def __init__(self, velocity, min_remaining_time: float) -> None:
+        self.velocity, self.min_remaining_time = velocity, min_remaining_time
+        self.estimate: torch.Tensor | None = None
+
+    def __call__(self, x: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+        v = self.velocity(x, t, self_cond=self.estimate)
+        self.estimate = RectifiedPath.endpoint_from(v, x, t, self.min_remaining_time)
+        return v
+
+
 @torch.no_grad()
 def sample_states(field: FlowField, x_0: torch.Tensor, cond: TextEmbedding,
                   uncond: TextEmbedding, latent_lengths: torch.Tensor, *, steps: int,
@@ -54,7 +74,8 @@ def sample_states(field: FlowField, x_0: torch.Tensor, cond: TextEmbedding,
 
     Guidance convention: v = v_uncond + s (v_cond - v_uncond); s = 1 runs the conditional
     field alone (no unconditional pass is needed for it). `guidance_interval` (lo, hi) limits
-    guidance to lo <= t <= hi (`GuidedVelocity`).
+    guidance to lo <= t <= hi (`GuidedVelocity`). A self-conditioning field reads its own
+    previous (guided) endpoint estimate (`SelfConditionedVelocity`).
 
     Returns:
         (B, T, P, D) terminal states in the normalised code space; padded frames are zero.
@@ -63,10 +84,13 @@ def sample_states(field: FlowField, x_0: torch.Tensor, cond: TextEmbedding,
     if guidance == 1.0:
         conditions = {**cond.as_conditions(), "frame_mask": mask}
 
-        def velocity(x, t):
-            return field(x, t, **conditions)
+        def velocity(x, t, **extra):
+            return field(x, t, **conditions, **extra)
     else:
         velocity = GuidedVelocity(field, cond, uncond, guidance, mask, guidance_interval)
+    config = getattr(field, "config", None)
+    if config is not None and config.self_condition:
+        velocity = SelfConditionedVelocity(velocity, config.min_remaining_time)
     return integrate(velocity, x_0 * mask[..., None, None], steps=steps, solver=solver)
 
 

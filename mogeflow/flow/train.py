@@ -10,7 +10,8 @@ each DDP rank takes its shard, so N processes train exactly what one process tra
      (mean over frames and dims), plus the length predictor's cross-entropy on the pooled
      text (its own parameters; no gradient reaches the vector field through it); the recipe
      levers of `FlowTrainConfig` (time sampling, endpoint weighting, code cross-entropy)
-     change this step only;
+     change this step only; a `self_condition` field gets, on a random half of the steps,
+     its own endpoint estimate from a first pass without gradient as an extra input;
   4. AdamW (0.9, 0.95), weight decay 0.01, linear warm-up then cosine, clip grad-norm 1,
      EMA of the weights with decay min(ema_decay, (1 + step) / (10 + step)) (the EMA copy is
      what validation and sampling use).
@@ -51,6 +52,7 @@ HISTORY_PANELS = (Panel("flow matching loss", ("flow", "val_flow"), "flow MSE", 
 
 TIME_SAMPLINGS = ("uniform", "logit_normal")
 LOSS_WEIGHTINGS = ("velocity", "endpoint")
+SELF_CONDITION_RATE = 0.5  # share of training steps that self-condition (Analog Bits' 50%)
 
 
 @dataclass
@@ -139,7 +141,8 @@ class FlowTrainConfig:
 @dataclass
 class Batch:
     """One (shard of a) training batch. x_0, x_1 (B, T, P, D); codes (B, T, P); t (B,);
-    frame_mask (B, T)."""
+    frame_mask (B, T); self_condition: whether this step feeds the field its own endpoint
+    estimate (one draw for the global batch, so every rank agrees)."""
 
     x_0: torch.Tensor
     x_1: torch.Tensor
@@ -150,6 +153,7 @@ class Batch:
     length_pooled: torch.Tensor
     length_class: torch.Tensor
     valid_frames_global: int
+    self_condition: bool = False
 
 
 class BatchMaker:
@@ -157,9 +161,11 @@ class BatchMaker:
 
     def __init__(self, data: CodeCaptionSet, tokenizer, space: CodeSpace,
                  cache: CaptionEmbeddingCache, cond_dropout: float, device: torch.device,
-                 time_sampling: tuple[str, float, float] = ("uniform", 0.0, 1.0)):
+                 time_sampling: tuple[str, float, float] = ("uniform", 0.0, 1.0),
+                 self_condition_rate: float = 0.0):
         self.data, self.tokenizer, self.space, self.cache = data, tokenizer, space, cache
         self.cond_dropout, self.device, self.time_sampling = cond_dropout, device, time_sampling
+        self.self_condition_rate = self_condition_rate
         self.lengths = torch.from_numpy(data.latent_lengths)
         self.min_frames = min_frames_for(tokenizer.skeleton)
 
@@ -175,6 +181,9 @@ class BatchMaker:
         t = (torch.rand(b, generator=g) if kind == "uniform"
              else torch.sigmoid(loc + scale * torch.randn(b, generator=g)))
         valid_global = int(lengths.sum())
+        # drawn last and only when used, so runs without self-conditioning keep their batches
+        self_condition = (bool(torch.rand((), generator=g) < self.self_condition_rate)
+                          if self.self_condition_rate > 0 else False)
 
         local = shard(torch.arange(b))
         codes = torch.zeros(len(local), n, p, dtype=torch.long)
@@ -194,7 +203,7 @@ class BatchMaker:
                      frame_mask=mask.to(dev), text=text,
                      length_pooled=self.cache.lookup(true_caps).pooled.to(dev),
                      length_class=length_to_class(4 * lengths[local], self.min_frames).to(dev),
-                     valid_frames_global=valid_global)
+                     valid_frames_global=valid_global, self_condition=self_condition)
 
 
 @dataclass
@@ -215,10 +224,18 @@ def losses(model: torch.nn.Module, batch: Batch, world: int = 1, *,
 
     Frame terms are normalised by the GLOBAL number of valid frames (times the world size,
     since DDP averages gradients), so a sharded step equals the single-process step.
+    With `batch.self_condition`, a first pass without gradient estimates the endpoint and the
+    loss is that of the second pass, which reads the estimate (self-conditioning).
     """
     s = RectifiedPath().sample(batch.x_0, batch.x_1, batch.t)
-    v, length_logits, code_logits = model(s.x_t, s.t, **batch.text, frame_mask=batch.frame_mask,
-                                          length_pooled=batch.length_pooled)
+    conditions = {**batch.text, "frame_mask": batch.frame_mask,
+                  "length_pooled": batch.length_pooled}
+    self_cond = None
+    if batch.self_condition:
+        with torch.no_grad():
+            v_first = model(s.x_t, s.t, **conditions)[0]
+        self_cond = RectifiedPath.endpoint_from(v_first, s.x_t, s.t, min_remaining_time)
+    v, length_logits, code_logits = model(s.x_t, s.t, **conditions, self_cond=self_cond)
     scale = world / batch.valid_frames_global
     err = (v - s.dx_t).pow(2).mean(dim=(-1, -2))
     velocity = (err * batch.frame_mask).sum() * scale
@@ -338,9 +355,12 @@ def train_flow(tokenizer, train: CodeCaptionSet, val: CodeCaptionSet, config: Fl
     partners = {"tokenizer_fingerprint": tokenizer.fingerprint,
                 "text_fingerprint": encoder.fingerprint}
     times = (config.time_sampling, config.time_loc, config.time_scale)
+    # validation always self-conditions, as the sampler does
+    rates = (SELF_CONDITION_RATE, 1.0) if field_config.self_condition else (0.0, 0.0)
     task = FlowTask(model, config, BatchMaker(train, tokenizer, space, cache,
-                                              config.cond_dropout, dev, times),
-                    BatchMaker(val, tokenizer, space, cache, 0.0, dev), partners, evaluate)
+                                              config.cond_dropout, dev, times, rates[0]),
+                    BatchMaker(val, tokenizer, space, cache, 0.0, dev,
+                               self_condition_rate=rates[1]), partners, evaluate)
     result = fit(task, LoopConfig.of(config), out_dir, ctx=ctx, resume=resume, stop_at=stop_at,
                  progress=progress)
     if not result.finished:
@@ -375,6 +395,8 @@ def _parse(argv=None) -> argparse.Namespace:
                         "flow-only loss (default: the preset's)")
     p.add_argument("--velocity-head", choices=VELOCITY_HEADS,
                    help="the field's output head (default: the preset's)")
+    p.add_argument("--self-condition", action="store_true",
+                   help="feed the field its own endpoint estimate (self-conditioning)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--text", default="minilm", choices=("minilm", "clip"))
     p.add_argument("--clip-path", default="", help="local CLIP weights for --text clip")
@@ -397,8 +419,11 @@ def main(argv=None) -> None:
                                    "loss_weighting": args.loss_weighting,
                                    "code_ce_weight": args.code_ce_weight}.items()
                  if v is not None}
-    if args.velocity_head:
-        overrides["field_config"] = preset_config(args.preset, velocity_head=args.velocity_head)
+    field = {k: v for k, v in {"velocity_head": args.velocity_head,
+                               "self_condition": args.self_condition or None}.items()
+             if v is not None}
+    if field:
+        overrides["field_config"] = preset_config(args.preset, **field)
     config = FlowTrainConfig.for_preset(
         args.preset, seed=args.seed,
         text=TextEncoderConfig(kind=args.text, clip_path=args.clip_path), **overrides)
