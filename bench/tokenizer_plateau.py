@@ -2,6 +2,7 @@
 
     python bench/tokenizer_plateau.py --steps 8000                    # PartVQ and ResidualVQ
     python bench/tokenizer_plateau.py --kind rvq --steps 8000 --train-only   # one, in parallel
+    python bench/tokenizer_plateau.py --steps 2000 --temporal-weight 1 --tag temporal1
 
 Trains the `cpu` tokenizer preset for `--steps` (validation every `--val-every` steps) on the
 small built-in corpus, the PartVQ and a ResidualVQ matched to its parameter count, into
@@ -10,8 +11,10 @@ runs/bench_plateau/ (keyed by dataset and config; an interrupted run resumes). T
   steps (`mogeflow.training.plateau`: the least-squares change within 2 standard errors of 0);
 - the reconstruction rows of the protocol (test split, `--repeats` repeats) with the shipped
   evaluator, the floor of any prior trained on that tokenizer.
-Writes bench/results/tokenizer_plateau.{json,md,png}. Use the folders it prints with
-`python bench/quality.py --partvq ... --rvq ...` to compare priors on them.
+`--temporal-weight` trains with the frame-difference loss (`TrainConfig.temporal_weight`, a
+departure from the reference). Writes bench/results/tokenizer_plateau[_<tag>].{json,md,png}.
+Use the folders it prints with `python bench/quality.py --partvq ... --rvq ...` to compare
+priors on them.
 """
 
 from __future__ import annotations
@@ -33,7 +36,7 @@ CURVES = ("val_mpjpe_root_aligned_mm", "val_feature_l1")
 KINDS = ("partvq", "rvq")
 
 
-def configs(dataset, steps: int, val_every: int) -> dict:
+def configs(dataset, steps: int, val_every: int, temporal_weight: float = 0.0) -> dict:
     """The cpu preset at `steps` for each kind; the RVQ's width matches the PartVQ's size."""
     from mogeflow.baselines.comparison import matched_rvq_config
     from mogeflow.flow.model import count_parameters
@@ -41,7 +44,8 @@ def configs(dataset, steps: int, val_every: int) -> dict:
     from mogeflow.tokenizer.partition import resolve_partition
     from mogeflow.tokenizer.partvq import PartVQ
 
-    part = train_preset("cpu", steps=steps, val_every=val_every, skeleton=dataset.skeleton)
+    part = train_preset("cpu", steps=steps, val_every=val_every,
+                        temporal_weight=temporal_weight, skeleton=dataset.skeleton)
     table = dataset.clips("train")
     partition = resolve_partition(part.partition, [table.clip(i) for i in range(len(table))],
                                   dataset.skeleton, num_groups=part.num_groups, seed=part.seed)
@@ -78,6 +82,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--work-dir", default=str(WORK))
     parser.add_argument("--train-only", action="store_true",
                         help="train (or resume) and stop: no scoring, no result file")
+    parser.add_argument("--temporal-weight", type=float, default=0.0,
+                        help="frame-difference loss weight (0: the reference's loss)")
+    parser.add_argument("--tag", help="added to the result's name")
     parser.add_argument("--threads", type=int, default=None,
                         help="torch threads (1 when two of these run side by side)")
     args = parser.parse_args(argv if argv is not None else sys.argv[1:])
@@ -96,7 +103,8 @@ def main(argv: list[str] | None = None) -> None:
         torch.set_num_threads(args.threads)
     kinds = args.kind or list(KINDS)
     dataset = load_dataset("builtin", size="small", seed=0)
-    chosen = {k: c for k, c in configs(dataset, args.steps, args.val_every).items() if k in kinds}
+    chosen = {k: c for k, c in configs(dataset, args.steps, args.val_every,
+                                       args.temporal_weight).items() if k in kinds}
     folders = {k: cached_tokenizer(dataset, c, Path(args.work_dir)) for k, c in chosen.items()}
     for kind, folder in folders.items():
         print(f"{kind}: {folder}")
@@ -116,20 +124,24 @@ def main(argv: list[str] | None = None) -> None:
             for row, metrics in result.summary().items()}
     curves = {k: [{"step": r["step"], **{key: r[key] for key in CURVES}}
                   for r in h if CURVES[0] in r] for k, h in histories.items()}
+    name = "tokenizer_plateau" + (f"_{args.tag}" if args.tag else "")
     fig = curve_figure(histories, plateaus)
     RESULTS.mkdir(parents=True, exist_ok=True)
-    fig.savefig(RESULTS / "tokenizer_plateau.png", dpi=110)
-    write_result("tokenizer_plateau", {
+    fig.savefig(RESULTS / f"{name}.png", dpi=110)
+    write_result(name, {
         "dataset": dataset.name, "dataset_fingerprint": dataset.fingerprint,
         "evaluator": evaluator.fingerprint, "steps": args.steps, "repeats": args.repeats,
+        "temporal_weight": args.temporal_weight,
         "tokenizers": {k: {"folder": str(folders[k]), "fingerprint": t.fingerprint,
                            "config": config_to_dict(chosen[k])} for k, t in tokenizers.items()},
         "plateau": plateaus, "protocol": rows, "curves": curves})
-    (RESULTS / "tokenizer_plateau.md").write_text(markdown(args, plateaus, rows, tokenizers))
+    (RESULTS / f"{name}.md").write_text(markdown(args, plateaus, rows, tokenizers, name))
 
 
-def markdown(args, plateaus: dict, rows: dict, tokenizers: dict) -> str:
-    lines = [f"# Tokenizers trained to their plateau ({args.steps} steps, cpu preset)", "",
+def markdown(args, plateaus: dict, rows: dict, tokenizers: dict, name: str) -> str:
+    loss = (f", frame-difference loss weight {args.temporal_weight:g}"
+            if args.temporal_weight else "")
+    lines = [f"# Tokenizers trained to their plateau ({args.steps} steps, cpu preset{loss})", "",
              "Plateau test over the last 20% of steps: the least-squares change of the "
              "validation curve against its standard error (flat when within 2 of them).", "",
              "| tokenizer | curve | window | change | 2 x s.e. | relative | flat |",
@@ -146,7 +158,7 @@ def markdown(args, plateaus: dict, rows: dict, tokenizers: dict) -> str:
         cells = [f"{m[k][0]:.3f} ± {m[k][1]:.3f}" if k in m else "-"
                  for k in ("R@3", "FID", "MM-Dist", "jerk_ratio")]
         lines.append(f"| {row} | " + " | ".join(cells) + " |")
-    lines += ["", "![validation curves](tokenizer_plateau.png)"]
+    lines += ["", f"![validation curves]({name}.png)"]
     return "\n".join(lines) + "\n"
 
 

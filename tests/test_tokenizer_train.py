@@ -108,3 +108,38 @@ def test_clips_shorter_than_the_window_are_listed_in_the_run_folder(builtin_tiny
              if length < 64]
     assert short and sorted(r["item"] for r in listed) == sorted(short)
     assert all("64-frame window" in r["reason"] for r in listed)
+
+
+def test_the_frame_difference_loss_sees_jitter_the_per_frame_loss_barely_sees():
+    from mogeflow.tokenizer.train import tokenizer_loss
+
+    g = torch.Generator().manual_seed(0)
+    target = torch.cumsum(0.05 * torch.randn(4, 64, 12, generator=g), dim=1)  # smooth walks
+    sign = torch.tensor([1.0, -1.0]).repeat(32)[None, :, None]
+    jitter = target + 0.05 * sign  # +-0.05 alternating frame to frame
+    offset = target + 0.05  # the same per-frame error, no jitter
+    ric, commit = slice(0, 6), torch.zeros(())
+    plain = train_preset("tiny")
+    smooth = dataclasses.replace(plain, temporal_weight=1.0)
+    # per frame, the two errors are the same size ...
+    for recon in (jitter, offset):
+        loss, parts = tokenizer_loss(recon, target, commit, plain, ric)
+        assert "temporal" not in parts
+        torch.testing.assert_close(loss, parts["recon"] + 0.5 * parts["ric"])
+    # ... but only the jitter changes the frame differences: smooth-L1 of +-0.1 steps
+    _, parts = tokenizer_loss(jitter, target, commit, smooth, ric)
+    torch.testing.assert_close(parts["temporal"], torch.tensor(0.5 * 0.1 ** 2))
+    _, parts = tokenizer_loss(offset, target, commit, smooth, ric)
+    assert float(parts["temporal"]) < 1e-12
+    with pytest.raises(ValueError, match="temporal_weight must be >= 0"):
+        dataclasses.replace(plain, temporal_weight=-1.0)
+
+
+def test_cli_takes_the_frame_difference_weight(folder, tmp_path, monkeypatch):
+    monkeypatch.setenv("MOGEFLOW_CACHE", str(tmp_path / "cache"))
+    tok_train.main(["--dataset", str(folder), "--preset", "tiny", "--steps", "2",
+                    "--temporal-weight", "0.5", "--out", str(tmp_path / "run")])
+    stored = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=True)["config"]
+    assert stored["temporal_weight"] == 0.5
+    history = read_jsonl(tmp_path / "run" / "history.jsonl")
+    assert any("temporal" in row for row in history), "the term is logged"

@@ -54,7 +54,10 @@ class TrainConfig:
     """A tokenizer training run (stored in every checkpoint).
 
     Loss: smooth-L1(recon, x) + ric_weight * smooth-L1 on the ric dims + commitment *
-    commitment loss. AdamW(betas) with linear warm-up, then `schedule`.
+    commitment loss (the reference's), plus temporal_weight * smooth-L1 between the frame-to-
+    frame differences of recon and x (0 = off, the reference; a departure that penalises the
+    decoder's frame-rate jitter, which per-frame losses barely see). AdamW(betas) with linear
+    warm-up, then `schedule`.
     """
 
     tokenizer: TokenizerConfig = field(default_factory=TokenizerConfig)
@@ -72,10 +75,16 @@ class TrainConfig:
     grad_clip: float = 1.0
     commitment: float = 0.02
     ric_weight: float = 0.5
+    temporal_weight: float = 0.0
     val_every: int = 200
     val_batches: int = 4
     checkpoint_every: int = 200
     seed: int = 0
+
+    def __post_init__(self):
+        for name in ("ric_weight", "commitment", "temporal_weight"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
 
 
 _PRESETS = {

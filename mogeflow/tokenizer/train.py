@@ -57,11 +57,17 @@ class TrainResult:
 
 def tokenizer_loss(recon: torch.Tensor, target: torch.Tensor, commit: torch.Tensor,
                    config: TrainConfig, ric: slice) -> tuple[torch.Tensor, dict]:
-    """smooth-L1(recon, x) + ric_weight * smooth-L1 on the ric dims + commitment * commit."""
+    """smooth-L1(recon, x) + ric_weight * smooth-L1 on the ric dims + commitment * commit
+    (+ temporal_weight * smooth-L1 of the frame differences); recon, target (B, T, F)."""
     rec = F.smooth_l1_loss(recon, target)
     ric_loss = F.smooth_l1_loss(recon[..., ric], target[..., ric])
     loss = rec + config.ric_weight * ric_loss + config.commitment * commit
-    return loss, {"recon": rec.detach(), "ric": ric_loss.detach(), "commit": commit.detach()}
+    parts = {"recon": rec.detach(), "ric": ric_loss.detach(), "commit": commit.detach()}
+    if config.temporal_weight > 0:
+        temporal = F.smooth_l1_loss(recon.diff(dim=1), target.diff(dim=1))
+        loss = loss + config.temporal_weight * temporal
+        parts["temporal"] = temporal.detach()
+    return loss, parts
 
 
 def _partition_for(config: TrainConfig, dataset: MotionDataset, out_dir: Path,
@@ -206,6 +212,8 @@ def _parse(argv=None) -> argparse.Namespace:
     p.add_argument("--steps", type=int, help="optimiser steps (default: the preset's)")
     p.add_argument("--batch-size", type=int, help="global batch (default: the preset's)")
     p.add_argument("--seed", type=int, help="seed (default 0)")
+    p.add_argument("--temporal-weight", type=float,
+                   help="weight of the frame-difference loss (default 0, the reference's)")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--no-resume", action="store_true",
                    help="start over even when OUT holds a checkpoint (default: continue it "
@@ -219,7 +227,8 @@ def main(argv=None) -> None:
     args = _parse(argv)
     overrides = {k: v for k, v in {"kind": args.kind, "partition": args.partition,
                                    "steps": args.steps, "batch_size": args.batch_size,
-                                   "seed": args.seed}.items() if v is not None}
+                                   "seed": args.seed, "temporal_weight": args.temporal_weight
+                                   }.items() if v is not None}
     config = train_preset(args.preset, **overrides)
     if not args.no_resume and (Path(args.out) / CHECKPOINT).exists():
         stored = torch.load(Path(args.out) / CHECKPOINT, weights_only=True)["config"]
