@@ -50,6 +50,7 @@ LEVERS = {
     # one factor each relative to the cpu preset
     "ema0.9995": {"ema_decay": 0.9995},
     "lr5e-4": {"lr": 5e-4},
+    "lr2e-3": {"lr": 2e-3},
     "cpu_logit_normal": {"time_sampling": "logit_normal"},
     "self_cond": {"field": {"self_condition": True}},
 }
@@ -170,7 +171,8 @@ def main(argv: list[str] | None = None) -> None:
                       f"tokenizer {args.tokenizer_steps} steps")
     evaluator_text = ("the shipped evaluator" if args.default_evaluator else
                       f"evaluator {args.evaluator_steps} steps")
-    write_result(name, {"steps": args.steps, "tokenizer_steps": args.tokenizer_steps,
+    write_result(name, {"steps": args.steps,
+                        "tokenizer_steps": None if args.tokenizer else args.tokenizer_steps,
                         "evaluator_steps": None if args.default_evaluator else
                         args.evaluator_steps, "repeats": args.repeats,
                         "tokenizer": str(tok_dir), "tokenizer_fingerprint": tokenizer.fingerprint,

@@ -4,6 +4,8 @@
 
 Reads, from bench/results:
 - flow_recipe_800.json  training levers, one factor each, 800 steps (`bench/flow_recipe.py`);
+- flow_recipe_3000_plateau.json  levers on the cpu recipe at 3000 steps on the 6000-step
+                        PartVQ (`bench/flow_recipe.py --steps 3000 --tag plateau ...`);
 - quality_cpu.json      the cpu recipe at 3000 steps against the categorical prior
                         (`bench/quality.py --preset cpu`);
 - quality_cpu_plateau.json  the same on the 6000-step tokenizers (`--tag plateau`);
@@ -45,15 +47,21 @@ def _pairs(summary: dict) -> dict:
 
 def sections() -> list[dict]:
     out = []
-    path = RESULTS / "flow_recipe_800.json"
-    if path.is_file():
+    for name, title, baseline in (
+            ("flow_recipe_800", "training levers, one factor each (800 steps)", "paper s=2"),
+            ("flow_recipe_3000_plateau", "training levers on the cpu recipe, one factor each "
+             "(3000 steps, the 6000-step PartVQ)", "endpoint_code_ce s=2")):
+        path = RESULTS / f"{name}.json"
+        if not path.is_file():
+            continue
         record = json.loads(path.read_text())
         rows = _pairs(record["table"]["summary"])
-        out.append({"name": "training levers, one factor each (800 steps)",
-                    "source": path.name, "baseline": "paper s=2", "rows": rows,
+        tokenizer = (f"({record['tokenizer_steps']} steps)" if record["tokenizer_steps"]
+                     else f"({record['tokenizer']})")
+        evaluator = record["evaluator_fingerprint"][:12]
+        out.append({"name": title, "source": path.name, "baseline": baseline, "rows": rows,
                     "context": f"tokenizer {record['tokenizer_fingerprint'][:12]} "
-                               f"({record['tokenizer_steps']} steps), evaluator "
-                               f"{record['evaluator_fingerprint'][:12]}, "
+                               f"{tokenizer}, evaluator {evaluator}, "
                                f"{record['repeats']} repeats",
                     "departs": [r for r in rows if r.split(" ")[0] in
                                 record["departs_from_paper"]]})

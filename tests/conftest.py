@@ -87,6 +87,18 @@ def _private_cache(tmp_path_factory):
     yield
 
 
+@pytest.fixture(scope="module")
+def one_torch_thread():
+    """Torch on one thread for a whole module (`pytestmark = usefixtures(...)`): tiny ops on a
+    shared 2-core machine spend more on thread hand-offs than on the maths."""
+    import torch
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
 @pytest.fixture(autouse=True)
 def _fixed_global_seeds():
     """Every test starts from the same global RNG states, so a test that draws from them

@@ -16,13 +16,7 @@ from mogeflow.text import MiniLMTextEncoder
 from mogeflow.tokenizer.config import train_preset
 from mogeflow.tokenizer.train import train_tokenizer
 
-
-@pytest.fixture(scope="module", autouse=True)
-def one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def test_real_tokenizer_end_to_end(tmp_path):

@@ -12,13 +12,7 @@ from mogeflow.motion.motion import Motion
 from mogeflow.pipeline import MoGeFlowPipeline
 from mogeflow.text import MiniLMTextEncoder
 
-
-@pytest.fixture(scope="module", autouse=True)
-def one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 @pytest.fixture(scope="module")

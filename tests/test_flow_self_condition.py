@@ -11,12 +11,7 @@ from mogeflow.flow.sample import SelfConditionedVelocity, sample_states
 P, D, K = 6, 32, 16
 
 
-@pytest.fixture(scope="module", autouse=True)
-def one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def _field(self_condition=True, seed=2):

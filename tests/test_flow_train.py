@@ -10,14 +10,7 @@ from mogeflow.flow.train import FlowTrainConfig, train_flow
 from mogeflow.text import MiniLMTextEncoder
 from mogeflow.training import CHECKPOINT
 
-
-@pytest.fixture(scope="module", autouse=True)
-def one_thread():
-    # tiny ops on a shared 2-core machine: thread hand-offs cost more than the maths
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 @pytest.fixture(scope="module")
