@@ -9,6 +9,8 @@ Reads, from bench/results:
 - quality_cpu.json      the cpu recipe at 3000 steps against the categorical prior
                         (`bench/quality.py --preset cpu`);
 - quality_cpu_plateau.json  the same on the 6000-step tokenizers (`--tag plateau`);
+- quality_cpu_partvq_only_temporal1.json  the PartVQ rows on the frame-difference tokenizer
+                        (`--partvq ... --no-rvq --tag temporal1`);
 - guidance.json         guidance scale and interval on the shipped prior (`bench/guidance.py`);
 - solvers.json          solver and step budget on the shipped prior (`bench/solvers.py`).
 Each section compares its rows with its own baseline on FID and R@3: "better" / "worse" when
@@ -67,7 +69,9 @@ def sections() -> list[dict]:
                                 record["departs_from_paper"]]})
     for name, title in (("quality_cpu", "the cpu recipe at the comparison's budget"),
                         ("quality_cpu_plateau", "the same comparison on the 6000-step "
-                                                "tokenizers (bench/tokenizer_plateau.py)")):
+                                                "tokenizers (bench/tokenizer_plateau.py)"),
+                        ("quality_cpu_partvq_only_temporal1", "the same comparison on the "
+                         "6000-step frame-difference PartVQ (temporal_weight 1)")):
         path = RESULTS / f"{name}.json"
         if path.is_file():
             record = json.loads(path.read_text())
