@@ -294,7 +294,7 @@ class FlowField(nn.Module):
             raise ValueError("every text_mask row needs at least one real token (encode '' "
                              "for the unconditional input)")
 
-        h = torch.cat([proj(x[:, :, g]) for g, proj in enumerate(self.group_in)], dim=-1)
+        h = per_group(self.group_in, x)
         if self_cond is not None and not self.config.self_condition:
             raise ValueError("self_cond was given but this field was built without "
                              "self_condition (FlowFieldConfig.self_condition=False)")
@@ -304,8 +304,7 @@ class FlowField(nn.Module):
             if sc.shape != x.shape:
                 raise ValueError(f"self_cond must have x's shape {tuple(x.shape)}, got "
                                  f"{tuple(sc.shape)}")
-            h = h + torch.cat([proj(sc[:, :, g]) for g, proj in enumerate(self.self_cond_in)],
-                              dim=-1)
+            h = h + per_group(self.self_cond_in, sc)
         h = h * frame_mask[..., None]
         cond = self.time_mlp(timestep_features(t, self.config.time_freq_dim).to(x.dtype))
         cond = cond + self.pooled_in(text_pooled)
@@ -324,6 +323,11 @@ class FlowField(nn.Module):
         x1_hat = torch.einsum("btpk,pkd->btpd", out.softmax(-1), self.codebooks.to(out.dtype))
         velocity = RectifiedPath.velocity_toward(x1_hat, x, t, self.config.min_remaining_time)
         return velocity * frame_mask[..., None, None], out
+
+
+def per_group(projections: nn.ModuleList, x: torch.Tensor) -> torch.Tensor:
+    """Group g of x (B, T, P, D) through projections[g], concatenated: (B, T, H)."""
+    return torch.cat([proj(x[:, :, g]) for g, proj in enumerate(projections)], dim=-1)
 
 
 def count_parameters(module: nn.Module) -> int:

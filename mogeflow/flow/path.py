@@ -52,13 +52,17 @@ class RectifiedPath:
                         min_remaining: float) -> torch.Tensor:
         """(x_1_hat - x_t) / (1 - t): the path's velocity at x_t when its endpoint is
         x_1_hat; x (B, ...), t (B,), with 1 - t floored at `min_remaining` (no blow-up at 1)."""
-        remaining = (1 - t).clamp_min(min_remaining).to(x_t.dtype)
-        return (x_1_hat - x_t) / remaining.view(-1, *([1] * (x_t.dim() - 1)))
+        return (x_1_hat - x_t) / _remaining(t, min_remaining, x_t)
 
     @staticmethod
     def endpoint_from(velocity: torch.Tensor, x_t: torch.Tensor, t: torch.Tensor,
                       min_remaining: float) -> torch.Tensor:
         """x_t + (1 - t) v: the endpoint a velocity points at (the inverse of
         `velocity_toward`, with the same floor on 1 - t); x, v (B, ...), t (B,)."""
-        remaining = (1 - t).clamp_min(min_remaining).to(x_t.dtype)
-        return x_t + remaining.view(-1, *([1] * (x_t.dim() - 1))) * velocity
+        return x_t + _remaining(t, min_remaining, x_t) * velocity
+
+
+def _remaining(t: torch.Tensor, min_remaining: float, like: torch.Tensor) -> torch.Tensor:
+    """1 - t (B,) floored at `min_remaining`, shaped (B, 1, ...) to broadcast against `like`."""
+    remaining = (1 - t).clamp_min(min_remaining).to(like.dtype)
+    return remaining.view(-1, *([1] * (like.dim() - 1)))
