@@ -13,9 +13,12 @@ optimiser steps through the one training loop. Each lever names a whole set of
 `FlowTrainConfig` overrides of the cpu preset: the first group rebuilds the paper's recipe
 (t ~ U(0, 1), velocity MSE, no code loss) and changes one thing of it; `endpoint_code_ce` is
 the cpu preset itself, and the second group changes one thing of that. The masked categorical
-prior is trained with `MaskedTrainConfig.matching` of the cpu preset. Scored on the test split
-with the standard protocol (`--repeats` repeats, 95% intervals, no MultiModality), 10 Euler
-steps for the flows and 10 decoding steps for the masked prior, at each `--guidance`.
+prior is trained with `MaskedTrainConfig.matching` of the cpu preset, and with `--masked-levers`
+also with `matching` of those levers (an optimiser lever such as lr2e-3 then changes both priors
+alike; a lever of the flow's loss or architecture has no categorical counterpart). Scored on
+the test split with the standard protocol (`--repeats` repeats, 95% intervals, no
+MultiModality), 10 Euler steps for the flows and 10 decoding steps for the masked prior, at
+each `--guidance`.
 
 Artifacts are cached under `--root` (keyed by tokenizer and config), so a rerun scores without
 retraining, and `--train-only` lets levers train in separate processes side by side. Results:
@@ -51,6 +54,7 @@ LEVERS = {
     "ema0.9995": {"ema_decay": 0.9995},
     "lr5e-4": {"lr": 5e-4},
     "lr2e-3": {"lr": 2e-3},
+    "lr4e-3": {"lr": 4e-3},
     "cpu_logit_normal": {"time_sampling": "logit_normal"},
     "self_cond": {"field": {"self_condition": True}},
 }
@@ -68,6 +72,22 @@ def lever_config(name: str, steps: int):
     return FlowTrainConfig.for_preset("cpu", steps=steps, **overrides)
 
 
+def masked_lever_config(name: str, steps: int):
+    """The categorical prior's `MaskedTrainConfig` matching lever `name`'s budget and optimiser;
+    refuses a lever that changes nothing the two configs share."""
+    from dataclasses import fields
+
+    from mogeflow.baselines.masked import MaskedTrainConfig
+
+    shared = {f.name for f in fields(MaskedTrainConfig)}
+    foreign = sorted(set(LEVERS[name]) - shared)
+    if foreign:
+        raise SystemExit(f"--masked-levers {name}: the lever sets {', '.join(foreign)}, which the "
+                         "categorical prior does not have; give an optimiser lever (lr, EMA, "
+                         "batch) or endpoint_code_ce")
+    return MaskedTrainConfig.matching(lever_config(name, steps))
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -81,8 +101,11 @@ def main(argv: list[str] | None = None) -> None:
                              "one trained for --evaluator-steps")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--guidance", type=float, nargs="+", default=[2.0, 4.0])
-    parser.add_argument("--levers", nargs="+", default=list(LEVERS), choices=list(LEVERS))
+    parser.add_argument("--levers", nargs="*", default=list(LEVERS), choices=list(LEVERS))
     parser.add_argument("--no-masked", action="store_true", help="skip the categorical row")
+    parser.add_argument("--masked-levers", nargs="+", default=["endpoint_code_ce"],
+                        choices=list(LEVERS), help="train the categorical prior with "
+                        "MaskedTrainConfig.matching of each of these levers' configs")
     parser.add_argument("--root", default=None,
                         help="artifact cache (default $MOGEFLOW_CACHE/bench/flow_recipe)")
     parser.add_argument("--train-only", action="store_true",
@@ -94,7 +117,7 @@ def main(argv: list[str] | None = None) -> None:
     import torch
 
     from mogeflow.baselines.comparison import cached_tokenizer, interval_cell
-    from mogeflow.baselines.masked import MaskedPriorPipeline, MaskedTrainConfig, train_masked
+    from mogeflow.baselines.masked import MaskedPriorPipeline, train_masked
     from mogeflow.configs import config_to_dict
     from mogeflow.data import load_dataset
     from mogeflow.data.split_cache import cache_root
@@ -103,7 +126,7 @@ def main(argv: list[str] | None = None) -> None:
     from mogeflow.fingerprint import fingerprint_json, short
     from mogeflow.flow.code_captions import code_caption_sets
     from mogeflow.flow.model import count_parameters
-    from mogeflow.flow.train import FlowTrainConfig, train_flow
+    from mogeflow.flow.train import train_flow
     from mogeflow.pipeline import MoGeFlowPipeline
     from mogeflow.tokenizer.config import train_preset
     from mogeflow.tokenizer.frozen import FrozenTokenizer
@@ -141,19 +164,20 @@ def main(argv: list[str] | None = None) -> None:
         for s in args.guidance:
             rows[f"{name} s={s:g}"] = (lambda c, n, seed, pipe=pipe, s=s: pipe.generate_fn(
                 c, n, seed, steps=10, guidance=s, terminal="nearest"))
-    if not args.no_masked:
-        config = MaskedTrainConfig.matching(FlowTrainConfig.for_preset("cpu", steps=args.steps))
+    for name in ([] if args.no_masked else args.masked_levers):
+        config = masked_lever_config(name, args.steps)
         key = short(fingerprint_json({"tokenizer": tokenizer.fingerprint,
                                       "config": config_to_dict(config)}))
         run = root / f"masked-{key}"
         began = time.perf_counter()
         folder = (run / "prior" if (run / "prior" / "config.json").is_file() else
                   train_masked(tokenizer, *sets, config, run, cache_dir=root / "text_cache"))
-        seconds["train_masked"] = time.perf_counter() - began
+        row = "categorical" if name == "endpoint_code_ce" else f"categorical_{name}"
+        seconds[f"train_{row}"] = time.perf_counter() - began
         masked = MaskedPriorPipeline.from_pretrained(folder, tokenizer)
-        parameters["categorical"] = count_parameters(masked.model)
+        parameters[row] = count_parameters(masked.model)
         for s in args.guidance:
-            rows[f"categorical s={s:g}"] = (lambda c, n, seed, s=s: masked.generate_fn(
+            rows[f"{row} s={s:g}"] = (lambda c, n, seed, masked=masked, s=s: masked.generate_fn(
                 c, n, seed, steps=10, guidance=s))
     if args.train_only:
         print(f"trained: {', '.join(configs)} under {root}")

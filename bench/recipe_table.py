@@ -27,6 +27,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench.common import RESULTS, write_result  # noqa: E402
+from mogeflow.eval.protocol import Interval  # noqa: E402
 
 METRICS = ("R@3", "FID", "jerk_ratio")
 REFERENCE_ROWS = {"real motion"}  # and every "... reconstruction" row: floors, not levers
@@ -34,11 +35,11 @@ REFERENCE_ROWS = {"real motion"}  # and every "... reconstruction" row: floors, 
 
 def verdict(row: dict, base: dict, metric: str) -> str:
     """better / worse / same for `metric` of row against base ([mean, half-width] each)."""
-    (m, h), (bm, bh) = row[metric], base[metric]
-    if abs(m - bm) <= h + bh:
+    ours, theirs = Interval(*row[metric]), Interval(*base[metric])
+    if not (ours.below(theirs) or theirs.below(ours)):
         return "same"
     lower_is_better = metric == "FID"
-    return "better" if (m < bm) == lower_is_better else "worse"
+    return "better" if ours.below(theirs) == lower_is_better else "worse"
 
 
 def _pairs(summary: dict) -> dict:

@@ -26,6 +26,8 @@ import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from mogeflow.eval.protocol import Interval
+
 DATA, TOKENIZER, GEOMETRY, EVALUATION, ABLATIONS, VISUALS = (
     "00_data", "01_tokenizer_freezing", "02_geometry_diagnostics", "06_evaluation",
     "07_ablations", "05_skeleton_visualization")
@@ -320,20 +322,20 @@ def _ablation_claims(run_dir: Path) -> list[Claim]:
     claims = []
     for rival, label, paper in (("categorical prior", "the categorical (masked) prior", "masked"),
                                 ("RVQ + flow", "the generic RVQ + flow", "RVQ")):
-        claim = f"MoGeFlow beats {label} on R@3 and FID"
+        claim = f"MoGeFlow beats {label} on R@3 and FID (95% intervals apart)"
         stated = (f"{PAPER['S R@3']:.3f} / {PAPER['S FID']:.3f} against "
                   f"{PAPER[f'{paper} R@3']:.3f} / {PAPER[f'{paper} FID']:.3f} (Table 5)")
         absent = [row for row in (flow, rival) if row not in summary]
         if absent:
             claims.append(Claim(claim, stated, f"no {absent} row in {source}", None))
             continue
-        ours = {m: _interval(summary, flow, m) for m in ("R@3", "FID")}
-        theirs = {m: _interval(summary, rival, m) for m in ("R@3", "FID")}
+        ours = {m: Interval(*_interval(summary, flow, m)) for m in ("R@3", "FID")}
+        theirs = {m: Interval(*_interval(summary, rival, m)) for m in ("R@3", "FID")}
         claims.append(Claim(
             claim, stated,
-            f"{ours['R@3'][0]:.3f} / {ours['FID'][0]:.3f} against {theirs['R@3'][0]:.3f} / "
-            f"{theirs['FID'][0]:.3f} ({source})",
-            ours["R@3"][0] > theirs["R@3"][0] and ours["FID"][0] < theirs["FID"][0]))
+            f"{ours['R@3']} / {ours['FID']} against {theirs['R@3']} / {theirs['FID']} "
+            f"({source})",
+            theirs["R@3"].below(ours["R@3"]) and ours["FID"].below(theirs["FID"])))
     return claims
 
 

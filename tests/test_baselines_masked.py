@@ -16,7 +16,9 @@ from mogeflow.baselines.masked import (
 )
 from mogeflow.baselines.masked_model import MaskedCodeTransformer, MaskedTransformerConfig
 from mogeflow.baselines.masking import (
+    CONFIDENCE_RESOLUTION,
     GuidedLogits,
+    confidence_ranks,
     cosine_mask_ratio,
     decode_iteratively,
     masked_counts,
@@ -141,6 +143,37 @@ def test_decoding_fills_every_token_on_schedule(temperature):
         assert torch.equal(before[decoded], codes[decoded])
 
 
+def test_float_noise_does_not_reorder_tied_confidences():
+    # the all-[MASK] first step gives every frame of a group the same logits; a batched forward
+    # perturbs them by ~1e-5 depending on the batch, which must not change which tokens are kept
+    base = torch.randn(1, 1, 3, 8, generator=torch.Generator().manual_seed(0)).expand(1, 9, 3, 8)
+    lengths = torch.tensor([9])
+
+    def decode(noise_seed):
+        noise = torch.Generator().manual_seed(noise_seed)
+
+        def logits_fn(codes):
+            return base + 1e-5 * torch.randn(base.shape, generator=noise)
+
+        return decode_iteratively(logits_fn, lengths, num_groups=3, num_codes=8, steps=5,
+                                  generators=[torch.Generator().manual_seed(7)], max_frames=12)
+
+    first = decode(1)
+    assert all(torch.equal(first, decode(seed)) for seed in range(2, 6))
+    # the tie-break is the sample's own noise: another seed keeps other tokens first
+    other = decode_iteratively(lambda codes: base, lengths, num_groups=3, num_codes=8, steps=5,
+                               generators=[torch.Generator().manual_seed(8)], max_frames=12)
+    assert not torch.equal(first, other)
+
+
+def test_confidence_ranks_keep_order_beyond_the_resolution():
+    # the middle two lie in one grid cell (closer than the resolution), the first cells away
+    r = CONFIDENCE_RESOLUTION
+    confidence = torch.tensor([[-50.5 * r, -10.5 * r, -10.4 * r, math.inf]])
+    key = confidence_ranks(confidence, torch.tensor([[0.9, 0.2, 0.1, 0.5]]))
+    assert key[0, 0] < key[0, 1] and key[0, 2] < key[0, 1] and key[0, 3] == math.inf
+
+
 def test_decoding_rejects_bad_settings():
     lengths = torch.tensor([4])
     with pytest.raises(ValueError, match="one generator per sample"):
@@ -208,10 +241,12 @@ def test_sampling_is_deterministic_and_batch_independent(trained):
     again = pipe.sample_codes(prompts, lengths, seed=3, steps=4)
     alone = pipe.sample_codes(prompts, lengths, seed=3, steps=4, batch_size=1)
     other = pipe.sample_codes(prompts, lengths, seed=4, steps=4)
+    first = pipe.sample_codes(prompts[:2], lengths[:2], seed=3, steps=4)
     assert all(np.array_equal(x, y) for x, y in zip(a, again, strict=True))
-    # a prompt's noise depends on (seed, index) only; in a padded batch the logits differ
-    # from the unpadded ones by float rounding, which can flip near-tied confidence ranks
-    assert min(float((x == y).mean()) for x, y in zip(a, alone, strict=True)) > 0.9
+    # a prompt's noise depends on (seed, index) only, and its codes on nothing else: padded
+    # or alone, in a batch of 4 or of its first 2
+    assert all(np.array_equal(x, y) for x, y in zip(a, alone, strict=True))
+    assert all(np.array_equal(x, y) for x, y in zip(a[:2], first, strict=True))
     assert max(float((x == y).mean()) for x, y in zip(a, other, strict=True)) < 0.5
     assert [x.shape for x in a] == [(12, 6), (20, 6), (30, 6), (16, 6)]
 

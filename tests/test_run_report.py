@@ -111,6 +111,30 @@ def test_geometry_verdict_reads_the_controls(tmp_path):
     assert [c.reproduced for c in claims] == [False, False]
 
 
+def _write_ablations(run_dir: Path, rows: dict[str, tuple[float, float, float, float]]) -> None:
+    """07's quality.json with test-split rows {name: (R@3, half-width, FID, half-width)}."""
+    summary = {name: {"R@3": {"mean": r, "half_width": rh}, "FID": {"mean": f, "half_width": fh}}
+               for name, (r, rh, f, fh) in rows.items()}
+    (run_dir / "07_ablations").mkdir(parents=True, exist_ok=True)
+    (run_dir / "07_ablations" / "quality.json").write_text(
+        json.dumps({"splits": {"test": {"summary": summary}}}))
+
+
+def test_beating_a_baseline_needs_intervals_apart(tmp_path):
+    # the committed quality_cpu.json's FIDs of MoGeFlow and the categorical prior: lower mean,
+    # overlapping intervals, which is no win
+    _write_ablations(tmp_path, {"MoGeFlow nearest": (0.975, 0.003, 0.736, 0.032),
+                                "categorical prior": (0.962, 0.003, 0.752, 0.020),
+                                "RVQ + flow": (0.960, 0.004, 0.900, 0.020)})
+    claims = {c.claim: c for c in summarise_run(tmp_path, "tiny", []).claims}
+    masked = claims["MoGeFlow beats the categorical (masked) prior on R@3 and FID "
+                    "(95% intervals apart)"]
+    rvq = claims["MoGeFlow beats the generic RVQ + flow on R@3 and FID (95% intervals apart)"]
+    assert masked.reproduced is False and rvq.reproduced is True
+    assert masked.measured == ("0.975 ± 0.003 / 0.736 ± 0.032 against 0.962 ± 0.003 / "
+                               "0.752 ± 0.020 (this run)")
+
+
 def test_an_empty_run_folder_gives_a_summary_of_what_is_missing(tmp_path):
     summary = summarise_run(tmp_path, "tiny", [])
     text = summary.to_markdown()

@@ -40,6 +40,19 @@ def masked_counts(steps: int, totals: torch.Tensor) -> torch.Tensor:
     return torch.floor(ratios[:, None] * totals.double()[None]).long()
 
 
+# confidences (log-probabilities) closer than this are ties: a batched forward moves a logit by
+# ~1e-5 with the batch's padding and size, and the all-[MASK] first step gives every frame of a
+# group the same logits (attention over identical keys ignores position), so ties broken by that
+# float noise made a prompt's codes depend on the other prompts of its batch
+CONFIDENCE_RESOLUTION = 1e-2
+
+
+def confidence_ranks(confidence: torch.Tensor, tiebreak: torch.Tensor) -> torch.Tensor:
+    """(B, T, P) float64 ranking key: confidence on a `CONFIDENCE_RESOLUTION` grid, ties broken
+    by `tiebreak` (B, T, P) in [0, 1) (the sample's own noise); +inf stays +inf."""
+    return torch.floor(confidence.double() / CONFIDENCE_RESOLUTION) + tiebreak.double()
+
+
 def lowest_ranked(scores: torch.Tensor, counts: torch.Tensor) -> torch.Tensor:
     """(B, T, P) bool: per sample, the `counts[b]` tokens with the LOWEST scores (ties by
     position)."""
@@ -99,6 +112,14 @@ def sample_seed(seed: int, index: int) -> int:
     return int(np.random.SeedSequence([seed, index]).generate_state(1, np.uint64)[0] >> 1)
 
 
+def per_sample_uniform(generators: list[torch.Generator], max_frames: int, frames: int,
+                       shape: tuple[int, ...], device) -> torch.Tensor:
+    """(B, frames, *shape) U(0, 1) noise, sample b's from generators[b]; drawn at `max_frames`
+    and cut, so a sample's noise does not depend on the longest sample of its batch."""
+    return torch.stack([torch.rand(max_frames, *shape, generator=g)
+                        for g in generators])[:, :frames].to(device)
+
+
 @torch.no_grad()
 def decode_iteratively(logits_fn: Callable[[torch.Tensor], torch.Tensor],
                        latent_lengths: torch.Tensor, *, num_groups: int, num_codes: int,
@@ -109,7 +130,8 @@ def decode_iteratively(logits_fn: Callable[[torch.Tensor], torch.Tensor],
     Each step predicts every token, samples a code for each still-masked token (Gumbel-max at
     `temperature`; 0 = argmax), and keeps the sampled codes except for the lowest-confidence
     ones (probability of the sampled code), of which `masked_counts` stay masked. Decoded
-    tokens are never masked again.
+    tokens are never masked again. Confidences within `CONFIDENCE_RESOLUTION` are ties, broken
+    by the sample's own generator, so a sample's codes do not depend on its batch.
 
     Args:
         logits_fn: codes (B, T, P) with [MASK] = num_codes -> logits (B, T, P, K).
@@ -137,16 +159,15 @@ def decode_iteratively(logits_fn: Callable[[torch.Tensor], torch.Tensor],
     for s in range(steps):
         logits = logits_fn(codes).float()
         logp = torch.log_softmax(logits, dim=-1)
+        u = per_sample_uniform(generators, max_frames, n, (num_groups, num_codes + 1), dev)
         if temperature > 0:
-            u = torch.stack([torch.rand(max_frames, num_groups, num_codes, generator=g)
-                             for g in generators])[:, :n].to(dev)
-            gumbel = -torch.log(-torch.log(u.clamp(1e-20, 1 - 1e-7)))
+            gumbel = -torch.log(-torch.log(u[..., :num_codes].clamp(1e-20, 1 - 1e-7)))
             sampled = (logits / temperature + gumbel).argmax(-1)
         else:
             sampled = logits.argmax(-1)
         confidence = logp.gather(-1, sampled[..., None])[..., 0]
         confidence = confidence.masked_fill(~masked, math.inf)
-        still = lowest_ranked(confidence, schedule[s]) & masked
+        still = lowest_ranked(confidence_ranks(confidence, u[..., num_codes]), schedule[s]) & masked
         codes = torch.where(masked & ~still, sampled, codes)
         masked = still
     return codes

@@ -123,6 +123,10 @@ class Interval:
     def __str__(self) -> str:
         return f"{self.mean:.3f} ± {self.half_width:.3f}"
 
+    def below(self, other: Interval) -> bool:
+        """Whether this interval lies wholly below `other` (the two are apart, not touching)."""
+        return self.mean + self.half_width < other.mean - other.half_width
+
 
 def interval(values) -> Interval:
     """1.96 * std / sqrt(n) around the mean of per-repeat values."""
