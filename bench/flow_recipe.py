@@ -53,6 +53,7 @@ LEVERS = {
     # one factor each relative to the cpu preset
     "ema0.9995": {"ema_decay": 0.9995},
     "lr5e-4": {"lr": 5e-4},
+    "lr1e-3": {"lr": 1e-3},
     "lr2e-3": {"lr": 2e-3},
     "lr4e-3": {"lr": 4e-3},
     "cpu_logit_normal": {"time_sampling": "logit_normal"},
@@ -85,7 +86,9 @@ def masked_lever_config(name: str, steps: int):
         raise SystemExit(f"--masked-levers {name}: the lever sets {', '.join(foreign)}, which the "
                          "categorical prior does not have; give an optimiser lever (lr, EMA, "
                          "batch) or endpoint_code_ce")
-    return MaskedTrainConfig.matching(lever_config(name, steps))
+    flow = lever_config(name, steps)
+    # an lr lever sets the categorical prior's lr too; otherwise it keeps its own tuned one
+    return MaskedTrainConfig.matching(flow, **({"lr": flow.lr} if "lr" in LEVERS[name] else {}))
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -9,6 +9,7 @@ import pytest
 import torch
 
 from mogeflow.baselines.masked import (
+    TUNED_LR,
     MaskedPriorPipeline,
     MaskedTrainConfig,
     load_masked_prior,
@@ -208,9 +209,14 @@ def test_body_and_parameter_count_match_the_flow_preset(preset):
 def test_budget_matches_the_flow_run():
     flow = FlowTrainConfig.for_preset("cpu", steps=123)
     masked = MaskedTrainConfig.matching(flow)
-    for name in ("steps", "batch_size", "lr", "warmup_steps", "betas", "weight_decay",
+    for name in ("steps", "batch_size", "warmup_steps", "betas", "weight_decay",
                  "grad_clip", "ema_decay", "cond_dropout", "min_lr_ratio", "seed", "preset"):
         assert getattr(masked, name) == getattr(flow, name), name
+    # each prior at its own tuned peak lr on the cpu preset; the flow's where none is tuned
+    assert (masked.lr, flow.lr) == (TUNED_LR["cpu"], 2e-3)
+    tiny = FlowTrainConfig.for_preset("tiny", lr=3e-4)
+    assert "tiny" not in TUNED_LR and MaskedTrainConfig.matching(tiny).lr == 3e-4
+    assert MaskedTrainConfig.matching(flow, lr=5e-4).lr == 5e-4
 
 
 def test_training_lowers_the_masked_cross_entropy(trained):

@@ -4,8 +4,9 @@ Where MoGeFlow generates continuous codebook embeddings, this prior predicts cod
 unordered labels on the same frozen tokenizer (paper Table 5, "categorical prior"). It shares
 with the flow prior: the text encoder and caption cache, the transformer body (`FlowBlock`s at
 the flow preset's size), the training data (`CodeCaptionSet`), the optimiser and schedule
-(`MaskedTrainConfig.matching(flow_config)` copies steps, batch, lr, warm-up, betas, weight
-decay, clipping, EMA and condition dropout), and the one training loop, `mogeflow.training.fit`
+(`MaskedTrainConfig.matching(flow_config)` copies steps, batch, warm-up, betas, weight
+decay, clipping, EMA and condition dropout, and the lr unless this prior has its own tuned one
+for the preset, `TUNED_LR`), and the one training loop, `mogeflow.training.fit`
 (EMA warm-up, checkpoints, resume, DDP, progress), so the two priors differ only in what the
 comparison varies.
 
@@ -67,6 +68,13 @@ HISTORY_PANELS = (Panel("masked cross-entropy", ("ce", "val_ce"), "cross-entropy
                   Panel("masked-token accuracy", ("acc", "val_acc"), "accuracy"))
 
 
+# the categorical prior's peak lr per flow preset, from the same sweep as the flow's: on the cpu
+# preset (3000 steps, 6000-step PartVQ, s = 2) FID 0.347 at 1e-3 against 0.729 / 0.869 at
+# 2e-3 / 4e-3, where the flow's best is 2e-3 (bench/results/flow_recipe_3000_plateau_lr.md);
+# its validation cross-entropy is lowest at 1500 steps and rises after, sooner at a higher lr
+TUNED_LR = {"cpu": 1e-3}
+
+
 @dataclass
 class MaskedTrainConfig:
     """A masked-prior training run. Shared fields mean what they mean in `FlowTrainConfig`;
@@ -94,9 +102,13 @@ class MaskedTrainConfig:
 
     @classmethod
     def matching(cls, flow: FlowTrainConfig, **overrides) -> MaskedTrainConfig:
-        """The flow run's budget and optimiser (every field both configs share)."""
+        """The flow run's budget and optimiser (every field both configs share), except the
+        peak lr where this prior has its own tuned one for the flow's preset
+        (`TUNED_LR`); an `lr` override wins over both."""
         shared = {f.name: getattr(flow, f.name) for f in fields(cls)
                   if f.name in {g.name for g in fields(FlowTrainConfig)}}
+        if flow.preset in TUNED_LR:
+            shared["lr"] = TUNED_LR[flow.preset]
         return cls(**{**shared, **overrides})
 
 

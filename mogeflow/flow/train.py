@@ -119,14 +119,14 @@ class FlowTrainConfig:
         """Settings for short CPU runs of the small presets; the paper's for S/B/M/L."""
         short = {"tiny": dict(lr=1e-3, warmup_steps=20, ema_decay=0.99, batch_size=16,
                               steps=200, val_every=50, checkpoint_every=100),
-                 # 3000 steps: 23 min on one idle core (0.45 s/step measured). lr 1e-3: the
-                 # validation loss at 750 steps is 0.594 against 0.674 with 4e-4, which needs
-                 # 1750 steps to get there
+                 # 3000 steps: 23 min on one idle core (0.45 s/step measured). lr 2e-3: at
+                 # 3000 steps on the 6000-step PartVQ, s = 2, FID 0.346 against 0.733 / 0.404
+                 # / 0.380 at 5e-4 / 1e-3 / 4e-3 (bench/results/flow_recipe_3000_plateau_lr.md)
                  # endpoint weighting + code cross-entropy (a departure from the paper's
                  # flow-only loss): at the demo's 800 steps, s = 2, R@3 0.804 / FID 2.66
                  # against 0.757 / 7.14 for the paper's recipe on the same tokenizer and
                  # evaluator (bench/results/flow_recipe_800.md)
-                 "cpu": dict(lr=1e-3, warmup_steps=200, ema_decay=0.999, batch_size=64,
+                 "cpu": dict(lr=2e-3, warmup_steps=200, ema_decay=0.999, batch_size=64,
                              steps=3000, loss_weighting="endpoint", code_ce_weight=1.0)}
         # the field's architecture is resolved here, not at training time, so that a config
         # (and every cache keyed by it) says which head and sizes it trains
