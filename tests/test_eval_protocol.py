@@ -11,6 +11,7 @@ from eval_corpus import one_thread as one_thread_fixture
 from mogeflow.eval.evaluator import EvaluatorConfig, TextMotionEvaluator
 from mogeflow.eval.protocol import (
     REAL_ROW,
+    Interval,
     Reconstruction,
     evaluate,
     interval,
@@ -77,6 +78,24 @@ def test_protocol_is_reproducible_from_the_seed(fixture_corpus, evaluator, one_t
     # Real crops sit near the reference pass; noise does not.
     assert s[REAL_ROW]["FID"].mean < s["lookup"]["FID"].mean < s["noise"]["FID"].mean
     assert s["noise"]["MultiModality"].mean > 0
+
+
+def test_a_rows_scores_do_not_depend_on_the_other_rows(fixture_corpus, evaluator, one_thread):
+    kw = dict(repeats=2, evaluator=evaluator, mm_prompts=2, mm_samples=10, progress=False)
+    noise = noise_generator(fixture_corpus)
+    alone = evaluate({"noise": noise}, fixture_corpus, **kw)
+    second = evaluate({"lookup": lookup_generator(fixture_corpus), "noise": noise},
+                      fixture_corpus, **kw)
+    assert alone.rows["noise"] == second.rows["noise"]
+    # and each row sees the same draws: two copies of one generator score identically
+    twice = evaluate({"a": noise, "b": noise}, fixture_corpus, **kw)
+    assert twice.rows["a"] == twice.rows["b"] == alone.rows["noise"]
+
+
+def test_interval_below_means_apart():
+    assert Interval(1.0, 0.2).below(Interval(1.5, 0.2))
+    assert not Interval(1.0, 0.3).below(Interval(1.5, 0.3))  # overlapping: no order
+    assert not Interval(1.5, 0.1).below(Interval(1.0, 0.1))
 
 
 def test_identity_reconstruction_scores_like_the_real_row(fixture_corpus, evaluator):

@@ -14,7 +14,8 @@ One repeat r (seed_r derived from `seed` and r, all recorded):
 2. for each sample draw one of its captions and crop its motion to a multiple of 4 frames at a
    random offset (the real motion of this repeat);
 3. real row: embed the real crops and their captions; generated rows: call each generate_fn
-   per batch with the captions and the crop lengths, embed what it returns;
+   per batch with the captions and the crop lengths, embed what it returns; every row gets
+   the same seed per batch, so a row's scores do not depend on which rows are scored with it;
 4. per row: R-Precision top-1/2/3 and MM-Dist over the batches of 32, FID against the Gaussian
    fit of a separate reference pass over the whole split (its own crops and captions, drawn
    once from `seed`), Diversity over 300 pairs; for generated rows MultiModality over
@@ -317,12 +318,12 @@ def evaluate(generate_fn: GenerateFn | Mapping[str, GenerateFn] | None, dataset,
             for m, v in scores.items():
                 rows[REAL_ROW][m].append(v)
         mm_idx = rng.choice(n_used, mm_prompts, replace=False) if mm_prompts else None
-        for g, (row, fn) in enumerate(generators.items()):
+        for row, fn in generators.items():
             generated = []
             for b in range(0, n_used, batch_size):
                 sl = slice(b, b + batch_size)
                 generated += _generate(fn, draw.captions[sl], draw.lengths[sl],
-                                       derived_seed(seed, _BATCH, r, g, b), dim, row,
+                                       derived_seed(seed, _BATCH, r, b), dim, row,
                                        draw.motions[sl])
             scores = score_embeddings(text_emb, evaluator.encode_motions(generated),
                                       reference_stats, seed=seeds[r], batch_size=batch_size,
@@ -332,7 +333,7 @@ def evaluate(generate_fn: GenerateFn | Mapping[str, GenerateFn] | None, dataset,
                 for p, i in enumerate(mm_idx):
                     clips = _generate(fn, [draw.captions[i]] * mm_samples,
                                       np.full(mm_samples, draw.lengths[i]),
-                                      derived_seed(seed, _MULTIMODALITY, r, g, p), dim,
+                                      derived_seed(seed, _MULTIMODALITY, r, p), dim,
                                       row, [draw.motions[i]] * mm_samples)
                     per_prompt.append(evaluator.encode_motions(clips))
                 scores["MultiModality"] = metrics.multimodality(np.stack(per_prompt),
@@ -352,8 +353,8 @@ def evaluate(generate_fn: GenerateFn | Mapping[str, GenerateFn] | None, dataset,
         "split": split, "samples_in_split": len(samples), "samples_per_repeat": n_used,
         "batch_size": batch_size, "repeats": repeats, "seed": seed, "repeat_seeds": seeds,
         "seed_rule": "SeedSequence([seed, *keys]).generate_state(1, uint64) >> 1 with keys "
-                     "reference pass (0,), repeat r (1, r), generator g's batch starting at "
-                     "sample b (2, r, g, b), its MultiModality prompt p (3, r, g, p)",
+                     "reference pass (0,), repeat r (1, r), every generator's batch starting "
+                     "at sample b (2, r, b), MultiModality prompt p (3, r, p)",
         "diversity_pairs": pairs, "mm_prompts": mm_prompts, "mm_samples": mm_samples,
         "mm_pairs": mm_pairs, "unit_length": unit, "interval": "1.96*std/sqrt(repeats)",
         "smoothness": {"skeleton": skeleton, "window_frames": smoothness.smoothing_window(
