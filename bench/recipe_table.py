@@ -53,7 +53,11 @@ def sections() -> list[dict]:
     for name, title, baseline in (
             ("flow_recipe_800", "training levers, one factor each (800 steps)", "paper s=2"),
             ("flow_recipe_3000_plateau", "training levers on the cpu recipe, one factor each "
-             "(3000 steps, the 6000-step PartVQ)", "endpoint_code_ce s=2")):
+             "(3000 steps, the 6000-step PartVQ, lr 1e-3)", "endpoint_code_ce s=2"),
+            ("flow_recipe_3000_plateau_lr", "peak learning rate of both priors (3000 steps, "
+             "the 6000-step PartVQ; endpoint_code_ce is lr 1e-3)", "endpoint_code_ce s=2"),
+            ("flow_recipe_3000_plateau_masked_lr", "the categorical prior's peak lr below its "
+             "default (3000 steps, the 6000-step PartVQ)", "categorical_lr1e-3 s=2")):
         path = RESULTS / f"{name}.json"
         if not path.is_file():
             continue

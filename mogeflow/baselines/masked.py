@@ -69,8 +69,9 @@ HISTORY_PANELS = (Panel("masked cross-entropy", ("ce", "val_ce"), "cross-entropy
 
 
 # the categorical prior's peak lr per flow preset, from the same sweep as the flow's: on the cpu
-# preset (3000 steps, 6000-step PartVQ, s = 2) FID 0.347 at 1e-3 against 0.729 / 0.869 at
-# 2e-3 / 4e-3, where the flow's best is 2e-3 (bench/results/flow_recipe_3000_plateau_lr.md);
+# preset (3000 steps, 6000-step PartVQ, s = 2) FID 0.352 at 1e-3 against 0.431 / 0.729 / 0.869
+# at 5e-4 / 2e-3 / 4e-3, where the flow's best is 2e-3 (bench/results/flow_recipe_3000_plateau_
+# lr.md, flow_recipe_3000_plateau_masked_lr.md);
 # its validation cross-entropy is lowest at 1500 steps and rises after, sooner at a higher lr
 TUNED_LR = {"cpu": 1e-3}
 
