@@ -48,8 +48,10 @@ def markdown(result: dict) -> str:
              f"({100 * p['masked_vs_flow']:+.1f}% vs flow); length predictor "
              f"{p['flow_length_predictor']:,} (not used: lengths are given). Budget: "
              f"{result['budget']['flow']['steps']} steps, batch "
-             f"{result['budget']['flow']['batch_size']}, AdamW lr {result['budget']['flow']['lr']}"
-             f" for every prior. Sampling: {result['sampling']['steps']} steps, guidance "
+             f"{result['budget']['flow']['batch_size']}, AdamW at peak lr "
+             f"{result['budget']['flow']['lr']:g} for the flows and "
+             f"{result['budget']['masked']['lr']:g} for the categorical prior (each its own "
+             f"tuned one). Sampling: {result['sampling']['steps']} steps, guidance "
              f"{result['sampling']['guidance']}."]
     if "real" in result["splits"]:
         parts += ["", "Real subset (motion capture, never trained on; reconstruction rows):", "",
