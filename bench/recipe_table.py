@@ -6,9 +6,12 @@ Reads, from bench/results:
 - flow_recipe_800.json  training levers, one factor each, 800 steps (`bench/flow_recipe.py`);
 - flow_recipe_3000_plateau.json  levers on the cpu recipe at 3000 steps on the 6000-step
                         PartVQ (`bench/flow_recipe.py --steps 3000 --tag plateau ...`);
-- quality_cpu.json      the cpu recipe at 3000 steps against the categorical prior
-                        (`bench/quality.py --preset cpu`);
-- quality_cpu_plateau.json  the same on the 6000-step tokenizers (`--tag plateau`);
+- flow_recipe_3000_plateau_lr.json, flow_recipe_3000_plateau_masked_lr.json  the peak lr of
+                        both priors (`--levers lr1e-3 ... --masked-levers lr1e-3 ...`);
+- quality_cpu.json      the final recipe at 3000 steps against the categorical prior
+                        (`bench/quality.py --preset cpu --partvq ... --rvq ...`, the 6000-step
+                        tokenizers);
+- quality_cpu_plateau.json  the same before the lr sweep (`--tag plateau`, every prior at 1e-3);
 - quality_cpu_partvq_only_temporal1.json  the PartVQ rows on the frame-difference tokenizer
                         (`--partvq ... --no-rvq --tag temporal1`);
 - guidance.json         guidance scale and interval on the shipped prior (`bench/guidance.py`);
@@ -72,9 +75,10 @@ def sections() -> list[dict]:
                                f"{record['repeats']} repeats",
                     "departs": [r for r in rows if r.split(" ")[0] in
                                 record["departs_from_paper"]]})
-    for name, title in (("quality_cpu", "the cpu recipe at the comparison's budget"),
-                        ("quality_cpu_plateau", "the same comparison on the 6000-step "
-                                                "tokenizers (bench/tokenizer_plateau.py)"),
+    for name, title in (("quality_cpu", "the final recipe at the comparison's budget (6000-step "
+                                        "tokenizers, each prior at its tuned lr)"),
+                        ("quality_cpu_plateau", "the same comparison before the lr sweep "
+                                                "(6000-step tokenizers, every prior at 1e-3)"),
                         ("quality_cpu_partvq_only_temporal1", "the same comparison on the "
                          "6000-step frame-difference PartVQ (temporal_weight 1)")):
         path = RESULTS / f"{name}.json"
