@@ -78,10 +78,11 @@ PRESETS: dict[str, Preset] = {
                    ablation_preset="tiny", eval_steps=4),
     # `make demo`: the whole method on the small built-in corpus within 20 minutes on 2 idle
     # cores, .venv included. The prior's steps set both its quality and the run time (fresh
-    # clones): 800 steps R@3 0.773 / FID 2.47 in 9 min 3 s; 1600 steps 0.897 / 1.23 in
-    # 15 min 58 s; 1800 steps 0.929 / 0.94 in 16 min 42 s; 2000 steps 0.952 / 0.710 in
-    # 20 min 42 s. Guidance 2: with the cpu recipe at 800 steps FID 2.66 at s = 2 against 4.34 at
-    # s = 4 (bench/results/flow_recipe_800.md).
+    # clones, lr 1e-3): 800 steps R@3 0.773 / FID 2.47 in 9 min 3 s; 1600 steps 0.897 / 1.23
+    # in 15 min 58 s; 1800 steps 0.929 / 0.94 in 16 min 42 s; 2000 steps 0.952 / 0.710 in
+    # 20 min 42 s. At the cpu preset's lr 2e-3, 1800 steps: 0.972 / 0.452. Guidance 2: with
+    # the cpu recipe at 800 steps FID 2.66 at s = 2 against 4.34 at s = 4
+    # (bench/results/flow_recipe_800.md).
     "demo": Preset("demo", dataset_size="small", tokenizer_preset="cpu", tokenizer_steps=1000,
                    flow_preset="cpu", flow_steps=1800, evaluator_steps=800, repeats=3,
                    n_perm=200, sample_steps=25, guidance=2.0, n_min=20, n_replacements=100,
