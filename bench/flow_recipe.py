@@ -91,6 +91,37 @@ def masked_lever_config(name: str, steps: int):
     return MaskedTrainConfig.matching(flow, **({"lr": flow.lr} if "lr" in LEVERS[name] else {}))
 
 
+def _run_folder(root: Path, prefix: str, tokenizer, config) -> Path:
+    from mogeflow.configs import config_to_dict
+    from mogeflow.fingerprint import fingerprint_json, short
+
+    key = short(fingerprint_json({"tokenizer": tokenizer.fingerprint,
+                                  "config": config_to_dict(config)}))
+    return root / f"{prefix}-{key}"
+
+
+def cached_flow(name: str, config, tokenizer, tok_dir: Path, sets, root: Path) -> Path:
+    """The prior folder of flow lever `name` trained with `config` on `tokenizer`, trained into
+    `root` on first use (keyed by tokenizer and config, so other benches reuse it)."""
+    from mogeflow.flow.train import train_flow
+
+    run = _run_folder(root, f"flow-{name}", tokenizer, config)
+    if (run / "prior" / "config.json").is_file():
+        return run / "prior"
+    return train_flow(tokenizer, *sets, config, run, cache_dir=root / "text_cache",
+                      tokenizer_dir=tok_dir)
+
+
+def cached_masked(config, tokenizer, sets, root: Path) -> Path:
+    """The categorical prior folder trained with `config` on `tokenizer`, as `cached_flow`."""
+    from mogeflow.baselines.masked import train_masked
+
+    run = _run_folder(root, "masked", tokenizer, config)
+    if (run / "prior" / "config.json").is_file():
+        return run / "prior"
+    return train_masked(tokenizer, *sets, config, run, cache_dir=root / "text_cache")
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -120,16 +151,14 @@ def main(argv: list[str] | None = None) -> None:
     import torch
 
     from mogeflow.baselines.comparison import cached_tokenizer, interval_cell
-    from mogeflow.baselines.masked import MaskedPriorPipeline, train_masked
-    from mogeflow.configs import config_to_dict
+    from mogeflow.baselines.masked import MaskedPriorPipeline
     from mogeflow.data import load_dataset
     from mogeflow.data.split_cache import cache_root
     from mogeflow.eval.protocol import evaluate, tokenizer_reconstruction
     from mogeflow.eval.train_evaluator import EvaluatorTrainConfig, load_evaluator
-    from mogeflow.fingerprint import fingerprint_json, short
+    from mogeflow.fingerprint import short
     from mogeflow.flow.code_captions import code_caption_sets
     from mogeflow.flow.model import count_parameters
-    from mogeflow.flow.train import train_flow
     from mogeflow.pipeline import MoGeFlowPipeline
     from mogeflow.tokenizer.config import train_preset
     from mogeflow.tokenizer.frozen import FrozenTokenizer
@@ -151,13 +180,8 @@ def main(argv: list[str] | None = None) -> None:
     rows, configs, parameters, departs = {}, {}, {}, []
     for name in args.levers:
         config = lever_config(name, args.steps)
-        key = short(fingerprint_json({"tokenizer": tokenizer.fingerprint,
-                                      "config": config_to_dict(config)}))
-        run = root / f"flow-{name}-{key}"
         began = time.perf_counter()
-        prior = (run / "prior" if (run / "prior" / "config.json").is_file() else
-                 train_flow(tokenizer, *sets, config, run, cache_dir=root / "text_cache",
-                            tokenizer_dir=tok_dir))
+        prior = cached_flow(name, config, tokenizer, tok_dir, sets, root)
         seconds[f"train_{name}"] = time.perf_counter() - began
         configs[name] = LEVERS[name]
         if config.code_ce_weight > 0:
@@ -169,12 +193,8 @@ def main(argv: list[str] | None = None) -> None:
                 c, n, seed, steps=10, guidance=s, terminal="nearest"))
     for name in ([] if args.no_masked else args.masked_levers):
         config = masked_lever_config(name, args.steps)
-        key = short(fingerprint_json({"tokenizer": tokenizer.fingerprint,
-                                      "config": config_to_dict(config)}))
-        run = root / f"masked-{key}"
         began = time.perf_counter()
-        folder = (run / "prior" if (run / "prior" / "config.json").is_file() else
-                  train_masked(tokenizer, *sets, config, run, cache_dir=root / "text_cache"))
+        folder = cached_masked(config, tokenizer, sets, root)
         row = "categorical" if name == "endpoint_code_ce" else f"categorical_{name}"
         seconds[f"train_{row}"] = time.perf_counter() - began
         masked = MaskedPriorPipeline.from_pretrained(folder, tokenizer)
