@@ -58,6 +58,9 @@ LEVERS = {
     "lr4e-3": {"lr": 4e-3},
     "cpu_logit_normal": {"time_sampling": "logit_normal"},
     "self_cond": {"field": {"self_condition": True}},
+    # depth against width at the cpu preset's parameter count (within 10%: +1% and +7%)
+    "deep6": {"field": {"depth": 6, "hidden": 120}},
+    "wide2": {"field": {"depth": 2, "hidden": 204, "heads": 6}},
 }
 
 

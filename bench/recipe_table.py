@@ -8,6 +8,7 @@ Reads, from bench/results:
                         PartVQ (`bench/flow_recipe.py --steps 3000 --tag plateau ...`);
 - flow_recipe_3000_plateau_lr.json, flow_recipe_3000_plateau_masked_lr.json  the peak lr of
                         both priors (`--levers lr1e-3 ... --masked-levers lr1e-3 ...`);
+- training_steps.json   both priors at several optimiser step counts (`bench/training_steps.py`);
 - quality_cpu.json      the final recipe at 3000 steps against the categorical prior
                         (`bench/quality.py --preset cpu --partvq ... --rvq ...`, the 6000-step
                         tokenizers);
@@ -75,6 +76,17 @@ def sections() -> list[dict]:
                                f"{record['repeats']} repeats",
                     "departs": [r for r in rows if r.split(" ")[0] in
                                 record["departs_from_paper"]]})
+    path = RESULTS / "training_steps.json"
+    if path.is_file():
+        record = json.loads(path.read_text())
+        out.append({"name": "optimiser steps, both priors (one complete run per count)",
+                    "source": path.name, "baseline": "MoGeFlow 3000",
+                    "rows": _pairs(record["table"]["summary"]),
+                    "context": f"tokenizer {record['tokenizer_fingerprint'][:12]} "
+                               f"({record['tokenizer']}), evaluator "
+                               f"{record['evaluator_fingerprint'][:12]}, guidance "
+                               f"{record['guidance']:g}, {record['repeats']} repeats",
+                    "departs": []})
     for name, title in (("quality_cpu", "the final recipe at the comparison's budget (6000-step "
                                         "tokenizers, each prior at its tuned lr)"),
                         ("quality_cpu_plateau", "the same comparison before the lr sweep "
