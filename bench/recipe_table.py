@@ -8,6 +8,8 @@ Reads, from bench/results:
                         PartVQ (`bench/flow_recipe.py --steps 3000 --tag plateau ...`);
 - flow_recipe_3000_plateau_lr.json, flow_recipe_3000_plateau_masked_lr.json  the peak lr of
                         both priors (`--levers lr1e-3 ... --masked-levers lr1e-3 ...`);
+- flow_recipe_3000_plateau_shape.json  depth 6 and depth 2 at the cpu preset's parameters
+                        (`--levers endpoint_code_ce deep6 wide2 --no-masked`);
 - training_steps.json   both priors at several optimiser step counts (`bench/training_steps.py`);
 - quality_cpu.json      the final recipe at 3000 steps against the categorical prior
                         (`bench/quality.py --preset cpu --partvq ... --rvq ...`, the 6000-step
@@ -61,7 +63,10 @@ def sections() -> list[dict]:
             ("flow_recipe_3000_plateau_lr", "peak learning rate of both priors (3000 steps, "
              "the 6000-step PartVQ; endpoint_code_ce is lr 1e-3)", "endpoint_code_ce s=2"),
             ("flow_recipe_3000_plateau_masked_lr", "the categorical prior's peak lr below its "
-             "default (3000 steps, the 6000-step PartVQ)", "categorical_lr1e-3 s=2")):
+             "default (3000 steps, the 6000-step PartVQ)", "categorical_lr1e-3 s=2"),
+            ("flow_recipe_3000_plateau_shape", "depth against width at the cpu preset's "
+             "parameter count (3000 steps, the 6000-step PartVQ, lr 2e-3)",
+             "endpoint_code_ce s=2")):
         path = RESULTS / f"{name}.json"
         if not path.is_file():
             continue
