@@ -9,7 +9,8 @@ Reads, from bench/results:
 - flow_recipe_3000_plateau_lr.json, flow_recipe_3000_plateau_masked_lr.json  the peak lr of
                         both priors (`--levers lr1e-3 ... --masked-levers lr1e-3 ...`);
 - flow_recipe_3000_plateau_shape.json  depth 6 and depth 2 at the cpu preset's parameters
-                        (`--levers endpoint_code_ce deep6 wide2 --no-masked`);
+                        (`--levers endpoint_code_ce deep6 wide2 --no-masked`), and depth 6
+                        again with 10 repeats (`_confirm`);
 - training_steps.json   both priors at several optimiser step counts (`bench/training_steps.py`);
 - quality_cpu.json      the final recipe at 3000 steps against the categorical prior
                         (`bench/quality.py --preset cpu --partvq ... --rvq ...`, the 6000-step
@@ -66,7 +67,9 @@ def sections() -> list[dict]:
              "default (3000 steps, the 6000-step PartVQ)", "categorical_lr1e-3 s=2"),
             ("flow_recipe_3000_plateau_shape", "depth against width at the cpu preset's "
              "parameter count (3000 steps, the 6000-step PartVQ, lr 2e-3)",
-             "endpoint_code_ce s=2")):
+             "endpoint_code_ce s=2"),
+            ("flow_recipe_3000_plateau_shape_confirm", "depth 6 confirmed with 10 repeats "
+             "(3000 steps, the 6000-step PartVQ, lr 2e-3)", "endpoint_code_ce s=2")):
         path = RESULTS / f"{name}.json"
         if not path.is_file():
             continue
