@@ -125,6 +125,33 @@ def cached_masked(config, tokenizer, sets, root: Path) -> Path:
     return train_masked(tokenizer, *sets, config, run, cache_dir=root / "text_cache")
 
 
+def flow_sampler(folder: Path, tokenizer):
+    """(guidance s -> `GenerateFn` at 10 Euler steps with the nearest-code terminal, the field's
+    parameter count) of a trained flow prior folder."""
+    from mogeflow.flow.model import count_parameters
+    from mogeflow.pipeline import MoGeFlowPipeline
+
+    pipe = MoGeFlowPipeline.from_pretrained(folder, tokenizer=tokenizer)
+
+    def at(s: float):
+        return lambda c, n, seed: pipe.generate_fn(c, n, seed, steps=10, guidance=s,
+                                                   terminal="nearest")
+    return at, count_parameters(pipe.prior.field)
+
+
+def masked_sampler(folder: Path, tokenizer):
+    """(guidance s -> `GenerateFn` at 10 decoding steps, the transformer's parameter count) of a
+    trained categorical prior folder."""
+    from mogeflow.baselines.masked import MaskedPriorPipeline
+    from mogeflow.flow.model import count_parameters
+
+    masked = MaskedPriorPipeline.from_pretrained(folder, tokenizer)
+
+    def at(s: float):
+        return lambda c, n, seed: masked.generate_fn(c, n, seed, steps=10, guidance=s)
+    return at, count_parameters(masked.model)
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -154,15 +181,12 @@ def main(argv: list[str] | None = None) -> None:
     import torch
 
     from mogeflow.baselines.comparison import cached_tokenizer, interval_cell
-    from mogeflow.baselines.masked import MaskedPriorPipeline
     from mogeflow.data import load_dataset
     from mogeflow.data.split_cache import cache_root
     from mogeflow.eval.protocol import evaluate, tokenizer_reconstruction
     from mogeflow.eval.train_evaluator import EvaluatorTrainConfig, load_evaluator
     from mogeflow.fingerprint import short
     from mogeflow.flow.code_captions import code_caption_sets
-    from mogeflow.flow.model import count_parameters
-    from mogeflow.pipeline import MoGeFlowPipeline
     from mogeflow.tokenizer.config import train_preset
     from mogeflow.tokenizer.frozen import FrozenTokenizer
 
@@ -189,22 +213,18 @@ def main(argv: list[str] | None = None) -> None:
         configs[name] = LEVERS[name]
         if config.code_ce_weight > 0:
             departs.append(name)
-        pipe = MoGeFlowPipeline.from_pretrained(prior, tokenizer=tokenizer)
-        parameters[name] = count_parameters(pipe.prior.field)
+        sampler, parameters[name] = flow_sampler(prior, tokenizer)
         for s in args.guidance:
-            rows[f"{name} s={s:g}"] = (lambda c, n, seed, pipe=pipe, s=s: pipe.generate_fn(
-                c, n, seed, steps=10, guidance=s, terminal="nearest"))
+            rows[f"{name} s={s:g}"] = sampler(s)
     for name in ([] if args.no_masked else args.masked_levers):
         config = masked_lever_config(name, args.steps)
         began = time.perf_counter()
         folder = cached_masked(config, tokenizer, sets, root)
         row = "categorical" if name == "endpoint_code_ce" else f"categorical_{name}"
         seconds[f"train_{row}"] = time.perf_counter() - began
-        masked = MaskedPriorPipeline.from_pretrained(folder, tokenizer)
-        parameters[row] = count_parameters(masked.model)
+        sampler, parameters[row] = masked_sampler(folder, tokenizer)
         for s in args.guidance:
-            rows[f"{row} s={s:g}"] = (lambda c, n, seed, masked=masked, s=s: masked.generate_fn(
-                c, n, seed, steps=10, guidance=s))
+            rows[f"{row} s={s:g}"] = sampler(s)
     if args.train_only:
         print(f"trained: {', '.join(configs)} under {root}")
         return

@@ -19,7 +19,6 @@ validation curve (flow loss; cross-entropy).
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import time
@@ -30,7 +29,14 @@ os.environ.setdefault("HF_HUB_OFFLINE", "1")
 os.environ.setdefault("TRANSFORMERS_OFFLINE", "1")
 
 from bench.common import RESULTS, write_result  # noqa: E402
-from bench.flow_recipe import cached_flow, cached_masked, lever_config, masked_lever_config  # noqa: E402
+from bench.flow_recipe import (  # noqa: E402
+    cached_flow,
+    cached_masked,
+    flow_sampler,
+    lever_config,
+    masked_lever_config,
+    masked_sampler,
+)
 
 RECIPE = "endpoint_code_ce"
 PRIORS = {"MoGeFlow": "val_flow", "categorical": "val_ce"}
@@ -62,12 +68,14 @@ def row_name(prior: str, steps: int) -> str:
 def validation_curve(prior_folder: Path, key: str) -> list[tuple[int, float]]:
     """(step, value) of validation metric `key` from the run's history.jsonl (beside the
     prior folder)."""
-    history = prior_folder.parent / "history.jsonl"
+    from mogeflow.training import read_jsonl
+    from mogeflow.training.loop import HISTORY
+
+    history = prior_folder.parent / HISTORY
     if not history.is_file():
         raise FileNotFoundError(f"{history}: the run's training history is missing; retrain "
                                 f"the run (delete {prior_folder.parent}) to record it")
-    rows = [json.loads(line) for line in history.read_text().splitlines() if line.strip()]
-    return [(r["step"], r[key]) for r in rows if key in r]
+    return [(r["step"], r[key]) for r in read_jsonl(history) if key in r]
 
 
 def steps_figure(summary: dict, steps: list[int], curves: dict):
@@ -137,20 +145,19 @@ def main(argv: list[str] | None = None) -> None:
     import torch
 
     from mogeflow.baselines.comparison import cached_tokenizer
-    from mogeflow.baselines.masked import MaskedPriorPipeline
     from mogeflow.data import load_dataset
     from mogeflow.data.split_cache import cache_root
     from mogeflow.eval.protocol import evaluate, tokenizer_reconstruction
     from mogeflow.eval.train_evaluator import load_evaluator
     from mogeflow.fingerprint import short
     from mogeflow.flow.code_captions import code_caption_sets
-    from mogeflow.flow.model import count_parameters
-    from mogeflow.pipeline import MoGeFlowPipeline
     from mogeflow.tokenizer.config import train_preset
     from mogeflow.tokenizer.frozen import FrozenTokenizer
 
     if any(s < 1 for s in args.steps):
         raise SystemExit(f"--steps must be positive, got {args.steps}")
+    if args.only and not args.train_only:
+        raise SystemExit("--only trains one prior and needs --train-only; score both without it")
     steps = sorted(set(args.steps))
     torch.set_num_threads(args.threads)
     root = Path(args.root) if args.root else cache_root() / "bench" / "flow_recipe"
@@ -175,23 +182,14 @@ def main(argv: list[str] | None = None) -> None:
     if args.train_only:
         print("trained:", ", ".join(f"{row} -> {folder}" for row, folder in folders.items()))
         return
-    if args.only:
-        raise SystemExit("--only trains one prior; score both without it")
 
     rows, parameters, curves = {}, {}, {}
     for row, folder in folders.items():
         prior = row.split(" ")[0]
         curves[row] = validation_curve(folder, PRIORS[prior])
-        if prior == "MoGeFlow":
-            pipe = MoGeFlowPipeline.from_pretrained(folder, tokenizer=tokenizer)
-            parameters[row] = count_parameters(pipe.prior.field)
-            rows[row] = (lambda c, n, seed, pipe=pipe: pipe.generate_fn(
-                c, n, seed, steps=10, guidance=args.guidance, terminal="nearest"))
-        else:
-            masked = MaskedPriorPipeline.from_pretrained(folder, tokenizer)
-            parameters[row] = count_parameters(masked.model)
-            rows[row] = (lambda c, n, seed, masked=masked: masked.generate_fn(
-                c, n, seed, steps=10, guidance=args.guidance))
+        sampler, parameters[row] = (flow_sampler if prior == "MoGeFlow" else
+                                    masked_sampler)(folder, tokenizer)
+        rows[row] = sampler(args.guidance)
     rows["tokenizer reconstruction"] = tokenizer_reconstruction(tokenizer)
     evaluator = load_evaluator(dataset)
     began = time.perf_counter()
