@@ -80,6 +80,30 @@ def test_cache_encodes_each_caption_once_and_persists(minilm, tmp_path):
     torch.testing.assert_close(first.pooled[0], first.pooled[2])
 
 
+def test_two_caches_writing_the_same_file_at_once_both_succeed(minilm, tmp_path, monkeypatch):
+    """Two trainings side by side share a caption cache: the second writer finishing while the
+    first is still writing must not move the first one's file away."""
+    import numpy as np
+
+    first = CaptionEmbeddingCache(tmp_path, minilm)
+    second = CaptionEmbeddingCache(tmp_path, minilm)
+    second.add(["a person waves"])
+    savez = np.savez
+    interleaved = []
+
+    def savez_then_the_other_writes(file, **arrays):
+        savez(file, **arrays)
+        if not interleaved:
+            interleaved.append(True)
+            second._write()
+
+    monkeypatch.setattr(np, "savez", savez_then_the_other_writes)
+    first.add(["a person jumps"])
+    assert interleaved
+    assert sorted(p.name for p in tmp_path.iterdir()) == [first.path.name]
+    assert len(CaptionEmbeddingCache(tmp_path, minilm)) == 1
+
+
 def test_cache_is_keyed_by_encoder(minilm, tmp_path):
     CaptionEmbeddingCache(tmp_path, minilm).add(["walk"])
     other = MiniLMTextEncoder(TextEncoderConfig(max_tokens=16))

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import os
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -61,13 +62,20 @@ class CaptionEmbeddingCache:
     def _write(self) -> None:
         captions = sorted(self._index, key=self._index.get)
         lengths = [len(t) for t in self._tokens]
-        tmp = self.path.with_name(self.path.name + ".tmp.npz")
-        np.savez(tmp, fingerprint=np.array(self.encoder.fingerprint),
-                 captions=np.array(json.dumps(captions)),
-                 offsets=np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64),
-                 tokens=np.concatenate(self._tokens).astype(np.float32),
-                 pooled=np.stack(self._pooled).astype(np.float32))
-        os.replace(tmp, self.path)
+        # a temporary file of its own: two trainings side by side write the same cache, and a
+        # shared temporary name let one move the other's file away mid-write
+        handle, tmp = tempfile.mkstemp(dir=self.root, prefix=f"{self.path.stem}.", suffix=".npz")
+        try:
+            with os.fdopen(handle, "wb") as f:
+                np.savez(f, fingerprint=np.array(self.encoder.fingerprint),
+                         captions=np.array(json.dumps(captions)),
+                         offsets=np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64),
+                         tokens=np.concatenate(self._tokens).astype(np.float32),
+                         pooled=np.stack(self._pooled).astype(np.float32))
+            os.replace(tmp, self.path)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
 
     def add(self, captions: list[str], batch_size: int = 128, progress: bool = True) -> int:
         """Encode and store the captions not yet cached; returns how many were new."""
