@@ -32,6 +32,17 @@ def machine() -> dict:
             "load_average_1min": os.getloadavg()[0]}
 
 
+def shipped_evaluator(dataset):
+    """The evaluator shipped with the `builtin` artifacts, refused unless `dataset` is the corpus
+    it was trained on. Benches on the small corpus score with it, not with one retrained on
+    first use: a retraining on another machine gives other weights, and other numbers."""
+    from mogeflow.pretrained import pretrained_evaluator
+
+    evaluator = pretrained_evaluator("builtin")
+    evaluator.check_dataset(dataset.fingerprint, source=f"dataset {dataset.path}")
+    return evaluator
+
+
 def write_result(name: str, result: dict) -> Path:
     RESULTS.mkdir(parents=True, exist_ok=True)
     path = RESULTS / f"{name}.json"

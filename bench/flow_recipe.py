@@ -37,7 +37,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 os.environ.setdefault("TRANSFORMERS_OFFLINE", "1")
 
-from bench.common import RESULTS, write_result  # noqa: E402
+from bench.common import RESULTS, shipped_evaluator, write_result  # noqa: E402
 
 # the paper's recipe, spelled out: the cpu preset departs from it (endpoint weighting + code CE)
 PAPER = {"loss_weighting": "velocity", "code_ce_weight": 0.0}
@@ -198,7 +198,7 @@ def main(argv: list[str] | None = None) -> None:
     tok_dir = (Path(args.tokenizer) if args.tokenizer else
                cached_tokenizer(dataset, train_preset("cpu", steps=args.tokenizer_steps), root))
     tokenizer = FrozenTokenizer.load(tok_dir)
-    evaluator = (load_evaluator(dataset) if args.default_evaluator else
+    evaluator = (shipped_evaluator(dataset) if args.default_evaluator else
                  load_evaluator(dataset, cache_dir=root / "evaluators",
                                 config=EvaluatorTrainConfig(steps=args.evaluator_steps)))
     sets = code_caption_sets(tokenizer, dataset, root / f"codes-{short(tokenizer.fingerprint)}")

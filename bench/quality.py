@@ -7,7 +7,8 @@
 Trains or reuses (keyed by fingerprints, under runs/bench_quality/) the PartVQ and a
 parameter-matched ResidualVQ, the evaluator, MoGeFlow on each and the masked categorical prior
 on the PartVQ, all priors with the same steps, batch, optimiser and body size, and scores every
-row through `mogeflow.eval.protocol.evaluate`. Writes bench/results/quality_<preset>.json and
+row through `mogeflow.eval.protocol.evaluate` (with the shipped evaluator on the small corpus,
+unless `--evaluator` says otherwise). Writes bench/results/quality_<preset>.json and
 quality_<preset>.md (test split; real subset for the reconstruction rows). A variant
 (`--no-rvq`, `--guidance`, `--repeats`, `--tag`) gets its own result name and reuses the
 preset's artifacts; `--flow-steps` trains new priors, and so do tokenizers given with
@@ -32,6 +33,7 @@ from mogeflow.baselines.comparison import (  # noqa: E402
     get_preset,
     run_comparison,
 )
+from mogeflow.pretrained import EVALUATOR, pretrained_folder  # noqa: E402
 
 WORK = Path(__file__).resolve().parents[1] / "runs" / "bench_quality"
 
@@ -77,6 +79,10 @@ def main(argv: list[str] | None = None) -> None:
                         help="the PartVQ rows only (no ResidualVQ, no RVQ + flow)")
     parser.add_argument("--tag", help="added to the result's name, e.g. what the given "
                                       "tokenizers are (--partvq ... --tag plateau)")
+    parser.add_argument("--evaluator", help="a frozen evaluator folder to score with (default: "
+                                            "the shipped one for the small-corpus presets, the "
+                                            "preset's own for tiny), or 'train' for the "
+                                            "preset's own")
     args = parser.parse_args(argv if argv is not None else [])
     preset = get_preset(args.preset)
     changed = {k: v for k, v in (("flow_steps", args.flow_steps), ("repeats", args.repeats),
@@ -89,8 +95,12 @@ def main(argv: list[str] | None = None) -> None:
     if suffix:
         preset = dataclasses.replace(preset, name=f"{preset.name}_{suffix}", **changed)
     given = {k: getattr(args, k) for k in ("partvq", "rvq") if getattr(args, k)}
+    evaluator = args.evaluator
+    if evaluator is None and preset.size == "small" and preset.evaluator_steps is None:
+        evaluator = str(pretrained_folder("builtin") / EVALUATOR)
     result = run_comparison(preset, work_dir=args.work_dir, tokenizer_dirs=given,
-                            include_rvq=not args.no_rvq)
+                            include_rvq=not args.no_rvq,
+                            evaluator_dir=None if evaluator in (None, "train") else evaluator)
     result["table"] = comparison_table(result)
     write_result(f"quality_{preset.name}", result)
     (RESULTS / f"quality_{preset.name}.md").write_text(markdown(result))

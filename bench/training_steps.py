@@ -28,7 +28,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 os.environ.setdefault("TRANSFORMERS_OFFLINE", "1")
 
-from bench.common import RESULTS, write_result  # noqa: E402
+from bench.common import RESULTS, shipped_evaluator, write_result  # noqa: E402
 from bench.flow_recipe import (  # noqa: E402
     cached_flow,
     cached_masked,
@@ -148,7 +148,6 @@ def main(argv: list[str] | None = None) -> None:
     from mogeflow.data import load_dataset
     from mogeflow.data.split_cache import cache_root
     from mogeflow.eval.protocol import evaluate, tokenizer_reconstruction
-    from mogeflow.eval.train_evaluator import load_evaluator
     from mogeflow.fingerprint import short
     from mogeflow.flow.code_captions import code_caption_sets
     from mogeflow.tokenizer.config import train_preset
@@ -162,6 +161,7 @@ def main(argv: list[str] | None = None) -> None:
     torch.set_num_threads(args.threads)
     root = Path(args.root) if args.root else cache_root() / "bench" / "flow_recipe"
     dataset = load_dataset("builtin", size="small")
+    evaluator = shipped_evaluator(dataset)
     tok_dir = (Path(args.tokenizer) if args.tokenizer else
                cached_tokenizer(dataset, train_preset("cpu", steps=args.tokenizer_steps), root))
     tokenizer = FrozenTokenizer.load(tok_dir)
@@ -191,7 +191,6 @@ def main(argv: list[str] | None = None) -> None:
                                     masked_sampler)(folder, tokenizer)
         rows[row] = sampler(args.guidance)
     rows["tokenizer reconstruction"] = tokenizer_reconstruction(tokenizer)
-    evaluator = load_evaluator(dataset)
     began = time.perf_counter()
     result = evaluate(rows, dataset, split="test", repeats=args.repeats, mm_prompts=0,
                       evaluator=evaluator)

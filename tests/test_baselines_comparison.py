@@ -73,3 +73,21 @@ def test_timers_count_motions_and_keep_reconstructions_recognisable(tiny_tokeniz
     motions = [np.random.default_rng(0).normal(size=(43, 263)).astype(np.float32)]
     out = rec(["walk"], np.array([43]), 0, motions=motions)
     assert out[0].shape == (40, 263) and timer.motions == 1
+
+
+def test_a_given_evaluator_of_another_corpus_is_refused_before_any_prior_trains(
+        builtin_tiny, tiny_tokenizer, tmp_path):
+    """The shipped evaluator was trained on the small corpus: scoring the tiny one with it
+    would give numbers comparable to nothing, so the comparison stops before training."""
+    from mogeflow.baselines.comparison import run_comparison
+    from mogeflow.fingerprint import FingerprintMismatch
+    from mogeflow.pretrained import EVALUATOR, pretrained_folder
+
+    tok_dir = tiny_tokenizer.save(tmp_path / "tokenizer")
+    work = tmp_path / "work"
+    with pytest.raises(FingerprintMismatch, match="dataset"):
+        run_comparison("tiny", dataset=builtin_tiny, work_dir=work,
+                       tokenizer_dirs={"partvq": tok_dir}, include_rvq=False,
+                       evaluator_dir=pretrained_folder("builtin") / EVALUATOR, progress=False)
+    assert not work.exists() or not any(p.name.startswith(("flow-", "masked-"))
+                                        for p in work.iterdir())

@@ -28,6 +28,7 @@ from mogeflow.baselines.masked import MaskedPriorPipeline, MaskedTrainConfig, tr
 from mogeflow.baselines.rvq_flow import rvq_flow_pipeline
 from mogeflow.configs import config_to_dict
 from mogeflow.eval.attributes import attribute_accuracy, no_ground_truth_note
+from mogeflow.eval.evaluator import TextMotionEvaluator
 from mogeflow.eval.protocol import REAL_ROW, Reconstruction, evaluate, tokenizer_reconstruction
 from mogeflow.eval.train_evaluator import EvaluatorTrainConfig, load_evaluator
 from mogeflow.fingerprint import FINGERPRINT_FILE, fingerprint_json, short
@@ -174,8 +175,8 @@ def timed_reconstruction(tokenizer) -> tuple[Reconstruction, TimedGenerator]:
 def run_comparison(preset: str | ComparisonPreset = "tiny", *, dataset=None,
                    work_dir: str | Path = "runs/comparison", seed: int = 0,
                    tokenizer_dirs: dict[str, str | Path] | None = None,
-                   include_rvq: bool = True, device: str = "cpu", progress: bool = True
-                   ) -> dict:
+                   include_rvq: bool = True, evaluator_dir: str | Path | None = None,
+                   device: str = "cpu", progress: bool = True) -> dict:
     """Train-or-reuse every artifact of `preset` and score all rows (see module docstring).
 
     Args:
@@ -187,6 +188,10 @@ def run_comparison(preset: str | ComparisonPreset = "tiny", *, dataset=None,
             read only after the PartVQ priors are trained.
         include_rvq: False leaves out the ResidualVQ and its prior (the PartVQ rows only:
             MoGeFlow against the categorical prior on the same tokenizer).
+        evaluator_dir: a frozen evaluator folder to score with instead of the preset's own
+            (e.g. the shipped one, so that rows scored on other machines stay comparable:
+            retraining the evaluator elsewhere gives other weights); refused unless it was
+            trained on `dataset`.
 
     Returns:
         A JSON-ready dict: preset, dataset, artifacts (fingerprints, folders), parameters,
@@ -218,10 +223,14 @@ def run_comparison(preset: str | ComparisonPreset = "tiny", *, dataset=None,
                                skeleton=dataset.skeleton)
     partvq = tokenizer("partvq", part_config)
     lap("partvq")
-    eval_config = (EvaluatorTrainConfig(steps=p.evaluator_steps, seed=seed)
-                   if p.evaluator_steps else None)
-    evaluator = load_evaluator(dataset, cache_dir=root / "evaluators" if eval_config else None,
-                               config=eval_config, progress=progress)
+    if evaluator_dir is not None:
+        evaluator = TextMotionEvaluator.load(evaluator_dir, device=device)
+        evaluator.check_dataset(dataset.fingerprint, source=f"dataset {dataset.path}")
+    else:
+        eval_config = (EvaluatorTrainConfig(steps=p.evaluator_steps, seed=seed)
+                       if p.evaluator_steps else None)
+        evaluator = load_evaluator(dataset, cache_dir=root / "evaluators" if eval_config
+                                   else None, config=eval_config, progress=progress)
     lap("evaluator")
 
     # 2. priors on the PartVQ under one budget
