@@ -7,9 +7,8 @@ different settings) never reads another's embeddings.
 
 from __future__ import annotations
 
+import io
 import json
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -17,6 +16,7 @@ import torch
 import torch.distributed as dist
 from tqdm.auto import tqdm
 
+from mogeflow.configs import atomic_write_bytes
 from mogeflow.fingerprint import short
 from mogeflow.text.encoders import UNCONDITIONAL, TextEmbedding, TextEncoder, check_captions
 
@@ -62,20 +62,14 @@ class CaptionEmbeddingCache:
     def _write(self) -> None:
         captions = sorted(self._index, key=self._index.get)
         lengths = [len(t) for t in self._tokens]
-        # a temporary file of its own: two trainings side by side write the same cache, and a
-        # shared temporary name let one move the other's file away mid-write
-        handle, tmp = tempfile.mkstemp(dir=self.root, prefix=f"{self.path.stem}.", suffix=".npz")
-        try:
-            with os.fdopen(handle, "wb") as f:
-                np.savez(f, fingerprint=np.array(self.encoder.fingerprint),
-                         captions=np.array(json.dumps(captions)),
-                         offsets=np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64),
-                         tokens=np.concatenate(self._tokens).astype(np.float32),
-                         pooled=np.stack(self._pooled).astype(np.float32))
-            os.replace(tmp, self.path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        buffer = io.BytesIO()
+        np.savez(buffer, fingerprint=np.array(self.encoder.fingerprint),
+                 captions=np.array(json.dumps(captions)),
+                 offsets=np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64),
+                 tokens=np.concatenate(self._tokens).astype(np.float32),
+                 pooled=np.stack(self._pooled).astype(np.float32))
+        # per-process temporary name: two trainings side by side write the same cache
+        atomic_write_bytes(self.path, buffer.getvalue())
 
     def add(self, captions: list[str], batch_size: int = 128, progress: bool = True) -> int:
         """Encode and store the captions not yet cached; returns how many were new."""
