@@ -3,6 +3,7 @@
     python bench/tokenizer_plateau.py --steps 8000                    # PartVQ and ResidualVQ
     python bench/tokenizer_plateau.py --kind rvq --steps 8000 --train-only   # one, in parallel
     python bench/tokenizer_plateau.py --steps 2000 --temporal-weight 1 --tag temporal1
+    python bench/tokenizer_plateau.py --kind partvq --steps 6000 --seed 1 --tag seed1
 
 Trains the `cpu` tokenizer preset for `--steps` (validation every `--val-every` steps) on the
 small built-in corpus, the PartVQ and a ResidualVQ matched to its parameter count, into
@@ -36,8 +37,10 @@ CURVES = ("val_mpjpe_root_aligned_mm", "val_feature_l1")
 KINDS = ("partvq", "rvq")
 
 
-def configs(dataset, steps: int, val_every: int, temporal_weight: float = 0.0) -> dict:
-    """The cpu preset at `steps` for each kind; the RVQ's width matches the PartVQ's size."""
+def configs(dataset, steps: int, val_every: int, temporal_weight: float = 0.0,
+            seed: int = 0) -> dict:
+    """The cpu preset at `steps` for each kind; the RVQ's width matches the PartVQ's size.
+    `seed` seeds the joint grouping, the initialisation and the batch order alike."""
     from mogeflow.baselines.comparison import matched_rvq_config
     from mogeflow.flow.model import count_parameters
     from mogeflow.tokenizer.config import train_preset
@@ -45,7 +48,7 @@ def configs(dataset, steps: int, val_every: int, temporal_weight: float = 0.0) -
     from mogeflow.tokenizer.partvq import PartVQ
 
     part = train_preset("cpu", steps=steps, val_every=val_every,
-                        temporal_weight=temporal_weight, skeleton=dataset.skeleton)
+                        temporal_weight=temporal_weight, seed=seed, skeleton=dataset.skeleton)
     table = dataset.clips("train")
     partition = resolve_partition(part.partition, [table.clip(i) for i in range(len(table))],
                                   dataset.skeleton, num_groups=part.num_groups, seed=part.seed)
@@ -84,6 +87,8 @@ def main(argv: list[str] | None = None) -> None:
                         help="train (or resume) and stop: no scoring, no result file")
     parser.add_argument("--temporal-weight", type=float, default=0.0,
                         help="frame-difference loss weight (0: the reference's loss)")
+    parser.add_argument("--seed", type=int, default=0,
+                        help="tokenizer seed (TrainConfig.seed); 1, 2, ... replicate a setting")
     parser.add_argument("--tag", help="added to the result's name")
     parser.add_argument("--threads", type=int, default=None,
                         help="torch threads (1 when two of these run side by side)")
@@ -104,7 +109,7 @@ def main(argv: list[str] | None = None) -> None:
     kinds = args.kind or list(KINDS)
     dataset = load_dataset("builtin", size="small", seed=0)
     chosen = {k: c for k, c in configs(dataset, args.steps, args.val_every,
-                                       args.temporal_weight).items() if k in kinds}
+                                       args.temporal_weight, args.seed).items() if k in kinds}
     folders = {k: cached_tokenizer(dataset, c, Path(args.work_dir)) for k, c in chosen.items()}
     for kind, folder in folders.items():
         print(f"{kind}: {folder}")
@@ -131,7 +136,7 @@ def main(argv: list[str] | None = None) -> None:
     write_result(name, {
         "dataset": dataset.name, "dataset_fingerprint": dataset.fingerprint,
         "evaluator": evaluator.fingerprint, "steps": args.steps, "repeats": args.repeats,
-        "temporal_weight": args.temporal_weight,
+        "temporal_weight": args.temporal_weight, "seed": args.seed,
         "tokenizers": {k: {"folder": str(folders[k]), "fingerprint": t.fingerprint,
                            "config": config_to_dict(chosen[k])} for k, t in tokenizers.items()},
         "plateau": plateaus, "protocol": rows, "curves": curves})
@@ -140,7 +145,7 @@ def main(argv: list[str] | None = None) -> None:
 
 def markdown(args, plateaus: dict, rows: dict, tokenizers: dict, name: str) -> str:
     loss = (f", frame-difference loss weight {args.temporal_weight:g}"
-            if args.temporal_weight else "")
+            if args.temporal_weight else "") + (f", seed {args.seed}" if args.seed else "")
     lines = [f"# Tokenizers trained to their plateau ({args.steps} steps, cpu preset{loss})", "",
              "Plateau test over the last 20% of steps: the least-squares change of the "
              "validation curve against its standard error (flat when within 2 of them).", "",
