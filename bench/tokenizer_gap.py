@@ -41,6 +41,7 @@ ROWS = {"partvq": ("PartVQ reconstruction", "MoGeFlow nearest"),
 def target_smoothness(tokenizer, codes: list[np.ndarray], seed: int = 0) -> dict:
     """Consecutive-step and random-pair squared distances of the flow's frame states, and the
     per-codebook code change rate, over clips' code sequences (T_i/4, G)."""
+    from mogeflow.eval.smoothness import code_change_rate
     from mogeflow.flow.codespace import CodeSpace
 
     space = CodeSpace.from_tokenizer(tokenizer)
@@ -51,7 +52,7 @@ def target_smoothness(tokenizer, codes: list[np.ndarray], seed: int = 0) -> dict
     rng = np.random.default_rng(seed)
     a, b = rng.integers(0, len(frames), (2, 20000))
     pairs = np.sum((frames[a] - frames[b]) ** 2, axis=1)
-    changes = np.concatenate([np.diff(c, axis=0) != 0 for c in codes]).mean(0)
+    changes = code_change_rate(codes)
     return {"step_over_random_pair": float(steps.mean() / pairs.mean()),
             "code_change_rate": [round(float(x), 4) for x in changes]}
 

@@ -13,6 +13,7 @@ from mogeflow.eval.evaluator import EvaluatorConfig, TextMotionEvaluator
 from mogeflow.eval.protocol import REAL_ROW, evaluate
 from mogeflow.eval.smoothness import (
     clip_smoothness,
+    code_change_rate,
     facing_yaw,
     joint_jerk,
     smoothed,
@@ -136,6 +137,15 @@ def test_jerk_of_polynomial_trajectories():
     assert joint_jerk(quadratic, FPS).max() < 1e-6
     with pytest.raises(ValueError, match="at least 4 frames"):
         joint_jerk(cubic[:3], FPS)
+
+
+def test_code_change_rate_counts_changes_per_group_over_all_sequences():
+    held = np.array([[3, 7], [3, 7], [3, 8], [3, 8]])   # group 1 changes once in 3 steps
+    flicker = np.array([[1, 5], [2, 5], [1, 5]])        # group 0 changes at both steps
+    rate = code_change_rate([held, flicker, np.array([[9, 9]])])  # one frame: no step to count
+    np.testing.assert_allclose(rate, [2 / 5, 1 / 5])
+    with pytest.raises(ValueError, match="two or more frames"):
+        code_change_rate([np.array([[0, 0]])])
 
 
 def test_jerk_from_features_of_a_steady_walk_is_near_zero():

@@ -17,6 +17,10 @@ turn rate unchanged up to the clip's ends.
 Jerk: the third difference of world joint positions (`joints_from_features`), times fps^3, in
 metres per second cubed; averaged over frames and joints (norm of the 3-vector).
 
+Code change rate: of a tokenizer's code sequences rather than features, the fraction of
+consecutive latent frames whose code changes, per group; a prior whose codes flicker decodes
+to jerkier motion than one that holds them.
+
 Shapes: T frames, D feature dims, J joints.
 """
 
@@ -140,6 +144,14 @@ def smoothness_scores(motions: Sequence[np.ndarray], skeleton: str | Skeleton = 
     smooth = sum(c.yaw_travel_1s for c in clips) / seconds
     return {"yaw_travel": raw, "yaw_travel_1s": smooth, "jitter": raw - smooth,
             "jerk": sum(c.jerk_sum for c in clips) / sum(c.jerk_count for c in clips)}
+
+
+def code_change_rate(codes: Sequence[np.ndarray]) -> np.ndarray:
+    """Code sequences [(T_i, G) int] -> (G,) fraction of consecutive frames whose code changes."""
+    pairs = [np.diff(np.asarray(c), axis=0) != 0 for c in codes if len(c) > 1]
+    if not pairs:
+        raise ValueError("code_change_rate needs at least one sequence of two or more frames")
+    return np.concatenate(pairs).mean(axis=0)
 
 
 def smoothness_ratios(scores: Mapping[str, float], real: Mapping[str, float]

@@ -1,0 +1,168 @@
+"""Why MoGeFlow's samples are jerkier than the categorical prior's on the same tokenizer: how
+often each one's codes change between latent frames, and how much jerk a change brings.
+
+    python bench/code_changes.py --tokenizer TOK_DIR --flow FLOW_PRIOR_DIR \
+        --masked MASKED_PRIOR_DIR [--samples 256] [--tag T]
+
+On the first `--samples` clips of the test split (first caption, the clip's length rounded down
+to 4 frames; seed 0, the protocol's 10 steps and s = 2), per row (the tokenizer's codes of the
+real clips and their reconstruction, MoGeFlow's nearest-code samples, the categorical prior's):
+- the code change rate per group (`mogeflow.eval.smoothness.code_change_rate`), and over all
+  groups;
+- mean joint jerk (m/s^3) and its ratio to the real clips';
+- mean jerk at latent boundaries binned by how many groups change code there (0, 1, 2, 3+): the
+  jerk centred between the last frame of one latent step and the first of the next. If code
+  changes bring the jerk, it rises with the count, and a prior that changes more codes is
+  jerkier through the same decoder.
+Writes bench/results/code_changes[_<tag>].{json,md}.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+os.environ.setdefault("HF_HUB_OFFLINE", "1")
+os.environ.setdefault("TRANSFORMERS_OFFLINE", "1")
+
+from bench.common import RESULTS, write_result  # noqa: E402
+
+BINS = ("0", "1", "2", "3+")
+
+
+def boundary_jerk(features: np.ndarray, codes: np.ndarray, skeleton, unit: int
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """(T, D) features, (T/unit, G) codes -> (changes per boundary, mean jerk there), each (K,).
+
+    Boundary k (1 <= k < T/unit) lies between frames unit*k - 1 and unit*k; the jerk centred
+    there is the third difference over frames unit*k - 2 .. unit*k + 1.
+    """
+    from mogeflow.eval.smoothness import joint_jerk
+    from mogeflow.motion.features import joints_from_features
+
+    jerk = joint_jerk(joints_from_features(features, skeleton), skeleton.fps,
+                      skeleton.unit_scale).mean(axis=1)
+    k = np.arange(1, len(codes))
+    k = k[unit * k + 1 < len(features)]
+    changes = (codes[k] != codes[k - 1]).sum(axis=1)
+    return changes, jerk[unit * k - 2]
+
+
+def row_measures(features: list[np.ndarray], codes: list[np.ndarray], real_jerk: float,
+                 skeleton, unit: int) -> dict:
+    from mogeflow.eval.smoothness import code_change_rate, smoothness_scores
+
+    per_group = code_change_rate(codes)
+    jerk = smoothness_scores(features, skeleton)["jerk"]
+    pairs = [boundary_jerk(f, c, skeleton, unit) for f, c in zip(features, codes, strict=True)]
+    changes = np.concatenate([p[0] for p in pairs])
+    at = np.concatenate([p[1] for p in pairs])
+    binned = np.minimum(changes, len(BINS) - 1)
+    by_changes = {name: {"boundaries": int((binned == i).sum()),
+                         "jerk": float(at[binned == i].mean()) if (binned == i).any() else None}
+                  for i, name in enumerate(BINS)}
+    return {"code_change_rate": [round(float(x), 4) for x in per_group],
+            "mean_change_rate": round(float(per_group.mean()), 4),
+            "jerk": round(jerk, 3), "jerk_ratio": round(jerk / real_jerk, 3),
+            "jerk_by_changes": by_changes}
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(prog="python bench/code_changes.py")
+    parser.add_argument("--tokenizer", required=True, help="the frozen PartVQ both priors use")
+    parser.add_argument("--flow", required=True, help="a MoGeFlow prior folder on it")
+    parser.add_argument("--masked", required=True, help="a categorical prior folder on it")
+    parser.add_argument("--samples", type=int, default=256)
+    parser.add_argument("--steps", type=int, default=10)
+    parser.add_argument("--guidance", type=float, default=2.0)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--tag", help="added to the result's name")
+    parser.add_argument("--threads", type=int, default=None)
+    args = parser.parse_args(argv if argv is not None else sys.argv[1:])
+    if args.samples < 2:
+        raise SystemExit(f"--samples must be at least 2, got {args.samples}")
+
+    import torch
+
+    from mogeflow.baselines.masked import MaskedPriorPipeline
+    from mogeflow.data import load_dataset
+    from mogeflow.diagnostics.report import encode_samples
+    from mogeflow.eval.protocol import tokenizer_reconstruction
+    from mogeflow.eval.smoothness import smoothness_scores
+    from mogeflow.pipeline import MoGeFlowPipeline
+    from mogeflow.tokenizer.frozen import FrozenTokenizer
+
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    tokenizer = FrozenTokenizer.load(args.tokenizer)
+    dataset = load_dataset("builtin", size="small", seed=0)
+    if tokenizer.dataset_fingerprint != dataset.fingerprint:
+        raise SystemExit(f"--tokenizer {args.tokenizer} was trained on dataset "
+                         f"{tokenizer.dataset_fingerprint[:12]}, not the small built-in corpus "
+                         f"{dataset.fingerprint[:12]} this bench samples")
+    samples = dataset.split("test")
+    if args.samples > len(samples):
+        raise SystemExit(f"--samples {args.samples}: the test split has {len(samples)}")
+    samples = samples[:args.samples]
+    unit, skeleton = tokenizer.downsample, tokenizer.skeleton
+    lengths = [s.length // unit * unit for s in samples]
+    captions = [s.captions[0].text for s in samples]
+    real = [s.features[:n].astype(np.float32) for s, n in zip(samples, lengths, strict=True)]
+    real_jerk = smoothness_scores(real, skeleton)["jerk"]
+    _, data_codes = encode_samples(tokenizer, samples, progress=False)
+
+    rows = {"real motion (its codes)": row_measures(real, data_codes, real_jerk, skeleton, unit),
+            "reconstruction": row_measures(
+                tokenizer_reconstruction(tokenizer)(captions, np.array(lengths), 0,
+                                                    motions=real),
+                data_codes, real_jerk, skeleton, unit)}
+    sampling = {"steps": args.steps, "guidance": args.guidance}
+    pipelines = {
+        "MoGeFlow nearest": (MoGeFlowPipeline.from_pretrained(args.flow, tokenizer=tokenizer),
+                             {"terminal": "nearest", **sampling}),
+        "categorical prior": (MaskedPriorPipeline.from_pretrained(args.masked, tokenizer),
+                              sampling)}
+    for row, (pipeline, settings) in pipelines.items():
+        motions = pipeline(captions, lengths, seed=args.seed, **settings)
+        rows[row] = row_measures([m.features.astype(np.float32) for m in motions],
+                                 [np.asarray(m.codes) for m in motions], real_jerk, skeleton, unit)
+        print(row, rows[row]["mean_change_rate"], rows[row]["jerk_ratio"], flush=True)
+
+    name = "code_changes" + (f"_{args.tag}" if args.tag else "")
+    result = {"dataset": dataset.name, "tokenizer": tokenizer.fingerprint,
+              "flow": str(args.flow), "masked": str(args.masked), "samples": args.samples,
+              "sampling": {**sampling, "seed": args.seed}, "groups": tokenizer.partition.names,
+              "real_jerk": round(real_jerk, 3), "rows": rows}
+    write_result(name, result)
+    (RESULTS / f"{name}.md").write_text(markdown(result))
+
+
+def markdown(result: dict) -> str:
+    groups = result["groups"]
+    lines = [f"# Code changes and jerk (tokenizer {result['tokenizer'][:12]}, "
+             f"{result['samples']} test clips, s = {result['sampling']['guidance']:g}, "
+             f"{result['sampling']['steps']} steps)", "",
+             "Fraction of consecutive latent frames whose code changes, per group:", "",
+             "| row | " + " | ".join(groups) + " | all | jerk / real |",
+             "|---|" + "---|" * (len(groups) + 2)]
+    for row, m in result["rows"].items():
+        lines.append(f"| {row} | " + " | ".join(f"{x:.3f}" for x in m["code_change_rate"])
+                     + f" | {m['mean_change_rate']:.3f} | {m['jerk_ratio']:.2f} |")
+    lines += ["", "Mean jerk (m/s^3) at latent boundaries, by how many groups change code there "
+              "(boundaries in brackets):", "",
+              "| row | " + " | ".join(f"{b} changed" for b in BINS) + " |",
+              "|---|" + "---|" * len(BINS)]
+    for row, m in result["rows"].items():
+        cells = [f"{c['jerk']:.1f} ({c['boundaries']})" if c["jerk"] is not None else "-"
+                 for c in m["jerk_by_changes"].values()]
+        lines.append(f"| {row} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+if __name__ == "__main__":
+    main()
