@@ -9,7 +9,8 @@ to 4 frames; seed 0, the protocol's 10 steps and s = 2), per row (the tokenizer'
 real clips and their reconstruction, MoGeFlow's nearest-code samples, the categorical prior's):
 - the code change rate per group (`mogeflow.eval.smoothness.code_change_rate`), and over all
   groups;
-- mean joint jerk (m/s^3) and its ratio to the real clips';
+- mean joint jerk (m/s^3) and its ratio to the real clips'; the all-group rate and the jerk with
+  95% clip-bootstrap intervals;
 - mean jerk at latent boundaries binned by how many groups change code there (0, 1, 2, 3+): the
   jerk centred between the last frame of one latent step and the first of the next. If code
   changes bring the jerk, it rises with the count, and a prior that changes more codes is
@@ -53,12 +54,43 @@ def boundary_jerk(features: np.ndarray, codes: np.ndarray, skeleton, unit: int
     return changes, jerk[unit * k - 2]
 
 
-def row_measures(features: list[np.ndarray], codes: list[np.ndarray], real_jerk: float,
-                 skeleton, unit: int) -> dict:
-    from mogeflow.eval.smoothness import code_change_rate, smoothness_scores
+def pooled_interval(numerators: np.ndarray, denominators: np.ndarray,
+                    reference: tuple[np.ndarray, np.ndarray] | None = None, seed: int = 0,
+                    draws: int = 2000) -> tuple[float, float]:
+    """sum(num) / sum(den) over clips, divided by the same of `reference` (paired, the same
+    clips) when given, and the half-width of its 95% clip-bootstrap interval."""
+    def pooled(idx):
+        value = numerators[idx].sum(-1) / denominators[idx].sum(-1)
+        if reference is not None:
+            value = value / (reference[0][idx].sum(-1) / reference[1][idx].sum(-1))
+        return value
+
+    idx = np.random.default_rng(seed).integers(0, len(numerators), (draws, len(numerators)))
+    lo, hi = np.percentile(pooled(idx), [2.5, 97.5])
+    return float(pooled(np.arange(len(numerators)))), float(hi - lo) / 2
+
+
+def jerk_sums(features: list[np.ndarray], skeleton) -> tuple[np.ndarray, np.ndarray]:
+    """Per clip: (sum of jerk magnitudes, their count), each (N,)."""
+    from mogeflow.eval.smoothness import clip_smoothness
+
+    clips = [clip_smoothness(f, skeleton) for f in features]
+    return (np.array([c.jerk_sum for c in clips]),
+            np.array([c.jerk_count for c in clips], np.float64))
+
+
+def row_measures(features: list[np.ndarray], codes: list[np.ndarray],
+                 real: tuple[np.ndarray, np.ndarray], skeleton, unit: int) -> dict:
+    """One row's measures; `real` is `jerk_sums` of the real clips the row was made for."""
+    from mogeflow.eval.smoothness import code_change_rate
 
     per_group = code_change_rate(codes)
-    jerk = smoothness_scores(features, skeleton)["jerk"]
+    changed = np.array([(np.diff(c, axis=0) != 0).sum() for c in codes], np.float64)
+    steps = np.array([(len(c) - 1) * c.shape[1] for c in codes], np.float64)
+    rate, rate_hw = pooled_interval(changed, steps)
+    sums = jerk_sums(features, skeleton)
+    jerk, jerk_hw = pooled_interval(*sums)
+    ratio, ratio_hw = pooled_interval(*sums, reference=real)
     pairs = [boundary_jerk(f, c, skeleton, unit) for f, c in zip(features, codes, strict=True)]
     changes = np.concatenate([p[0] for p in pairs])
     at = np.concatenate([p[1] for p in pairs])
@@ -67,8 +99,9 @@ def row_measures(features: list[np.ndarray], codes: list[np.ndarray], real_jerk:
                          "jerk": float(at[binned == i].mean()) if (binned == i).any() else None}
                   for i, name in enumerate(BINS)}
     return {"code_change_rate": [round(float(x), 4) for x in per_group],
-            "mean_change_rate": round(float(per_group.mean()), 4),
-            "jerk": round(jerk, 3), "jerk_ratio": round(jerk / real_jerk, 3),
+            "mean_change_rate": [round(rate, 4), round(rate_hw, 4)],
+            "jerk": [round(jerk, 3), round(jerk_hw, 3)],
+            "jerk_ratio": [round(ratio, 3), round(ratio_hw, 3)],
             "jerk_by_changes": by_changes}
 
 
@@ -93,7 +126,6 @@ def main(argv: list[str] | None = None) -> None:
     from mogeflow.data import load_dataset
     from mogeflow.diagnostics.report import encode_samples
     from mogeflow.eval.protocol import tokenizer_reconstruction
-    from mogeflow.eval.smoothness import smoothness_scores
     from mogeflow.pipeline import MoGeFlowPipeline
     from mogeflow.tokenizer.frozen import FrozenTokenizer
 
@@ -113,14 +145,14 @@ def main(argv: list[str] | None = None) -> None:
     lengths = [s.length // unit * unit for s in samples]
     captions = [s.captions[0].text for s in samples]
     real = [s.features[:n].astype(np.float32) for s, n in zip(samples, lengths, strict=True)]
-    real_jerk = smoothness_scores(real, skeleton)["jerk"]
+    real_sums = jerk_sums(real, skeleton)
     _, data_codes = encode_samples(tokenizer, samples, progress=False)
 
-    rows = {"real motion (its codes)": row_measures(real, data_codes, real_jerk, skeleton, unit),
+    rows = {"real motion (its codes)": row_measures(real, data_codes, real_sums, skeleton, unit),
             "reconstruction": row_measures(
                 tokenizer_reconstruction(tokenizer)(captions, np.array(lengths), 0,
                                                     motions=real),
-                data_codes, real_jerk, skeleton, unit)}
+                data_codes, real_sums, skeleton, unit)}
     sampling = {"steps": args.steps, "guidance": args.guidance}
     pipelines = {
         "MoGeFlow nearest": (MoGeFlowPipeline.from_pretrained(args.flow, tokenizer=tokenizer),
@@ -130,14 +162,14 @@ def main(argv: list[str] | None = None) -> None:
     for row, (pipeline, settings) in pipelines.items():
         motions = pipeline(captions, lengths, seed=args.seed, **settings)
         rows[row] = row_measures([m.features.astype(np.float32) for m in motions],
-                                 [np.asarray(m.codes) for m in motions], real_jerk, skeleton, unit)
+                                 [np.asarray(m.codes) for m in motions], real_sums, skeleton, unit)
         print(row, rows[row]["mean_change_rate"], rows[row]["jerk_ratio"], flush=True)
 
     name = "code_changes" + (f"_{args.tag}" if args.tag else "")
     result = {"dataset": dataset.name, "tokenizer": tokenizer.fingerprint,
               "flow": str(args.flow), "masked": str(args.masked), "samples": args.samples,
               "sampling": {**sampling, "seed": args.seed}, "groups": tokenizer.partition.names,
-              "real_jerk": round(real_jerk, 3), "rows": rows}
+              "rows": rows}
     write_result(name, result)
     (RESULTS / f"{name}.md").write_text(markdown(result))
 
@@ -147,12 +179,15 @@ def markdown(result: dict) -> str:
     lines = [f"# Code changes and jerk (tokenizer {result['tokenizer'][:12]}, "
              f"{result['samples']} test clips, s = {result['sampling']['guidance']:g}, "
              f"{result['sampling']['steps']} steps)", "",
-             "Fraction of consecutive latent frames whose code changes, per group:", "",
+             "Fraction of consecutive latent frames whose code changes, per group; over all "
+             "groups and the jerk ratio with 95% clip-bootstrap intervals (paired: the same "
+             "clips' real motion):", "",
              "| row | " + " | ".join(groups) + " | all | jerk / real |",
              "|---|" + "---|" * (len(groups) + 2)]
     for row, m in result["rows"].items():
         lines.append(f"| {row} | " + " | ".join(f"{x:.3f}" for x in m["code_change_rate"])
-                     + f" | {m['mean_change_rate']:.3f} | {m['jerk_ratio']:.2f} |")
+                     + " | {:.3f} ± {:.3f} | {:.2f} ± {:.2f} |".format(
+                         *m["mean_change_rate"], *m["jerk_ratio"]))
     lines += ["", "Mean jerk (m/s^3) at latent boundaries, by how many groups change code there "
               "(boundaries in brackets):", "",
               "| row | " + " | ".join(f"{b} changed" for b in BINS) + " |",

@@ -8,7 +8,7 @@ from conftest import fixture_path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from bench.code_changes import boundary_jerk  # noqa: E402
+from bench.code_changes import boundary_jerk, pooled_interval  # noqa: E402
 from mogeflow.motion import features_from_joints  # noqa: E402
 from mogeflow.motion.features import joints_from_features  # noqa: E402
 from mogeflow.motion.skeleton import get_skeleton  # noqa: E402
@@ -26,3 +26,15 @@ def test_a_jump_at_a_latent_boundary_is_read_there_and_counted_with_its_changes(
     assert changes.tolist() == [0] * 9 + [2] + [0] * (len(changes) - 10)
     assert np.argmax(jerk) == 9
     assert jerk[9] > 10 * np.median(jerk)
+
+
+def test_pooled_interval_is_the_pooled_ratio_and_a_paired_reference_cancels():
+    rng = np.random.default_rng(0)
+    num, den = rng.uniform(1, 5, 200), rng.uniform(1, 2, 200)
+    value, half = pooled_interval(num, den)
+    assert value == num.sum() / den.sum()
+    assert 0 < half < 0.1 * value
+    same, none = pooled_interval(num, den, reference=(num, den))
+    assert same == 1.0 and none == 0.0
+    double, _ = pooled_interval(2 * num, den, reference=(num, den))
+    np.testing.assert_allclose(double, 2.0)
