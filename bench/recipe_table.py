@@ -19,7 +19,7 @@ Reads, from bench/results:
 - quality_cpu_partvq_only_temporal1.json  the PartVQ rows on the frame-difference tokenizer
                         (`--partvq ... --no-rvq --tag temporal1`, every prior at 1e-3), and
                         `_temporal1_rerun` on the same command retrained, each prior at its
-                        tuned lr;
+                        tuned lr, and `_temporal0.5` at weight 0.5;
 - guidance.json         guidance scale and interval on the shipped prior (`bench/guidance.py`);
 - solvers.json          solver and step budget on the shipped prior (`bench/solvers.py`).
 Each section compares its rows with its own baseline on FID and R@3: "better" / "worse" when
@@ -106,7 +106,10 @@ def sections() -> list[dict]:
                          "1e-3)"),
                         ("quality_cpu_partvq_only_temporal1_rerun", "the same command retrained "
                          "from scratch (temporal_weight 1, another tokenizer run), each prior "
-                         "at its tuned lr")):
+                         "at its tuned lr"),
+                        ("quality_cpu_partvq_only_temporal0.5", "the same comparison on the "
+                         "6000-step PartVQ with temporal_weight 0.5, each prior at its tuned "
+                         "lr")):
         path = RESULTS / f"{name}.json"
         if path.is_file():
             record = json.loads(path.read_text())
