@@ -11,6 +11,7 @@ Reads, from bench/results:
 - flow_recipe_3000_plateau_shape.json  depth 6 and depth 2 at the cpu preset's parameters
                         (`--levers endpoint_code_ce deep6 wide2 --no-masked`), and depth 6
                         again with 10 repeats (`_confirm`);
+- flow_recipe_3000_temporal4.json  both priors on the weight-4 frame-difference PartVQ;
 - training_steps.json   both priors at several optimiser step counts (`bench/training_steps.py`);
 - quality_cpu.json      the final recipe at 3000 steps against the categorical prior
                         (`bench/quality.py --preset cpu --partvq ... --rvq ...`, the 6000-step
@@ -71,7 +72,9 @@ def sections() -> list[dict]:
              "parameter count (3000 steps, the 6000-step PartVQ, lr 2e-3)",
              "endpoint_code_ce s=2"),
             ("flow_recipe_3000_plateau_shape_confirm", "depth 6 confirmed with 10 repeats "
-             "(3000 steps, the 6000-step PartVQ, lr 2e-3)", "endpoint_code_ce s=2")):
+             "(3000 steps, the 6000-step PartVQ, lr 2e-3)", "endpoint_code_ce s=2"),
+            ("flow_recipe_3000_temporal4", "both priors on the frame-difference weight-4 "
+             "PartVQ (3000 steps, each prior at its tuned lr)", "categorical s=2")):
         path = RESULTS / f"{name}.json"
         if not path.is_file():
             continue
