@@ -36,22 +36,27 @@ from bench.common import RESULTS, write_result  # noqa: E402
 BINS = ("0", "1", "2", "3+")
 
 
-def boundary_jerk(features: np.ndarray, codes: np.ndarray, skeleton, unit: int
+def frame_jerk(features: np.ndarray, skeleton) -> np.ndarray:
+    """(T, D) unnormalised features -> (T-3, J) jerk magnitudes (m/s^3), as the protocol's."""
+    from mogeflow.eval.smoothness import joint_jerk
+    from mogeflow.motion.features import joints_from_features
+
+    return joint_jerk(joints_from_features(features, skeleton), skeleton.fps,
+                      skeleton.unit_scale)
+
+
+def boundary_jerk(jerk: np.ndarray, codes: np.ndarray, unit: int
                   ) -> tuple[np.ndarray, np.ndarray]:
-    """(T, D) features, (T/unit, G) codes -> (changes per boundary, mean jerk there), each (K,).
+    """(T-3, J) `frame_jerk`, (T/unit, G) codes -> (changes per boundary, mean jerk there),
+    each (K,).
 
     Boundary k (1 <= k < T/unit) lies between frames unit*k - 1 and unit*k; the jerk centred
     there is the third difference over frames unit*k - 2 .. unit*k + 1.
     """
-    from mogeflow.eval.smoothness import joint_jerk
-    from mogeflow.motion.features import joints_from_features
-
-    jerk = joint_jerk(joints_from_features(features, skeleton), skeleton.fps,
-                      skeleton.unit_scale).mean(axis=1)
     k = np.arange(1, len(codes))
-    k = k[unit * k + 1 < len(features)]
+    k = k[unit * k - 2 < len(jerk)]
     changes = (codes[k] != codes[k - 1]).sum(axis=1)
-    return changes, jerk[unit * k - 2]
+    return changes, jerk[unit * k - 2].mean(axis=1)
 
 
 def pooled_interval(numerators: np.ndarray, denominators: np.ndarray,
@@ -70,13 +75,9 @@ def pooled_interval(numerators: np.ndarray, denominators: np.ndarray,
     return float(pooled(np.arange(len(numerators)))), float(hi - lo) / 2
 
 
-def jerk_sums(features: list[np.ndarray], skeleton) -> tuple[np.ndarray, np.ndarray]:
-    """Per clip: (sum of jerk magnitudes, their count), each (N,)."""
-    from mogeflow.eval.smoothness import clip_smoothness
-
-    clips = [clip_smoothness(f, skeleton) for f in features]
-    return (np.array([c.jerk_sum for c in clips]),
-            np.array([c.jerk_count for c in clips], np.float64))
+def jerk_sums(jerks: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """Per clip `frame_jerk` -> (sum of jerk magnitudes, their count), each (N,)."""
+    return (np.array([j.sum() for j in jerks]), np.array([j.size for j in jerks], np.float64))
 
 
 def row_measures(features: list[np.ndarray], codes: list[np.ndarray],
@@ -88,10 +89,11 @@ def row_measures(features: list[np.ndarray], codes: list[np.ndarray],
     changed = np.array([(np.diff(c, axis=0) != 0).sum() for c in codes], np.float64)
     steps = np.array([(len(c) - 1) * c.shape[1] for c in codes], np.float64)
     rate, rate_hw = pooled_interval(changed, steps)
-    sums = jerk_sums(features, skeleton)
+    jerks = [frame_jerk(f, skeleton) for f in features]
+    sums = jerk_sums(jerks)
     jerk, jerk_hw = pooled_interval(*sums)
     ratio, ratio_hw = pooled_interval(*sums, reference=real)
-    pairs = [boundary_jerk(f, c, skeleton, unit) for f, c in zip(features, codes, strict=True)]
+    pairs = [boundary_jerk(j, c, unit) for j, c in zip(jerks, codes, strict=True)]
     changes = np.concatenate([p[0] for p in pairs])
     at = np.concatenate([p[1] for p in pairs])
     binned = np.minimum(changes, len(BINS) - 1)
@@ -145,7 +147,7 @@ def main(argv: list[str] | None = None) -> None:
     lengths = [s.length // unit * unit for s in samples]
     captions = [s.captions[0].text for s in samples]
     real = [s.features[:n].astype(np.float32) for s, n in zip(samples, lengths, strict=True)]
-    real_sums = jerk_sums(real, skeleton)
+    real_sums = jerk_sums([frame_jerk(f, skeleton) for f in real])
     _, data_codes = encode_samples(tokenizer, samples, progress=False)
 
     rows = {"real motion (its codes)": row_measures(real, data_codes, real_sums, skeleton, unit),

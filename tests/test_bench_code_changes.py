@@ -8,7 +8,7 @@ from conftest import fixture_path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from bench.code_changes import boundary_jerk, pooled_interval  # noqa: E402
+from bench.code_changes import boundary_jerk, frame_jerk, pooled_interval  # noqa: E402
 from mogeflow.motion import features_from_joints  # noqa: E402
 from mogeflow.motion.features import joints_from_features  # noqa: E402
 from mogeflow.motion.skeleton import get_skeleton  # noqa: E402
@@ -22,7 +22,7 @@ def test_a_jump_at_a_latent_boundary_is_read_there_and_counted_with_its_changes(
     features = features_from_joints(joints, skeleton)
     codes = np.zeros((len(features) // 4, 6), np.int64)
     codes[10:, :2] = 1                          # two groups change at boundary 10 (frame 40)
-    changes, jerk = boundary_jerk(features, codes, skeleton, 4)
+    changes, jerk = boundary_jerk(frame_jerk(features, skeleton), codes, 4)
     assert changes.tolist() == [0] * 9 + [2] + [0] * (len(changes) - 10)
     assert np.argmax(jerk) == 9
     assert jerk[9] > 10 * np.median(jerk)
