@@ -38,3 +38,17 @@ def test_pooled_interval_is_the_pooled_ratio_and_a_paired_reference_cancels():
     assert same == 1.0 and none == 0.0
     double, _ = pooled_interval(2 * num, den, reference=(num, den))
     np.testing.assert_allclose(double, 2.0)
+
+
+def test_too_few_samples_stop_before_any_loading(monkeypatch):
+    import pytest
+
+    import mogeflow.data
+    from bench.code_changes import main
+
+    def no_loading(*args, **kwargs):
+        raise AssertionError("the corpus was loaded before the arguments were checked")
+
+    monkeypatch.setattr(mogeflow.data, "load_dataset", no_loading)
+    with pytest.raises(SystemExit, match="--samples must be at least 2, got 1"):
+        main(["--tokenizer", "t", "--flow", "f", "--masked", "m", "--samples", "1"])
