@@ -11,7 +11,9 @@ Reads, from bench/results:
 - flow_recipe_3000_plateau_shape.json  depth 6 and depth 2 at the cpu preset's parameters
                         (`--levers endpoint_code_ce deep6 wide2 --no-masked`), and depth 6
                         again with 10 repeats (`_confirm`);
-- flow_recipe_3000_temporal4.json  both priors on the weight-4 frame-difference PartVQ;
+- flow_recipe_3000_temporal4.json  both priors on the weight-4 frame-difference PartVQ, with
+                        `_masked_lr5e-4` and `_masked_lr2e-3` the categorical prior's lr on it
+                        and `_seed1` both priors on a second weight-4 tokenizer run (seed 1);
 - training_steps.json   both priors at several optimiser step counts (`bench/training_steps.py`);
 - quality_cpu.json      the final recipe at 3000 steps against the categorical prior
                         (`bench/quality.py --preset cpu --partvq ... --rvq ...`, the 6000-step
@@ -20,7 +22,7 @@ Reads, from bench/results:
 - quality_cpu_partvq_only_temporal1.json  the PartVQ rows on the frame-difference tokenizer
                         (`--partvq ... --no-rvq --tag temporal1`, every prior at 1e-3), and
                         `_temporal1_rerun` on the same command retrained, each prior at its
-                        tuned lr, and `_temporal0.5` at weight 0.5;
+                        tuned lr, `_temporal0.5` at weight 0.5 and `_temporal4` at weight 4;
 - guidance.json         guidance scale and interval on the shipped prior (`bench/guidance.py`);
 - solvers.json          solver and step budget on the shipped prior (`bench/solvers.py`).
 Each section compares its rows with its own baseline on FID and R@3: "better" / "worse" when
@@ -58,6 +60,30 @@ def _pairs(summary: dict) -> dict:
             for row, metrics in summary.items()}
 
 
+def categorical_lr_weight4() -> list[dict]:
+    """One section of the categorical prior's lr on the weight-4 PartVQ, gathered from the
+    runs that trained it: its default (1e-3, `categorical s=2` of flow_recipe_3000_temporal4)
+    and `--masked-levers lr5e-4` / `lr2e-3`, each its own file."""
+    rows, sources, context = {}, [], None
+    for suffix in ("", "_masked_lr5e-4", "_masked_lr2e-3"):
+        path = RESULTS / f"flow_recipe_3000_temporal4{suffix}.json"
+        if not path.is_file():
+            continue
+        record = json.loads(path.read_text())
+        rows.update({r: v for r, v in _pairs(record["table"]["summary"]).items()
+                     if r.startswith("categorical")})
+        sources.append(path.name)
+        context = context or (f"tokenizer {record['tokenizer_fingerprint'][:12]} "
+                              f"({record['tokenizer']}), evaluator "
+                              f"{record['evaluator_fingerprint'][:12]}, "
+                              f"{record['repeats']} repeats")
+    if len(sources) < 2:
+        return []
+    return [{"name": "the categorical prior's peak lr on the weight-4 PartVQ (3000 steps; "
+                     "categorical s=2 is its default, 1e-3)", "source": ", ".join(sources),
+             "baseline": "categorical s=2", "rows": rows, "context": context, "departs": []}]
+
+
 def sections() -> list[dict]:
     out = []
     for name, title, baseline in (
@@ -74,7 +100,9 @@ def sections() -> list[dict]:
             ("flow_recipe_3000_plateau_shape_confirm", "depth 6 confirmed with 10 repeats "
              "(3000 steps, the 6000-step PartVQ, lr 2e-3)", "endpoint_code_ce s=2"),
             ("flow_recipe_3000_temporal4", "both priors on the frame-difference weight-4 "
-             "PartVQ (3000 steps, each prior at its tuned lr)", "categorical s=2")):
+             "PartVQ (3000 steps, each prior at its tuned lr)", "categorical s=2"),
+            ("flow_recipe_3000_temporal4_seed1", "both priors on a second weight-4 PartVQ run "
+             "(tokenizer seed 1; 3000 steps, each prior at its tuned lr)", "categorical s=2")):
         path = RESULTS / f"{name}.json"
         if not path.is_file():
             continue
@@ -89,6 +117,7 @@ def sections() -> list[dict]:
                                f"{record['repeats']} repeats",
                     "departs": [r for r in rows if r.split(" ")[0] in
                                 record["departs_from_paper"]]})
+    out += categorical_lr_weight4()
     path = RESULTS / "training_steps.json"
     if path.is_file():
         record = json.loads(path.read_text())
@@ -112,6 +141,9 @@ def sections() -> list[dict]:
                          "at its tuned lr"),
                         ("quality_cpu_partvq_only_temporal0.5", "the same comparison on the "
                          "6000-step PartVQ with temporal_weight 0.5, each prior at its tuned "
+                         "lr"),
+                        ("quality_cpu_partvq_only_temporal4", "the same comparison on the "
+                         "6000-step PartVQ with temporal_weight 4, each prior at its tuned "
                          "lr")):
         path = RESULTS / f"{name}.json"
         if path.is_file():
