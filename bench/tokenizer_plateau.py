@@ -2,7 +2,7 @@
 
     python bench/tokenizer_plateau.py --steps 8000                    # PartVQ and ResidualVQ
     python bench/tokenizer_plateau.py --kind rvq --steps 8000 --train-only   # one, in parallel
-    python bench/tokenizer_plateau.py --steps 2000 --temporal-weight 1 --tag temporal1
+    python bench/tokenizer_plateau.py --steps 2000 --temporal-weight 0 --tag temporal0
     python bench/tokenizer_plateau.py --kind partvq --steps 6000 --seed 1 --tag seed1
 
 Trains the `cpu` tokenizer preset for `--steps` (validation every `--val-every` steps) on the
@@ -12,8 +12,9 @@ runs/bench_plateau/ (keyed by dataset and config; an interrupted run resumes). T
   steps (`mogeflow.training.plateau`: the least-squares change within 2 standard errors of 0);
 - the reconstruction rows of the protocol (test split, `--repeats` repeats) with the shipped
   evaluator, the floor of any prior trained on that tokenizer.
-`--temporal-weight` trains with the frame-difference loss (`TrainConfig.temporal_weight`, a
-departure from the reference). Writes bench/results/tokenizer_plateau[_<tag>].{json,md,png}.
+`--temporal-weight` sets the frame-difference loss (`TrainConfig.temporal_weight`, a departure
+from the reference; the cpu preset's is 4, 0 is the reference's loss). Writes
+bench/results/tokenizer_plateau[_<tag>].{json,md,png}.
 Use the folders it prints with `python bench/quality.py --partvq ... --rvq ...` to compare
 priors on them.
 """
@@ -37,18 +38,20 @@ CURVES = ("val_mpjpe_root_aligned_mm", "val_feature_l1")
 KINDS = ("partvq", "rvq")
 
 
-def configs(dataset, steps: int, val_every: int, temporal_weight: float = 0.0,
+def configs(dataset, steps: int, val_every: int, temporal_weight: float | None = None,
             seed: int = 0) -> dict:
     """The cpu preset at `steps` for each kind; the RVQ's width matches the PartVQ's size.
-    `seed` seeds the joint grouping, the initialisation and the batch order alike."""
+    `temporal_weight` None keeps the preset's; `seed` seeds the joint grouping, the
+    initialisation and the batch order alike."""
     from mogeflow.baselines.comparison import matched_rvq_config
     from mogeflow.flow.model import count_parameters
     from mogeflow.tokenizer.config import train_preset
     from mogeflow.tokenizer.partition import resolve_partition
     from mogeflow.tokenizer.partvq import PartVQ
 
-    part = train_preset("cpu", steps=steps, val_every=val_every,
-                        temporal_weight=temporal_weight, seed=seed, skeleton=dataset.skeleton)
+    loss = {} if temporal_weight is None else {"temporal_weight": temporal_weight}
+    part = train_preset("cpu", steps=steps, val_every=val_every, seed=seed,
+                        skeleton=dataset.skeleton, **loss)
     table = dataset.clips("train")
     partition = resolve_partition(part.partition, [table.clip(i) for i in range(len(table))],
                                   dataset.skeleton, num_groups=part.num_groups, seed=part.seed)
@@ -85,8 +88,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--work-dir", default=str(WORK))
     parser.add_argument("--train-only", action="store_true",
                         help="train (or resume) and stop: no scoring, no result file")
-    parser.add_argument("--temporal-weight", type=float, default=0.0,
-                        help="frame-difference loss weight (0: the reference's loss)")
+    parser.add_argument("--temporal-weight", type=float, default=None,
+                        help="frame-difference loss weight (default: the cpu preset's, 4; "
+                             "0: the reference's loss)")
     parser.add_argument("--seed", type=int, default=0,
                         help="tokenizer seed (TrainConfig.seed); 1, 2, ... replicate a setting")
     parser.add_argument("--tag", help="added to the result's name")
@@ -136,16 +140,18 @@ def main(argv: list[str] | None = None) -> None:
     write_result(name, {
         "dataset": dataset.name, "dataset_fingerprint": dataset.fingerprint,
         "evaluator": evaluator.fingerprint, "steps": args.steps, "repeats": args.repeats,
-        "temporal_weight": args.temporal_weight, "seed": args.seed,
+        "temporal_weight": chosen[kinds[0]].temporal_weight, "seed": args.seed,
         "tokenizers": {k: {"folder": str(folders[k]), "fingerprint": t.fingerprint,
                            "config": config_to_dict(chosen[k])} for k, t in tokenizers.items()},
         "plateau": plateaus, "protocol": rows, "curves": curves})
-    (RESULTS / f"{name}.md").write_text(markdown(args, plateaus, rows, tokenizers, name))
+    (RESULTS / f"{name}.md").write_text(markdown(args, chosen[kinds[0]].temporal_weight,
+                                                 plateaus, rows, tokenizers, name))
 
 
-def markdown(args, plateaus: dict, rows: dict, tokenizers: dict, name: str) -> str:
-    loss = (f", frame-difference loss weight {args.temporal_weight:g}"
-            if args.temporal_weight else "") + (f", seed {args.seed}" if args.seed else "")
+def markdown(args, temporal_weight: float, plateaus: dict, rows: dict, tokenizers: dict,
+             name: str) -> str:
+    loss = (f", frame-difference loss weight {temporal_weight:g}"
+            + (f", seed {args.seed}" if args.seed else ""))
     lines = [f"# Tokenizers trained to their plateau ({args.steps} steps, cpu preset{loss})", "",
              "Plateau test over the last 20% of steps: the least-squares change of the "
              "validation curve against its standard error (flat when within 2 of them).", "",
