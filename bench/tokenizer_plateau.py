@@ -2,7 +2,7 @@
 
     python bench/tokenizer_plateau.py --steps 8000                    # PartVQ and ResidualVQ
     python bench/tokenizer_plateau.py --kind rvq --steps 8000 --train-only   # one, in parallel
-    python bench/tokenizer_plateau.py --steps 2000 --temporal-weight 0 --tag temporal0
+    python bench/tokenizer_plateau.py --steps 2000 --temporal-weight 1 --tag temporal1
     python bench/tokenizer_plateau.py --kind partvq --steps 6000 --seed 1 --tag seed1
 
 Trains the `cpu` tokenizer preset for `--steps` (validation every `--val-every` steps) on the
@@ -13,7 +13,7 @@ runs/bench_plateau/ (keyed by dataset and config; an interrupted run resumes). T
 - the reconstruction rows of the protocol (test split, `--repeats` repeats) with the shipped
   evaluator, the floor of any prior trained on that tokenizer.
 `--temporal-weight` sets the frame-difference loss (`TrainConfig.temporal_weight`, a departure
-from the reference; the cpu preset's is 4, 0 is the reference's loss). Writes
+from the reference; the cpu preset's is 0, the reference's loss). Writes
 bench/results/tokenizer_plateau[_<tag>].{json,md,png}.
 Use the folders it prints with `python bench/quality.py --partvq ... --rvq ...` to compare
 priors on them.
@@ -89,8 +89,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--train-only", action="store_true",
                         help="train (or resume) and stop: no scoring, no result file")
     parser.add_argument("--temporal-weight", type=float, default=None,
-                        help="frame-difference loss weight (default: the cpu preset's, 4; "
-                             "0: the reference's loss)")
+                        help="frame-difference loss weight (default: the cpu preset's, "
+                             "0, the reference's loss)")
     parser.add_argument("--seed", type=int, default=0,
                         help="tokenizer seed (TrainConfig.seed); 1, 2, ... replicate a setting")
     parser.add_argument("--tag", help="added to the result's name")

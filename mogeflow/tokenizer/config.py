@@ -55,9 +55,9 @@ class TrainConfig:
 
     Loss: smooth-L1(recon, x) + ric_weight * smooth-L1 on the ric dims + commitment *
     commitment loss (the reference's), plus temporal_weight * smooth-L1 between the frame-to-
-    frame differences of recon and x (0 = off, the reference's and the `paper` preset's; 4 in
-    the `cpu` preset: a departure that penalises the decoder's frame-rate jitter, which
-    per-frame losses barely see). AdamW(betas) with linear warm-up, then `schedule`.
+    frame differences of recon and x (0 = off, the reference; a departure that penalises the
+    decoder's frame-rate jitter, which per-frame losses barely see). AdamW(betas) with linear
+    warm-up, then `schedule`.
     """
 
     tokenizer: TokenizerConfig = field(default_factory=TokenizerConfig)
@@ -91,11 +91,9 @@ _PRESETS = {
     "tiny": dict(tokenizer=dict(width=16, code_dim=8, num_codes=32, depth=1),
                  steps=20, batch_size=8, window=32, lr=1e-3, warmup_steps=2, val_every=10,
                  val_batches=1, checkpoint_every=10),
-    # temporal_weight 4: the decoder's jerk falls from 1.61x to 1.28x real motion's, and both
-    # priors on it compare fairly only there (bench/results/quality_cpu_partvq_only_temporal4.md).
     "cpu": dict(tokenizer=dict(width=64, code_dim=32, num_codes=128, depth=2),
                 steps=2000, batch_size=64, window=64, lr=1e-3, warmup_steps=100,
-                temporal_weight=4.0, val_every=500, val_batches=4, checkpoint_every=500),
+                val_every=500, val_batches=4, checkpoint_every=500),
     "paper": dict(tokenizer=dict(width=512, code_dim=128, num_codes=128, depth=3),
                   steps=100_000, batch_size=256, window=64, lr=2e-4, warmup_steps=1000,
                   val_every=2000, val_batches=16, checkpoint_every=2000),

@@ -213,8 +213,7 @@ def _parse(argv=None) -> argparse.Namespace:
     p.add_argument("--batch-size", type=int, help="global batch (default: the preset's)")
     p.add_argument("--seed", type=int, help="seed (default 0)")
     p.add_argument("--temporal-weight", type=float,
-                   help="weight of the frame-difference loss (default: the preset's, 4 for cpu, "
-                        "0 for tiny and paper, the reference's)")
+                   help="weight of the frame-difference loss (default 0, the reference's)")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--no-resume", action="store_true",
                    help="start over even when OUT holds a checkpoint (default: continue it "
