@@ -32,17 +32,9 @@ os.environ.setdefault("HF_HUB_OFFLINE", "1")
 os.environ.setdefault("TRANSFORMERS_OFFLINE", "1")
 
 from bench.common import RESULTS, write_result  # noqa: E402
+from mogeflow.eval.smoothness import frame_jerk  # noqa: E402
 
 BINS = ("0", "1", "2", "3+")
-
-
-def frame_jerk(features: np.ndarray, skeleton) -> np.ndarray:
-    """(T, D) unnormalised features -> (T-3, J) jerk magnitudes (m/s^3), as the protocol's."""
-    from mogeflow.eval.smoothness import joint_jerk
-    from mogeflow.motion.features import joints_from_features
-
-    return joint_jerk(joints_from_features(features, skeleton), skeleton.fps,
-                      skeleton.unit_scale)
 
 
 def boundary_jerk(jerk: np.ndarray, codes: np.ndarray, unit: int

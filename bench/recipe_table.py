@@ -60,6 +60,14 @@ def _pairs(summary: dict) -> dict:
             for row, metrics in summary.items()}
 
 
+def _recipe_context(record: dict) -> str:
+    """A flow_recipe result's tokenizer, evaluator and repeats, as its section states them."""
+    tokenizer = (f"({record['tokenizer_steps']} steps)" if record["tokenizer_steps"]
+                 else f"({record['tokenizer']})")
+    return (f"tokenizer {record['tokenizer_fingerprint'][:12]} {tokenizer}, evaluator "
+            f"{record['evaluator_fingerprint'][:12]}, {record['repeats']} repeats")
+
+
 def categorical_lr_weight4() -> list[dict]:
     """One section of the categorical prior's lr on the weight-4 PartVQ, gathered from the
     runs that trained it: its default (1e-3, `categorical s=2` of flow_recipe_3000_temporal4)
@@ -73,10 +81,7 @@ def categorical_lr_weight4() -> list[dict]:
         rows.update({r: v for r, v in _pairs(record["table"]["summary"]).items()
                      if r.startswith("categorical")})
         sources.append(path.name)
-        context = context or (f"tokenizer {record['tokenizer_fingerprint'][:12]} "
-                              f"({record['tokenizer']}), evaluator "
-                              f"{record['evaluator_fingerprint'][:12]}, "
-                              f"{record['repeats']} repeats")
+        context = context or _recipe_context(record)
     if len(sources) < 2:
         return []
     return [{"name": "the categorical prior's peak lr on the weight-4 PartVQ (3000 steps; "
@@ -108,13 +113,8 @@ def sections() -> list[dict]:
             continue
         record = json.loads(path.read_text())
         rows = _pairs(record["table"]["summary"])
-        tokenizer = (f"({record['tokenizer_steps']} steps)" if record["tokenizer_steps"]
-                     else f"({record['tokenizer']})")
-        evaluator = record["evaluator_fingerprint"][:12]
         out.append({"name": title, "source": path.name, "baseline": baseline, "rows": rows,
-                    "context": f"tokenizer {record['tokenizer_fingerprint'][:12]} "
-                               f"{tokenizer}, evaluator {evaluator}, "
-                               f"{record['repeats']} repeats",
+                    "context": _recipe_context(record),
                     "departs": [r for r in rows if r.split(" ")[0] in
                                 record["departs_from_paper"]]})
     out += categorical_lr_weight4()

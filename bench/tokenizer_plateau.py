@@ -134,18 +134,18 @@ def main(argv: list[str] | None = None) -> None:
     curves = {k: [{"step": r["step"], **{key: r[key] for key in CURVES}}
                   for r in h if CURVES[0] in r] for k, h in histories.items()}
     name = "tokenizer_plateau" + (f"_{args.tag}" if args.tag else "")
+    weight = chosen[kinds[0]].temporal_weight  # the kinds share it (configs)
     fig = curve_figure(histories, plateaus)
     RESULTS.mkdir(parents=True, exist_ok=True)
     fig.savefig(RESULTS / f"{name}.png", dpi=110)
     write_result(name, {
         "dataset": dataset.name, "dataset_fingerprint": dataset.fingerprint,
         "evaluator": evaluator.fingerprint, "steps": args.steps, "repeats": args.repeats,
-        "temporal_weight": chosen[kinds[0]].temporal_weight, "seed": args.seed,
+        "temporal_weight": weight, "seed": args.seed,
         "tokenizers": {k: {"folder": str(folders[k]), "fingerprint": t.fingerprint,
                            "config": config_to_dict(chosen[k])} for k, t in tokenizers.items()},
         "plateau": plateaus, "protocol": rows, "curves": curves})
-    (RESULTS / f"{name}.md").write_text(markdown(args, chosen[kinds[0]].temporal_weight,
-                                                 plateaus, rows, tokenizers, name))
+    (RESULTS / f"{name}.md").write_text(markdown(args, weight, plateaus, rows, tokenizers, name))
 
 
 def markdown(args, temporal_weight: float, plateaus: dict, rows: dict, tokenizers: dict,

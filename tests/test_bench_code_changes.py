@@ -8,7 +8,8 @@ from conftest import fixture_path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from bench.code_changes import boundary_jerk, frame_jerk, pooled_interval  # noqa: E402
+from bench.code_changes import boundary_jerk, pooled_interval  # noqa: E402
+from mogeflow.eval.smoothness import frame_jerk  # noqa: E402
 from mogeflow.motion import features_from_joints  # noqa: E402
 from mogeflow.motion.features import joints_from_features  # noqa: E402
 from mogeflow.motion.skeleton import get_skeleton  # noqa: E402

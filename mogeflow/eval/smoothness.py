@@ -108,6 +108,12 @@ class ClipSmoothness:
         return self.jerk_sum / self.jerk_count
 
 
+def frame_jerk(features: np.ndarray, skeleton: Skeleton) -> np.ndarray:
+    """(T, D) unnormalised features -> (T-3, J) joint jerk magnitudes (m/s^3)."""
+    return joint_jerk(joints_from_features(features, skeleton), skeleton.fps,
+                      skeleton.unit_scale)
+
+
 def clip_smoothness(features: np.ndarray, skeleton: str | Skeleton = "humanml3d"
                     ) -> ClipSmoothness:
     """(T, D) unnormalised features of one clip -> its `ClipSmoothness`."""
@@ -120,8 +126,7 @@ def clip_smoothness(features: np.ndarray, skeleton: str | Skeleton = "humanml3d"
         raise ValueError(f"a clip needs at least {MIN_FRAMES} frames for smoothness measures, "
                          f"got {features.shape[0]}")
     yaw = facing_yaw(features)
-    jerk = joint_jerk(joints_from_features(features, skeleton), skeleton.fps,
-                      skeleton.unit_scale)
+    jerk = frame_jerk(features, skeleton)
     return ClipSmoothness(
         yaw_travel=travel_degrees(yaw),
         yaw_travel_1s=travel_degrees(smoothed(yaw, smoothing_window(skeleton.fps))),
