@@ -10,8 +10,10 @@ learning rate and says little about a run of that length. Both priors use their 
 `MaskedTrainConfig.matching` of it for the categorical prior, at its own tuned lr), one frozen
 PartVQ, the shipped evaluator, the small built-in corpus. Priors are cached under `--root`
 with flow_recipe's keys, so both benches reuse each other's runs, and `--train-only` lets the
-runs train in separate processes side by side. Scored on the test split (`--repeats`, 95%
-intervals, no MultiModality), 10 Euler / 10 decoding steps at guidance `--guidance`.
+runs train in separate processes side by side (`--only`); `--only` without `--train-only`
+scores that one prior's step axis, with no verdict against the other. Scored on the test
+split (`--repeats`, 95% intervals, no MultiModality), 10 Euler / 10 decoding steps at guidance
+`--guidance`.
 Results: bench/results/training_steps[_<tag>].{json,md,png}, the figure with each run's
 validation curve (flow loss; cross-entropy).
 """
@@ -53,8 +55,9 @@ parser.add_argument("--guidance", type=float, default=2.0)
 parser.add_argument("--root", default=None,
                     help="artifact cache (default $MOGEFLOW_CACHE/bench/flow_recipe, shared "
                     "with bench/flow_recipe.py)")
-parser.add_argument("--only", choices=list(PRIORS), help="train one prior only (with "
-                    "--train-only, to train the two side by side)")
+parser.add_argument("--only", choices=list(PRIORS), help="one prior only: with --train-only "
+                    "to train the two side by side, or to score one prior's step axis (no "
+                    "verdict against the other)")
 parser.add_argument("--train-only", action="store_true",
                     help="train (or find) the runs and stop before scoring")
 parser.add_argument("--tag", help="added to the result's name")
@@ -78,13 +81,15 @@ def validation_curve(prior_folder: Path, key: str) -> list[tuple[int, float]]:
     return [(r["step"], r[key]) for r in read_jsonl(history) if key in r]
 
 
-def steps_figure(summary: dict, steps: list[int], curves: dict):
+def steps_figure(summary: dict, steps: list[int], curves: dict, priors: list[str]):
     """FID and R@3 against steps (95% intervals; the tokenizer's FID and real motion's R@3
-    interval shaded), and every run's validation curve."""
+    interval shaded), and every run's validation curve, for each of `priors`."""
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 4, figsize=(16, 3.8))
-    for prior, colour in zip(PRIORS, ("tab:blue", "tab:orange"), strict=True):
+    colours = dict(zip(PRIORS, ("tab:blue", "tab:orange"), strict=True))
+    fig, axes = plt.subplots(1, 2 + len(priors), figsize=(4 * (2 + len(priors)), 3.8))
+    for prior in priors:
+        colour = colours[prior]
         for ax, metric in zip(axes[:2], ("FID", "R@3"), strict=True):
             cells = [summary[row_name(prior, s)][metric] for s in steps]
             ax.errorbar(steps, [c["mean"] for c in cells], [c["half_width"] for c in cells],
@@ -99,7 +104,8 @@ def steps_figure(summary: dict, steps: list[int], curves: dict):
                xticklabels=[str(s) for s in steps], title=f"{metric} (test, 95% intervals)")
         ax.minorticks_off()
         ax.legend()
-    for ax, (prior, key) in zip(axes[2:], PRIORS.items(), strict=True):
+    for ax, prior in zip(axes[2:], priors, strict=True):
+        key = PRIORS[prior]
         for s in steps:
             points = curves[row_name(prior, s)]
             ax.plot([p[0] for p in points], [p[1] for p in points], "o-", markersize=2,
@@ -110,7 +116,8 @@ def steps_figure(summary: dict, steps: list[int], curves: dict):
     return fig
 
 
-def markdown(summary: dict, steps: list[int], curves: dict, header: str, name: str) -> str:
+def markdown(summary: dict, steps: list[int], curves: dict, header: str, name: str,
+             priors: list[str]) -> str:
     from mogeflow.baselines.comparison import interval_cell
     from mogeflow.eval.protocol import Interval
 
@@ -127,14 +134,17 @@ def markdown(summary: dict, steps: list[int], curves: dict, header: str, name: s
         else:
             val = "-"
         lines.append(f"| {row} | {cells} | {ratio} | {val} |")
-    lines += ["", "Verdict per step count (FID, 95% intervals):", ""]
-    for s in steps:
-        flow = Interval(**summary[row_name("MoGeFlow", s)]["FID"])
-        cat = Interval(**summary[row_name("categorical", s)]["FID"])
-        verdict = ("MoGeFlow lower, intervals apart" if flow.below(cat) else
-                   "categorical lower, intervals apart" if cat.below(flow) else
-                   "level (intervals overlap)")
-        lines.append(f"- {s} steps: MoGeFlow {flow} against categorical {cat}: {verdict}")
+    if len(priors) < 2:
+        lines += ["", f"{priors[0]} only: no verdict against the other prior."]
+    else:
+        lines += ["", "Verdict per step count (FID, 95% intervals):", ""]
+        for s in steps:
+            flow = Interval(**summary[row_name("MoGeFlow", s)]["FID"])
+            cat = Interval(**summary[row_name("categorical", s)]["FID"])
+            verdict = ("MoGeFlow lower, intervals apart" if flow.below(cat) else
+                       "categorical lower, intervals apart" if cat.below(flow) else
+                       "level (intervals overlap)")
+            lines.append(f"- {s} steps: MoGeFlow {flow} against categorical {cat}: {verdict}")
     lines += ["", f"![quality against steps]({name}.png)"]
     return "\n".join(lines) + "\n"
 
@@ -155,8 +165,6 @@ def main(argv: list[str] | None = None) -> None:
 
     if any(s < 1 for s in args.steps):
         raise SystemExit(f"--steps must be positive, got {args.steps}")
-    if args.only and not args.train_only:
-        raise SystemExit("--only trains one prior and needs --train-only; score both without it")
     steps = sorted(set(args.steps))
     torch.set_num_threads(args.threads)
     root = Path(args.root) if args.root else cache_root() / "bench" / "flow_recipe"
@@ -209,8 +217,9 @@ def main(argv: list[str] | None = None) -> None:
               f"corpus; tokenizer {short(tokenizer.fingerprint)}, shipped evaluator "
               f"{short(evaluator.fingerprint)}; 10 sampling steps, guidance {args.guidance:g}; "
               "each step count a complete run)")
-    (RESULTS / f"{name}.md").write_text(markdown(summary, steps, curves, header, name))
-    steps_figure(summary, steps, curves).savefig(RESULTS / f"{name}.png", dpi=110)
+    priors = [args.only] if args.only else list(PRIORS)
+    (RESULTS / f"{name}.md").write_text(markdown(summary, steps, curves, header, name, priors))
+    steps_figure(summary, steps, curves, priors).savefig(RESULTS / f"{name}.png", dpi=110)
 
 
 if __name__ == "__main__":
