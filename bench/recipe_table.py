@@ -14,10 +14,13 @@ Reads, from bench/results:
 - flow_recipe_3000_temporal4.json  both priors on the weight-4 frame-difference PartVQ, with
                         `_masked_lr5e-4` and `_masked_lr2e-3` the categorical prior's lr on it
                         and `_seed1` both priors on a second weight-4 tokenizer run (seed 1);
-- training_steps.json   both priors at several optimiser step counts (`bench/training_steps.py`);
-- quality_cpu.json      the final recipe at 3000 steps against the categorical prior
+- training_steps.json   both priors at several optimiser step counts (`bench/training_steps.py`),
+                        and `_temporal4_mogeflow` MoGeFlow alone at 3000 and 6000 steps on the
+                        weight-4 PartVQ (`--only MoGeFlow --tag temporal4_mogeflow`);
+- quality_cpu.json      the final recipe at 3000 steps against both baselines
                         (`bench/quality.py --preset cpu --partvq ... --rvq ...`, the 6000-step
-                        tokenizers);
+                        weight-4 PartVQ and its matched ResidualVQ), and `_temporal0` the same
+                        on the 6000-step tokenizers of the reference's loss;
 - quality_cpu_plateau.json  the same before the lr sweep (`--tag plateau`, every prior at 1e-3);
 - quality_cpu_partvq_only_temporal1.json  the PartVQ rows on the frame-difference tokenizer
                         (`--partvq ... --no-rvq --tag temporal1`, every prior at 1e-3), and
@@ -118,19 +121,27 @@ def sections() -> list[dict]:
                     "departs": [r for r in rows if r.split(" ")[0] in
                                 record["departs_from_paper"]]})
     out += categorical_lr_weight4()
-    path = RESULTS / "training_steps.json"
-    if path.is_file():
+    for name, title in (("training_steps", "optimiser steps, both priors (one complete run "
+                                           "per count)"),
+                        ("training_steps_temporal4_mogeflow", "optimiser steps, MoGeFlow on the "
+                         "weight-4 PartVQ (one complete run per count)")):
+        path = RESULTS / f"{name}.json"
+        if not path.is_file():
+            continue
         record = json.loads(path.read_text())
-        out.append({"name": "optimiser steps, both priors (one complete run per count)",
-                    "source": path.name, "baseline": "MoGeFlow 3000",
+        out.append({"name": title, "source": path.name, "baseline": "MoGeFlow 3000",
                     "rows": _pairs(record["table"]["summary"]),
                     "context": f"tokenizer {record['tokenizer_fingerprint'][:12]} "
                                f"({record['tokenizer']}), evaluator "
                                f"{record['evaluator_fingerprint'][:12]}, guidance "
                                f"{record['guidance']:g}, {record['repeats']} repeats",
                     "departs": []})
-    for name, title in (("quality_cpu", "the final recipe at the comparison's budget (6000-step "
-                                        "tokenizers, each prior at its tuned lr)"),
+    for name, title in (("quality_cpu", "the final recipe at the comparison's budget (the "
+                                        "6000-step weight-4 PartVQ and its matched ResidualVQ, "
+                                        "each prior at its tuned lr)"),
+                        ("quality_cpu_temporal0", "the same comparison on the 6000-step "
+                         "tokenizers of the reference's loss (weight 0), each prior at its "
+                         "tuned lr"),
                         ("quality_cpu_plateau", "the same comparison before the lr sweep "
                                                 "(6000-step tokenizers, every prior at 1e-3)"),
                         ("quality_cpu_partvq_only_temporal1", "the same comparison on the "
