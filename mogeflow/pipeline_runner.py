@@ -87,7 +87,7 @@ PRESETS: dict[str, Preset] = {
                    flow_preset="cpu", flow_steps=1800, evaluator_steps=800, repeats=3,
                    n_perm=200, sample_steps=25, guidance=2.0, n_min=20, n_replacements=100,
                    mm_prompts=4, ablation_preset="tiny",
-                   ablation_results="bench/results/quality_cpu_partvq_only_temporal4.json"),
+                   ablation_results="bench/results/quality_cpu.json"),
     # Benchmark-quality numbers on CPU (hours).
     "bench": Preset("bench", dataset_size="small", tokenizer_preset="cpu", tokenizer_steps=6000,
                     flow_preset="cpu", flow_steps=8000, evaluator_steps=4000, repeats=20,
