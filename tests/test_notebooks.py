@@ -169,3 +169,45 @@ def test_a_new_artifact_format_invalidates_the_chain_stamp(monkeypatch):
     assert pipeline_runner._stamp(notebook, {"steps": 30}, ["abc"]) == before
     monkeypatch.setattr(prior, "PRIOR_FORMAT", "mogeflow-prior-999")
     assert pipeline_runner._stamp(notebook, {"steps": 30}, ["abc"]) != before
+
+
+@pytest.mark.notebooks
+def test_the_demo_shows_the_committed_comparison_and_the_report_judges_it(tmp_path):
+    """`make demo`'s 07 displays the committed benchmark its preset names (nothing trained),
+    says so, and the run report judges the paper's two comparative claims on those rows."""
+    import papermill
+
+    from mogeflow.eval.protocol import Interval
+    from mogeflow.run_report import summarise_run
+
+    params = notebook_parameters(PRESETS["demo"], tmp_path)["07_ablations"]
+    committed = Path(params["results_path"])
+    assert committed == NOTEBOOK_DIR.parent / PRESETS["demo"].ablation_results
+    out = Path(params["out_dir"])
+    out.mkdir(parents=True)
+    executed = out / "07_ablations.ipynb"
+    papermill.execute_notebook(str(NOTEBOOK_DIR / "07_ablations.ipynb"), str(executed),
+                               parameters=params, kernel_name="python3", progress_bar=False,
+                               cwd=str(NOTEBOOK_DIR.parent))
+    shown = "\n".join(str(o) for c in nbformat.read(executed, as_version=4).cells
+                      for o in c.get("outputs", []))
+    assert f"These rows are read from `{committed}`" in shown
+    assert not (out / "quality.json").exists() and not (out / "work").exists()
+    summary = json.loads(committed.read_text())["splits"]["test"]["summary"]
+    table = (out / "quality.md").read_text()
+    assert all(f"| {row} |" in table for row in summary), table
+
+    def apart(low_row, high_row, metric):
+        low, high = summary[low_row][metric], summary[high_row][metric]
+        return low["mean"] + low["half_width"] < high["mean"] - high["half_width"]
+
+    claims = {c.claim: c for c in summarise_run(tmp_path, "demo", []).claims}
+    for rival, label in (("categorical prior", "the categorical (masked) prior"),
+                         ("RVQ + flow", "the generic RVQ + flow")):
+        claim = claims[f"MoGeFlow beats {label} on R@3 and FID (95% intervals apart)"]
+        flow = {m: Interval(summary["MoGeFlow nearest"][m]["mean"],
+                            summary["MoGeFlow nearest"][m]["half_width"]) for m in ("R@3", "FID")}
+        assert claim.measured.startswith(f"{flow['R@3']} / {flow['FID']} against")
+        assert claim.measured.endswith(f"(the committed benchmark {committed}, not this run)")
+        assert claim.reproduced == (apart(rival, "MoGeFlow nearest", "R@3")
+                                    and apart("MoGeFlow nearest", rival, "FID"))
