@@ -202,11 +202,11 @@ def test_the_demo_shows_the_committed_comparison_and_the_report_judges_it(tmp_pa
         return low["mean"] + low["half_width"] < high["mean"] - high["half_width"]
 
     claims = {c.claim: c for c in summarise_run(tmp_path, "demo", []).claims}
+    flow = {m: Interval(summary["MoGeFlow nearest"][m]["mean"],
+                        summary["MoGeFlow nearest"][m]["half_width"]) for m in ("R@3", "FID")}
     for rival, label in (("categorical prior", "the categorical (masked) prior"),
                          ("RVQ + flow", "the generic RVQ + flow")):
         claim = claims[f"MoGeFlow beats {label} on R@3 and FID (95% intervals apart)"]
-        flow = {m: Interval(summary["MoGeFlow nearest"][m]["mean"],
-                            summary["MoGeFlow nearest"][m]["half_width"]) for m in ("R@3", "FID")}
         assert claim.measured.startswith(f"{flow['R@3']} / {flow['FID']} against")
         assert claim.measured.endswith(f"(the committed benchmark {committed}, not this run)")
         assert claim.reproduced == (apart(rival, "MoGeFlow nearest", "R@3")
