@@ -52,8 +52,8 @@ def test_the_check_passes_on_a_corpus_built_without_the_fixtures(builtin_tiny, t
                             progress=False)
     assert bare.folder.real_names == []
     check_generator("builtin", bare)
-    assert pretrained.synthetic_fingerprint(bare) == pretrained.synthetic_fingerprint(
-        builtin_tiny)
+    assert pretrained.synthetic_signature(bare).differences(
+        pretrained.synthetic_signature(builtin_tiny)) == []
 
 
 def test_the_check_fails_for_another_generator(builtin_tiny, monkeypatch):
@@ -69,9 +69,34 @@ def test_the_check_fails_for_another_generator(builtin_tiny, monkeypatch):
 
 
 def test_the_check_fails_for_a_corpus_the_generator_did_not_write(builtin_tiny, monkeypatch):
-    monkeypatch.setattr(pretrained, "synthetic_fingerprint", lambda dataset: "0" * 64)
-    with pytest.raises(PretrainedOutdated, match="different tiny corpus"):
+    from mogeflow.data.signature import TOLERANCE
+
+    written = pretrained.synthetic_signature(builtin_tiny)
+    mean, std = written.statistics["train"]
+    moved = mean + np.where(np.arange(len(mean)) == 7, 3 * TOLERANCE * std, 0.0)
+    other = replace(written, statistics={**written.statistics, "train": (moved, std)})
+    monkeypatch.setattr(pretrained, "synthetic_signature", lambda dataset: other)
+    with pytest.raises(PretrainedOutdated, match="different tiny corpus: train: mean of "
+                                                 r"feature 7 is .*\(0.0003 std apart"):
         check_generator("builtin", builtin_tiny)
+    renamed = replace(written, structure="0" * 64)
+    monkeypatch.setattr(pretrained, "synthetic_signature", lambda dataset: renamed)
+    with pytest.raises(PretrainedOutdated, match="clip names, captions or lengths differ"):
+        check_generator("builtin", builtin_tiny)
+
+
+def test_the_small_corpus_generated_here_is_the_one_the_artifacts_record(tmp_path):
+    """The shipped evaluator and tokenizer load against this machine's regeneration of their
+    corpus (its bits may differ from the packing machine's; its signature may not)."""
+    from mogeflow.data import load_dataset
+
+    record = provenance()["corpus"]
+    dataset = load_dataset("builtin", size=record["size"], seed=record["seed"],
+                           progress=False)
+    if dataset.folder.real_names == [] and record["real_subset"] == "included":
+        pytest.skip("no ../shared/fixtures: the corpus was built without its real subset")
+    assert dataset.reference is not None and dataset.fingerprint == record["fingerprint"]
+    pretrained_evaluator("builtin").check_dataset(dataset.fingerprint, source="this machine")
 
 
 def test_the_artifacts_are_small_and_the_prior_is_stored_in_half_precision():
@@ -150,3 +175,15 @@ def test_the_sampler_app_starts_at_the_pipelines_own_settings(builtin_pipe):
 
     app = SamplerApp(pipeline_source(builtin_pipe))
     assert (app.steps.value, app.guidance.value, app.terminal.value) == (10, 2.0, "nearest")
+
+
+def test_show_prints_the_provenance_with_signatures_cut_to_their_sizes(capsys):
+    import json
+
+    assert pretrained.main(["show"]) == 0
+    shown = json.loads(capsys.readouterr().out)
+    corpus = shown["corpus"]
+    assert corpus["fingerprint"] == provenance()["corpus"]["fingerprint"]
+    assert corpus["signature"]["clips"] == {"train": 2400, "val": 150, "test": 474}
+    assert corpus["generator_check"]["signature"]["features"] == 263
+    assert shown["protocol"] == provenance()["protocol"]

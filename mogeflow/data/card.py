@@ -31,6 +31,9 @@ class DatasetCard:
         histogram_seconds: bin edges (seconds) of the sample-length histogram.
         histogram_counts: samples per bin.
         real_clips: clips in the `real` subset (0 when the folder has none).
+        content_fingerprint: the hash of these bytes, when it is not `fingerprint` (a
+            regeneration recognised as its reference corpus; "" otherwise).
+        reference: the name of that reference corpus ("" when none).
     """
 
     name: str
@@ -47,6 +50,8 @@ class DatasetCard:
     histogram_seconds: list[float] = field(default_factory=list)
     histogram_counts: list[int] = field(default_factory=list)
     real_clips: int = 0
+    content_fingerprint: str = ""
+    reference: str = ""
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -55,7 +60,9 @@ class DatasetCard:
         lines = [
             f"dataset {self.name} ({self.skeleton}, {self.fps:g} fps)",
             f"  path         {self.path}",
-            f"  fingerprint  {self.fingerprint[:12]}",
+            f"  fingerprint  {self.fingerprint[:12]}" + (
+                f" ({self.reference}; these bytes hash to {self.content_fingerprint[:12]}, "
+                "the same corpus within float noise)" if self.content_fingerprint else ""),
             f"  clips        {self.clips}",
             f"  frames       {self.frames} ({self.hours:.2f} h)",
             f"  captions     {self.captions}",

@@ -55,6 +55,15 @@ class ClipTable:
     def index(self, name: str) -> int:
         return self.names.index(name)
 
+    def structure(self, indices: list[int] | None = None) -> list:
+        """Names, captions (text, tokens, span) and lengths of the clips at `indices` (all by
+        default): everything of the split but the feature values, JSON-ready."""
+        indices = range(len(self)) if indices is None else indices
+        lengths = self.lengths
+        return [[self.names[i], int(lengths[i]),
+                 [[c.text, list(c.tokens), c.start, c.end] for c in self.captions[i]]]
+                for i in indices]
+
     def _meta(self) -> dict:
         return {
             "names": self.names,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from functools import cached_property
 from pathlib import Path
 
@@ -11,8 +12,9 @@ from mogeflow.data.card import DatasetCard, SplitSummary, length_histogram
 from mogeflow.data.clip_table import ClipTable
 from mogeflow.data.folder import DatasetFolder
 from mogeflow.data.lengths import LengthPolicy
-from mogeflow.data.problems import Skipped, SkipReport
+from mogeflow.data.problems import DataWarning, Skipped, SkipReport
 from mogeflow.data.samples import MotionSample, build_samples, sample_lengths
+from mogeflow.data.signature import CorpusReference, CorpusSignature
 from mogeflow.data.split_cache import load_split_table
 from mogeflow.fingerprint import fingerprint_arrays, fingerprint_json, short
 from mogeflow.motion.features import Normalizer
@@ -37,13 +39,16 @@ class MotionDataset:
         cache_dir: where split caches go (default $MOGEFLOW_CACHE/splits).
         use_cache: False reads the clip files every time.
         progress: tqdm bar while reading a split from disk.
+        reference: the corpus a generated folder was generated as (see `fingerprint`);
+            `load_dataset` finds it from the folder's manifest.json.
     """
 
     def __init__(self, path: str | Path, *, skeleton: str | Skeleton | None = None,
                  policy: LengthPolicy | None = None, name: str | None = None,
                  cache_dir: str | Path | None = None, use_cache: bool = True,
-                 progress: bool = True):
+                 progress: bool = True, reference: CorpusReference | None = None):
         self.folder = DatasetFolder(path, skeleton=skeleton)
+        self.reference = reference
         self.skeleton = self.folder.skeleton
         self.policy = policy if policy is not None else LengthPolicy.for_skeleton(self.skeleton)
         self.name = name or self.folder.path.name
@@ -156,7 +161,32 @@ class MotionDataset:
 
     @cached_property
     def fingerprint(self) -> str:
-        """Identity of the dataset's contents: statistics, every standard split, real.txt.
+        """Identity of the dataset's contents, the one every artifact trained on it records.
+
+        `content_fingerprint`, except for a regenerated corpus with a `reference`: a
+        regeneration whose `CorpusSignature` matches the reference's (same clips and captions,
+        feature statistics within float noise) takes the reference's fingerprint, so artifacts
+        trained on the reference load against a regeneration on another machine. One that does
+        not match warns (`DataWarning`, saying what differs) and keeps its own.
+        """
+        own = self.content_fingerprint
+        ref = self.reference
+        if ref is None or own == ref.fingerprint:
+            return own
+        differences = ref.signature.differences(CorpusSignature.of(self))
+        if not differences:
+            return ref.fingerprint
+        warnings.warn(DataWarning(
+            f"{self.path} was generated as {ref.name} but is not that corpus: "
+            f"{'; '.join(differences[:3])}. Artifacts trained on {ref.name} (dataset "
+            f"{short(ref.fingerprint)}, recorded in {ref.source}) will refuse it as dataset "
+            f"{short(own)}; delete the folder to regenerate it, or retrain them on it"),
+            stacklevel=2)
+        return own
+
+    @cached_property
+    def content_fingerprint(self) -> str:
+        """Hash of the dataset's contents: statistics, every standard split, real.txt.
 
         Built from values (not file times or paths), so a copy of the folder has the same one.
         """
@@ -191,7 +221,9 @@ class MotionDataset:
             name=self.name, path=str(self.path), skeleton=self.skeleton.name, fps=self.fps,
             fingerprint=self.fingerprint, splits=per_split, clips=clips, frames=frames,
             hours=frames / self.fps / 3600.0, captions=captions, vocabulary=len(vocabulary),
-            histogram_seconds=edges, histogram_counts=counts, real_clips=len(self.real_names))
+            histogram_seconds=edges, histogram_counts=counts, real_clips=len(self.real_names),
+            **({"content_fingerprint": self.content_fingerprint, "reference": self.reference.name}
+               if self.fingerprint != self.content_fingerprint else {}))
 
     def card(self) -> str:
         """The printable dataset card."""

@@ -94,5 +94,22 @@ def load_dataset(source: str | Path = BUILTIN, *, size: str = "tiny", seed: int 
                    progress=progress)
     if str(source) == BUILTIN:
         folder = ensure_builtin(size=size, seed=seed, root=root)
-        return MotionDataset(folder, name=f"{BUILTIN}-{size}-{seed}", **options)
-    return MotionDataset(source, **options)
+        return MotionDataset(folder, name=f"{BUILTIN}-{size}-{seed}",
+                             reference=generated_reference(folder), **options)
+    return MotionDataset(source, reference=generated_reference(Path(source)), **options)
+
+
+def generated_reference(folder: Path):
+    """The reference corpus a generated folder (one with a generator's manifest.json) was
+    generated as, when artifacts shipped with the package were trained on it; else None."""
+    from mogeflow.pretrained import corpus_reference
+
+    manifest = folder / "manifest.json"
+    if not manifest.is_file():
+        return None
+    try:
+        record = json.loads(manifest.read_text())
+    except json.JSONDecodeError as err:
+        raise ValueError(f"{manifest} is corrupt ({err}); delete {folder} to regenerate it"
+                         ) from None
+    return corpus_reference(record) if isinstance(record, dict) else None

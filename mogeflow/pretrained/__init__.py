@@ -8,9 +8,11 @@
   pipeline/         a `save_pretrained` folder (prior/, with its network in half precision,
                     and tokenizer/), sampling defaults included;
   evaluator/        the evaluator of the corpus the artifacts were trained on;
-  provenance.json   the corpus (name, generator version, fingerprint), a generator check (the
-                    fingerprint of the tiny corpus's synthetic splits as the generator wrote
-                    them: CI regenerates that corpus and fails when the generator changed),
+  provenance.json   the corpus (name, generator version, fingerprint and `CorpusSignature`:
+                    a regeneration on another machine matching it within float noise takes
+                    its fingerprint), a generator check (the signature of the tiny corpus's
+                    synthetic splits: CI regenerates that corpus and fails when the generator
+                    changed),
                     the command that reproduces each artifact, and the protocol measured with
                     the full- and the half-precision prior.
 
@@ -27,10 +29,7 @@ import time
 import warnings
 from pathlib import Path
 
-import numpy as np
 import torch
-
-from mogeflow.fingerprint import fingerprint_bytes
 
 ROOT = Path(__file__).resolve().parent
 NAMES = ("builtin",)
@@ -99,27 +98,42 @@ def pretrained_evaluator(name: str = "builtin", device: str | torch.device = "cp
     return TextMotionEvaluator.load(pretrained_folder(name) / EVALUATOR, device=device)
 
 
-def synthetic_fingerprint(dataset) -> str:
-    """Fingerprint of a built-in corpus's synthetic clips (names and feature values, split by
-    split): the real subset, in the test split only where the fixtures are, is left out, so a
-    clone with and one without ../shared/fixtures regenerate the same value."""
-    real = set(dataset.folder.real_names)
-    parts = []
-    for split in SYNTHETIC_SPLITS:
-        table = dataset.clips(split)
-        for i, name in enumerate(table.names):
-            if name not in real:
-                clip = table.features[table.offsets[i]:table.offsets[i + 1]]
-                parts += [f"{split}/{name}".encode(),
-                          np.ascontiguousarray(clip, dtype=np.float32).tobytes()]
-    return fingerprint_bytes(*parts)
+def synthetic_signature(dataset):
+    """`CorpusSignature` of a built-in corpus's synthetic clips: the real subset, in the test
+    split only where the fixtures are, is left out, so a clone with and one without
+    ../shared/fixtures regenerate the same one."""
+    from mogeflow.data.signature import CorpusSignature
+
+    return CorpusSignature.of(dataset, leave_out=set(dataset.folder.real_names))
+
+
+RECIPE = ("generator", "size", "seed", "real_subset")
+"""The manifest.json fields of a generated folder that name the corpus the artifacts record,
+beside the generator version."""
+
+
+def corpus_reference(manifest: dict, names: tuple[str, ...] = NAMES):
+    """The `CorpusReference` of the corpus some shipped artifacts were trained on, when a
+    generated folder's `manifest` (its manifest.json) names that corpus; else None."""
+    from mogeflow.data.signature import CorpusReference, CorpusSignature
+
+    for name in names:
+        record = provenance(name)["corpus"]
+        if (all(manifest.get(k) == record.get(k) for k in RECIPE)
+                and manifest.get("version") == record["generator_version"]):
+            return CorpusReference(record["name"], record["fingerprint"],
+                                   CorpusSignature.from_dict(record["signature"]),
+                                   source=str(pretrained_folder(name) / PROVENANCE))
+    return None
 
 
 def check_generator(name: str = "builtin", tiny_dataset=None) -> None:
     """Raise `PretrainedOutdated` when the installed corpus generator differs from the one
     the artifacts `name` were trained on: by version, and, given the regenerated tiny corpus
-    (`load_dataset("builtin", size="tiny", seed=0)`), by content."""
+    (`load_dataset("builtin", size="tiny", seed=0)`), by content (its synthetic clips'
+    `CorpusSignature`: same clips and captions, feature statistics within float noise)."""
     from mogeflow.data.corpora import corpus_builder
+    from mogeflow.data.signature import CorpusSignature
 
     record = provenance(name)["corpus"]
     rebuild = "; rebuild the artifacts with `python -m mogeflow.pretrained pack` (see README)"
@@ -130,12 +144,12 @@ def check_generator(name: str = "builtin", tiny_dataset=None) -> None:
             f"{record['generator_version']}, this install generates version {installed}"
             + rebuild)
     if tiny_dataset is not None:
-        expected = record["generator_check"]["fingerprint"]
-        found = synthetic_fingerprint(tiny_dataset)
-        if found != expected:
+        expected = CorpusSignature.from_dict(record["generator_check"]["signature"])
+        differences = expected.differences(synthetic_signature(tiny_dataset))
+        if differences:
             raise PretrainedOutdated(
-                f"the built-in generator now writes a different tiny corpus (synthetic splits "
-                f"{found[:12]}, the artifacts record {expected[:12]})" + rebuild)
+                "the built-in generator now writes a different tiny corpus: "
+                + "; ".join(differences[:3]) + rebuild)
 
 
 def _interval_rows(result) -> dict:
@@ -156,6 +170,7 @@ def pack(prior_dir: str | Path, evaluator_dir: str | Path, *, reproduce: str,
     """
     from mogeflow.data import load_dataset
     from mogeflow.data.corpora import corpus_builder
+    from mogeflow.data.signature import CorpusSignature
     from mogeflow.eval.evaluator import TextMotionEvaluator
     from mogeflow.eval.protocol import evaluate, tokenizer_reconstruction
     from mogeflow.fingerprint import check_fingerprint
@@ -181,14 +196,17 @@ def pack(prior_dir: str | Path, evaluator_dir: str | Path, *, reproduce: str,
                       evaluator=TextMotionEvaluator.load(out / EVALUATOR), mm_prompts=0,
                       progress=progress)
     tiny = load_dataset("builtin", size="tiny", seed=0, progress=progress)
+    manifest = json.loads((dataset.path / "manifest.json").read_text())
     record = {
         "name": name,
-        "corpus": {"name": f"builtin-{size}-{seed}", "size": size, "seed": seed,
+        "corpus": {"name": f"builtin-{size}-{seed}",
+                   **{k: manifest[k] for k in RECIPE},
                    "generator_version": corpus_builder("builtin").version,
                    "fingerprint": dataset.fingerprint,
+                   "signature": CorpusSignature.of(dataset).to_dict(),
                    "generator_check": {"corpus": "builtin-tiny-0, synthetic clips of "
                                                  + "/".join(SYNTHETIC_SPLITS),
-                                       "fingerprint": synthetic_fingerprint(tiny)}},
+                                       "signature": synthetic_signature(tiny).to_dict()}},
         "artifacts": {
             "tokenizer": {"fingerprint": half.tokenizer.fingerprint,
                           "folder": f"{PIPELINE}/tokenizer"},
@@ -223,13 +241,27 @@ def main(argv: list[str] | None = None) -> int:
     sub.add_parser("show", help="print the shipped artifacts' provenance")
     args = parser.parse_args(argv)
     if args.command == "show":
-        print(json.dumps(provenance(), indent=2))
+        print(json.dumps(shown(provenance()), indent=2))
         return 0
     out = pack(args.prior, args.evaluator, reproduce=args.reproduce, size=args.size,
                seed=args.seed, repeats=args.repeats, out=args.out)
     rows = provenance_rows(json.loads((out / PROVENANCE).read_text()))
     print(f"wrote {out}\n{rows}")
     return 0
+
+
+def shown(record: dict) -> dict:
+    """`record` with each `CorpusSignature` cut to its structure hash and sizes: the full
+    statistics are thousands of numbers nobody reads."""
+    def cut(value):
+        if isinstance(value, dict) and {"structure", "statistics", "clips"} <= set(value):
+            return {"structure": value["structure"],
+                    "clips": {s: len(c) for s, c in value["clips"].items()},
+                    "features": len(next(iter(value["statistics"].values()))["mean"])}
+        if isinstance(value, dict):
+            return {k: cut(v) for k, v in value.items()}
+        return value
+    return cut(record)
 
 
 def provenance_rows(record: dict) -> str:
