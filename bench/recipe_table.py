@@ -15,8 +15,8 @@ Reads, from bench/results:
                         `_masked_lr5e-4` and `_masked_lr2e-3` the categorical prior's lr on it
                         and `_seed1` both priors on a second weight-4 tokenizer run (seed 1);
 - training_steps.json   both priors at several optimiser step counts (`bench/training_steps.py`),
-                        and `_temporal4_mogeflow` MoGeFlow alone at 3000 and 6000 steps on the
-                        weight-4 PartVQ (`--only MoGeFlow --tag temporal4_mogeflow`);
+                        and `_temporal4` both at 6000 steps on the weight-4 PartVQ (the
+                        shipped tokenizer, `--steps 6000 --tag temporal4`);
 - quality_cpu.json      the final recipe at 3000 steps against both baselines
                         (`bench/quality.py --preset cpu --partvq ... --rvq ...`, the 6000-step
                         weight-4 PartVQ and its matched ResidualVQ), and `_temporal0` the same
@@ -121,15 +121,16 @@ def sections() -> list[dict]:
                     "departs": [r for r in rows if r.split(" ")[0] in
                                 record["departs_from_paper"]]})
     out += categorical_lr_weight4()
-    for name, title in (("training_steps", "optimiser steps, both priors (one complete run "
-                                           "per count)"),
-                        ("training_steps_temporal4_mogeflow", "optimiser steps, MoGeFlow on the "
-                         "weight-4 PartVQ (one complete run per count)")):
+    for name, title, baseline in (
+            ("training_steps", "optimiser steps, both priors (one complete run per count)",
+             "MoGeFlow 3000"),
+            ("training_steps_temporal4", "optimiser steps, both priors on the weight-4 PartVQ "
+             "(one complete run per count)", "categorical 6000")):
         path = RESULTS / f"{name}.json"
         if not path.is_file():
             continue
         record = json.loads(path.read_text())
-        out.append({"name": title, "source": path.name, "baseline": "MoGeFlow 3000",
+        out.append({"name": title, "source": path.name, "baseline": baseline,
                     "rows": _pairs(record["table"]["summary"]),
                     "context": f"tokenizer {record['tokenizer_fingerprint'][:12]} "
                                f"({record['tokenizer']}), evaluator "
