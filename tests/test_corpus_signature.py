@@ -38,6 +38,9 @@ def other_machine(builtin_tiny, tmp_path_factory):
 
 def test_another_kernel_changes_the_bits_but_not_the_signature(builtin_tiny, other_machine):
     if other_machine.content_fingerprint == builtin_tiny.content_fingerprint:
+        # A numpy whose bundled OpenBLAS writes the same bits under both kernels has no noise
+        # to show here; test_one_ulp_in_one_percent_of_values_is_the_same_corpus writes that
+        # noise in, on every machine.
         pytest.skip("this numpy's OpenBLAS wrote identical bits under both kernels")
     ours, theirs = CorpusSignature.of(builtin_tiny), CorpusSignature.of(other_machine)
     assert ours.structure == theirs.structure

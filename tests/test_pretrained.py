@@ -85,16 +85,21 @@ def test_the_check_fails_for_a_corpus_the_generator_did_not_write(builtin_tiny, 
         check_generator("builtin", builtin_tiny)
 
 
-def test_the_small_corpus_generated_here_is_the_one_the_artifacts_record(tmp_path):
+def test_the_small_corpus_generated_here_is_the_one_the_artifacts_record():
     """The shipped evaluator and tokenizer load against this machine's regeneration of their
     corpus (its bits may differ from the packing machine's; its signature may not)."""
+    from conftest import FIXTURES
+
     from mogeflow.data import load_dataset
 
     record = provenance()["corpus"]
+    if record["real_subset"] == "included" and not FIXTURES.is_dir():
+        # Without ../shared/fixtures the corpus is another recipe (no real subset), which no
+        # shipped artifact was trained on, so there is nothing to match.
+        pytest.skip(f"real-data fixtures not found at {FIXTURES}: the small corpus would be "
+                    "built without the real subset the artifacts were trained with")
     dataset = load_dataset("builtin", size=record["size"], seed=record["seed"],
                            progress=False)
-    if dataset.folder.real_names == [] and record["real_subset"] == "included":
-        pytest.skip("no ../shared/fixtures: the corpus was built without its real subset")
     assert dataset.reference is not None and dataset.fingerprint == record["fingerprint"]
     pretrained_evaluator("builtin").check_dataset(dataset.fingerprint, source="this machine")
 

@@ -59,17 +59,15 @@ class ClipTable:
         """Names, captions (text, tokens, span) and lengths of the clips at `indices` (all by
         default): everything of the split but the feature values, JSON-ready."""
         indices = range(len(self)) if indices is None else indices
-        lengths = self.lengths
-        return [[self.names[i], int(lengths[i]),
-                 [[c.text, list(c.tokens), c.start, c.end] for c in self.captions[i]]]
-                for i in indices]
+        lengths, captions = self.lengths, self._caption_rows()
+        return [[self.names[i], int(lengths[i]), captions[i]] for i in indices]
+
+    def _caption_rows(self) -> list:
+        return [[[c.text, list(c.tokens), c.start, c.end] for c in caps]
+                for caps in self.captions]
 
     def _meta(self) -> dict:
-        return {
-            "names": self.names,
-            "captions": [[[c.text, list(c.tokens), c.start, c.end] for c in caps]
-                         for caps in self.captions],
-        }
+        return {"names": self.names, "captions": self._caption_rows()}
 
     @property
     def content_fingerprint(self) -> str:

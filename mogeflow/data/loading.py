@@ -104,12 +104,18 @@ def generated_reference(folder: Path):
     generated as, when artifacts shipped with the package were trained on it; else None."""
     from mogeflow.pretrained import corpus_reference
 
-    manifest = folder / "manifest.json"
-    if not manifest.is_file():
+    manifest = read_manifest(folder)
+    return corpus_reference(manifest) if manifest is not None else None
+
+
+def read_manifest(folder: Path) -> dict | None:
+    """The manifest.json a corpus generator wrote into `folder`; None when there is none."""
+    path = folder / "manifest.json"
+    if not path.is_file():
         return None
     try:
-        record = json.loads(manifest.read_text())
+        record = json.loads(path.read_text())
     except json.JSONDecodeError as err:
-        raise ValueError(f"{manifest} is corrupt ({err}); delete {folder} to regenerate it"
+        raise ValueError(f"{path} is corrupt ({err}); delete {folder} to regenerate it"
                          ) from None
-    return corpus_reference(record) if isinstance(record, dict) else None
+    return record if isinstance(record, dict) else None

@@ -23,8 +23,9 @@ import numpy as np
 from mogeflow.fingerprint import fingerprint_json
 
 TOLERANCE = 1e-4
-"""Largest difference of a split's per-dimension mean or std, in units of the reference's
-std of that dimension (at least `MIN_SCALE`), still counted as the same corpus."""
+"""Largest difference of a split's per-dimension mean or std (in units of the reference's
+std of that dimension, at least `MIN_SCALE`) or of a clip's checksum (already in std units),
+still counted as the same corpus."""
 MIN_SCALE = 1e-6
 """The std below which a dimension counts as constant: differences are measured against this."""
 

@@ -170,6 +170,7 @@ def pack(prior_dir: str | Path, evaluator_dir: str | Path, *, reproduce: str,
     """
     from mogeflow.data import load_dataset
     from mogeflow.data.corpora import corpus_builder
+    from mogeflow.data.loading import read_manifest
     from mogeflow.data.signature import CorpusSignature
     from mogeflow.eval.evaluator import TextMotionEvaluator
     from mogeflow.eval.protocol import evaluate, tokenizer_reconstruction
@@ -196,7 +197,10 @@ def pack(prior_dir: str | Path, evaluator_dir: str | Path, *, reproduce: str,
                       evaluator=TextMotionEvaluator.load(out / EVALUATOR), mm_prompts=0,
                       progress=progress)
     tiny = load_dataset("builtin", size="tiny", seed=0, progress=progress)
-    manifest = json.loads((dataset.path / "manifest.json").read_text())
+    manifest = read_manifest(dataset.path)
+    if manifest is None:
+        raise FileNotFoundError(f"{dataset.path} has no manifest.json: not a corpus the "
+                                "built-in generator wrote; delete it to regenerate it")
     record = {
         "name": name,
         "corpus": {"name": f"builtin-{size}-{seed}",
