@@ -52,6 +52,22 @@ def test_another_kernel_changes_the_bits_but_not_the_signature(builtin_tiny, oth
         assert np.abs(theirs.clips[split] - ours.clips[split]).max() < TOLERANCE * 1e-3
 
 
+def test_one_ulp_in_one_percent_of_values_is_the_same_corpus(builtin_tiny, tmp_path):
+    """The noise measured between two machines, written into a copy: every 100th value of
+    every clip one float32 ulp up."""
+    copy = tmp_path / "ulp"
+    shutil.copytree(builtin_tiny.path, copy)
+    for path in (copy / "new_joint_vecs").glob("*.npy"):
+        features = np.load(path)
+        flat = features.reshape(-1)
+        flat[::100] = np.nextafter(flat[::100], np.float32(np.inf))
+        np.save(path, features)
+    noisy = MotionDataset(copy, progress=False, use_cache=False,
+                          reference=_reference(builtin_tiny))
+    assert noisy.content_fingerprint != builtin_tiny.content_fingerprint
+    assert noisy.fingerprint == builtin_tiny.content_fingerprint
+
+
 def _reference(dataset) -> CorpusReference:
     return CorpusReference("builtin-tiny-0", dataset.content_fingerprint,
                            CorpusSignature.of(dataset), source="this test")

@@ -24,10 +24,14 @@ from mogeflow.fingerprint import fingerprint_json
 
 TOLERANCE = 1e-4
 """Largest difference of a split's per-dimension mean or std (in units of the reference's
-std of that dimension, at least `MIN_SCALE`) or of a clip's checksum (already in std units),
-still counted as the same corpus."""
+std of that dimension, see `scale`) or of a clip's checksum (already in std units), still
+counted as the same corpus."""
 MIN_SCALE = 1e-6
 """The std below which a dimension counts as constant: differences are measured against this."""
+RELATIVE_SCALE = 1e-2
+"""A dimension's scale is at least this share of its magnitude: float32 noise is relative
+(one ulp is 6e-8 of a value), so a constant 0.47 that moves one ulp on another machine is
+measured against 0.0047, not against `MIN_SCALE`."""
 
 
 @dataclass(frozen=True)
@@ -76,7 +80,7 @@ class CorpusSignature:
                     f"{sorted(other.statistics)}"]
         found = []
         for split, (mean, std) in self.statistics.items():
-            scale = np.maximum(std, MIN_SCALE)
+            scale = feature_scale(mean, std)
             for what, ref, got in (("mean", mean, other.statistics[split][0]),
                                    ("std", std, other.statistics[split][1])):
                 if ref.shape != got.shape:
@@ -111,6 +115,12 @@ class CorpusSignature:
                    {s: np.asarray(c, np.float64) for s, c in record["clips"].items()})
 
 
+def feature_scale(mean: np.ndarray, std: np.ndarray) -> np.ndarray:
+    """(D,) what a difference in each feature is measured against: its std, at least
+    `MIN_SCALE` and `RELATIVE_SCALE` of its mean's magnitude."""
+    return np.maximum(np.maximum(std, MIN_SCALE), RELATIVE_SCALE * np.abs(mean))
+
+
 def checksums(clips: list[np.ndarray], mean: np.ndarray, std: np.ndarray) -> np.ndarray:
     """(C,) one number per clip (T_i, D): its frames standardised by the split's `mean` and
     `std`, projected on fixed random signs, averaged over time and scaled by 1/sqrt(D), so
@@ -118,7 +128,7 @@ def checksums(clips: list[np.ndarray], mean: np.ndarray, std: np.ndarray) -> np.
     if not clips:
         return np.zeros(0)
     signs = np.random.default_rng(0).choice([-1.0, 1.0], size=mean.shape[0])
-    weights = signs / np.maximum(std, MIN_SCALE) / np.sqrt(mean.shape[0])
+    weights = signs / feature_scale(mean, std) / np.sqrt(mean.shape[0])
     # Elementwise products and sums, not a matrix product: BLAS kernels differ by CPU.
     return np.array([((clip.astype(np.float64) - mean) * weights).sum(1).mean()
                      for clip in clips])
