@@ -61,7 +61,12 @@ LEVERS = {
     # depth against width at the cpu preset's parameter count (within 10%: +1% and +7%)
     "deep6": {"field": {"depth": 6, "hidden": 120}},
     "wide2": {"field": {"depth": 2, "hidden": 204, "heads": 6}},
+    # residual-branch dropout: both priors' validation losses rise after ~2000 of 6000 steps
+    "dropout0.1": {"field": {"dropout": 0.1}},
+    "dropout0.2": {"field": {"dropout": 0.2}},
 }
+# the field settings the categorical prior's transformer body shares
+BODY = ("hidden", "depth", "heads", "mlp_ratio", "dropout")
 
 
 def lever_config(name: str, steps: int):
@@ -76,22 +81,33 @@ def lever_config(name: str, steps: int):
     return FlowTrainConfig.for_preset("cpu", steps=steps, **overrides)
 
 
-def masked_lever_config(name: str, steps: int):
-    """The categorical prior's `MaskedTrainConfig` matching lever `name`'s budget and optimiser;
-    refuses a lever that changes nothing the two configs share."""
+def masked_lever_config(name: str, steps: int, tokenizer):
+    """The categorical prior's `MaskedTrainConfig` matching lever `name`'s budget and optimiser,
+    and its transformer body where the lever changes the field's (`BODY` keys only); refuses a
+    lever that changes nothing the two priors share."""
     from dataclasses import fields
 
     from mogeflow.baselines.masked import MaskedTrainConfig
+    from mogeflow.baselines.masked_model import MaskedTransformerConfig
 
+    lever = dict(LEVERS[name])
+    body = lever.pop("field", {})
     shared = {f.name for f in fields(MaskedTrainConfig)}
-    foreign = sorted(set(LEVERS[name]) - shared)
+    foreign = sorted(set(lever) - shared) + sorted(f"field.{k}" for k in set(body) - set(BODY))
     if foreign:
         raise SystemExit(f"--masked-levers {name}: the lever sets {', '.join(foreign)}, which the "
                          "categorical prior does not have; give an optimiser lever (lr, EMA, "
-                         "batch) or endpoint_code_ce")
+                         "batch), a body lever (" + ", ".join(BODY) + ") or endpoint_code_ce")
     flow = lever_config(name, steps)
+    overrides = {"lr": flow.lr} if "lr" in lever else {}
+    if body:
+        field = flow.field_config
+        overrides["model"] = MaskedTransformerConfig(
+            num_groups=tokenizer.num_groups, num_codes=tokenizer.num_codes,
+            text_dim=field.text_dim, pooled_dim=field.pooled_dim,
+            **{k: getattr(field, k) for k in BODY})
     # an lr lever sets the categorical prior's lr too; otherwise it keeps its own tuned one
-    return MaskedTrainConfig.matching(flow, **({"lr": flow.lr} if "lr" in LEVERS[name] else {}))
+    return MaskedTrainConfig.matching(flow, **overrides)
 
 
 def _run_folder(root: Path, prefix: str, tokenizer, config) -> Path:
@@ -217,7 +233,7 @@ def main(argv: list[str] | None = None) -> None:
         for s in args.guidance:
             rows[f"{name} s={s:g}"] = sampler(s)
     for name in ([] if args.no_masked else args.masked_levers):
-        config = masked_lever_config(name, args.steps)
+        config = masked_lever_config(name, args.steps, tokenizer)
         began = time.perf_counter()
         folder = cached_masked(config, tokenizer, sets, root)
         row = "categorical" if name == "endpoint_code_ce" else f"categorical_{name}"

@@ -7,7 +7,7 @@ Rows change one sampling setting of the pipeline's defaults (10 Euler steps): th
 scale s (s = 1 is the conditional field alone) and the flow-time interval where guidance
 applies (t = 0 noise, t = 1 data; outside it the conditional field runs alone). R@3 above real
 motion's with a higher FID is the sign of too much guidance. Results:
-bench/results/guidance.{json,md}.
+bench/results/guidance.{json,md} (guidance_TAG.* with --tag).
 """
 
 from __future__ import annotations
@@ -57,10 +57,13 @@ def markdown(result: dict) -> str:
 
 def main(argv: list[str] | None = None) -> None:
     parser = scoring_parser("python bench/guidance.py", ROWS, repeats=5)
+    parser.add_argument("--tag", default=None,
+                        help="write guidance_TAG.{json,md} instead of guidance.{json,md}")
     args = parser.parse_args(argv if argv is not None else [])
     result = run(args.prior, args.evaluator, args.rows, args.repeats)
-    write_result("guidance", result)
-    (RESULTS / "guidance.md").write_text(markdown(result))
+    name = "guidance" if args.tag is None else f"guidance_{args.tag}"
+    write_result(name, result)
+    (RESULTS / f"{name}.md").write_text(markdown(result))
 
 
 if __name__ == "__main__":

@@ -26,7 +26,10 @@ Reads, from bench/results:
                         (`--partvq ... --no-rvq --tag temporal1`, every prior at 1e-3), and
                         `_temporal1_rerun` on the same command retrained, each prior at its
                         tuned lr, `_temporal0.5` at weight 0.5 and `_temporal4` at weight 4;
-- guidance.json         guidance scale and interval on the shipped prior (`bench/guidance.py`);
+- flow_recipe_6000_temporal4_dropout.json  residual dropout 0.1 in the field at 6000 steps on
+                        the weight-4 PartVQ (`--levers endpoint_code_ce dropout0.1 --no-masked`);
+- guidance.json         guidance scale and interval on the shipped prior (`bench/guidance.py`),
+                        and `_temporal4_6000` the scale on the 6000-step MoGeFlow (`--tag`);
 - solvers.json          solver and step budget on the shipped prior (`bench/solvers.py`).
 Each section compares its rows with its own baseline on FID and R@3: "better" / "worse" when
 the 95% intervals are apart, "same" when they overlap. Writes bench/results/flow_recipe.{json,md}.
@@ -110,7 +113,10 @@ def sections() -> list[dict]:
             ("flow_recipe_3000_temporal4", "both priors on the frame-difference weight-4 "
              "PartVQ (3000 steps, each prior at its tuned lr)", "categorical s=2"),
             ("flow_recipe_3000_temporal4_seed1", "both priors on a second weight-4 PartVQ run "
-             "(tokenizer seed 1; 3000 steps, each prior at its tuned lr)", "categorical s=2")):
+             "(tokenizer seed 1; 3000 steps, each prior at its tuned lr)", "categorical s=2"),
+            ("flow_recipe_6000_temporal4_dropout", "residual dropout in the field (6000 steps, "
+             "the weight-4 PartVQ; endpoint_code_ce is training_steps_temporal4's MoGeFlow "
+             "6000)", "endpoint_code_ce s=2")):
         path = RESULTS / f"{name}.json"
         if not path.is_file():
             continue
@@ -168,6 +174,8 @@ def sections() -> list[dict]:
                                    f"{record['preset']['repeats']} repeats", "departs": []})
     for name, title, baseline in (("guidance", "guidance scale and interval (sampling only)",
                                    "s2"),
+                                  ("guidance_temporal4_6000", "guidance scale on the 6000-step "
+                                   "MoGeFlow of the weight-4 PartVQ (sampling only)", "s2"),
                                   ("solvers", "solver and steps (sampling only)", "euler96")):
         path = RESULTS / f"{name}.json"
         if path.is_file():

@@ -60,6 +60,9 @@ class Preset:
     mm_prompts: int
     ablation_preset: str
     ablation_results: str | None = None
+    # a pretrained name whose evaluator scores the corpus it was trained on (06_evaluation then
+    # trains none, and its rows compare with bench/results'); any other corpus trains its own
+    evaluator: str | None = None
     eval_steps: int = 10
     prompts: tuple[str, ...] = (
         "a person walks forward and waves the right hand",
@@ -75,19 +78,20 @@ PRESETS: dict[str, Preset] = {
     "tiny": Preset("tiny", dataset_size="tiny", tokenizer_preset="tiny", tokenizer_steps=30,
                    flow_preset="tiny", flow_steps=30, evaluator_steps=60, repeats=2, n_perm=20,
                    sample_steps=4, guidance=2.5, n_min=3, n_replacements=20, mm_prompts=2,
-                   ablation_preset="tiny", eval_steps=4),
+                   ablation_preset="tiny", eval_steps=4, evaluator="builtin"),
     # `make demo`: the whole method on the small built-in corpus within 20 minutes on 2 idle
     # cores, .venv included. The prior's steps set both its quality and the run time (fresh
     # clones, lr 1e-3): 800 steps R@3 0.773 / FID 2.47 in 9 min 3 s; 1600 steps 0.897 / 1.23
     # in 15 min 58 s; 1800 steps 0.929 / 0.94 in 16 min 42 s; 2000 steps 0.952 / 0.710 in
-    # 20 min 42 s. At the cpu preset's lr 2e-3, 1800 steps: 0.972 / 0.452. Guidance 2: with
-    # the cpu recipe at 800 steps FID 2.66 at s = 2 against 4.34 at s = 4
-    # (bench/results/flow_recipe_800.md).
+    # 20 min 42 s. At the cpu preset's lr 2e-3, 1800 steps: 0.972 / 0.452, and 21 min 24 s on
+    # a slower machine (03_flow_training 662 s, the evaluator's training 94 s), hence 1600
+    # steps and the shipped evaluator. Guidance 2: with the cpu recipe at 800 steps FID 2.66
+    # at s = 2 against 4.34 at s = 4 (bench/results/flow_recipe_800.md).
     "demo": Preset("demo", dataset_size="small", tokenizer_preset="cpu", tokenizer_steps=1000,
-                   flow_preset="cpu", flow_steps=1800, evaluator_steps=800, repeats=3,
+                   flow_preset="cpu", flow_steps=1600, evaluator_steps=800, repeats=3,
                    n_perm=200, sample_steps=25, guidance=2.0, n_min=20, n_replacements=100,
                    mm_prompts=4, ablation_preset="tiny",
-                   ablation_results="bench/results/quality_cpu.json"),
+                   ablation_results="bench/results/quality_cpu.json", evaluator="builtin"),
     # Benchmark-quality numbers on CPU (hours).
     "bench": Preset("bench", dataset_size="small", tokenizer_preset="cpu", tokenizer_steps=6000,
                     flow_preset="cpu", flow_steps=8000, evaluator_steps=4000, repeats=20,
@@ -139,28 +143,30 @@ def notebook_parameters(preset: Preset, run_dir: Path, dataset: str = "builtin"
                                       "out_dir": out["05_skeleton_visualization"],
                                       "interactive": False},
         "06_evaluation": {**common, "prior_dir": prior_dir, "tokenizer_dir": tokenizer_dir,
-                          "repeats": preset.repeats, "evaluator_steps": preset.evaluator_steps,
+                          "repeats": preset.repeats, "evaluator_name": preset.evaluator,
+                          "evaluator_steps": preset.evaluator_steps,
                           "steps": preset.eval_steps, "guidance": preset.guidance,
                           "mm_prompts": preset.mm_prompts, "out_dir": out["06_evaluation"]},
         "07_ablations": _ablation_parameters(preset, common, tokenizer_dir,
-                                             out["07_ablations"]),
+                                             out["07_ablations"], out["06_evaluation"]),
         "08_editing": {**common, "prior_dir": prior_dir, "steps": preset.sample_steps,
                        "guidance": preset.guidance, "out_dir": out["08_editing"]},
     }
 
 
-def _ablation_parameters(preset: Preset, common: dict, tokenizer_dir: str, out_dir: str
-                         ) -> dict:
-    """07 shows committed benchmark results when the preset names them and they exist;
-    otherwise it runs the comparison at `ablation_preset` scale, reusing this run's PartVQ
-    when the comparison uses the same corpus."""
+def _ablation_parameters(preset: Preset, common: dict, tokenizer_dir: str, out_dir: str,
+                         evaluation_dir: str) -> dict:
+    """07 shows committed benchmark results when the preset names them and they exist, with
+    this run's own rows from 06 (`evaluation_dir`) where they compare; otherwise it runs the
+    comparison at `ablation_preset` scale, reusing this run's PartVQ when the comparison uses
+    the same corpus."""
     from mogeflow.baselines.comparison import get_preset as comparison_preset
 
     params = {**common, "preset": preset.ablation_preset, "results_path": None,
-              "tokenizer_dir": None, "out_dir": out_dir}
+              "evaluation_dir": None, "tokenizer_dir": None, "out_dir": out_dir}
     results = REPO / preset.ablation_results if preset.ablation_results else None
     if results is not None and results.exists():
-        params["results_path"] = str(results)
+        params.update(results_path=str(results), evaluation_dir=evaluation_dir)
         return params
     params["size"] = comparison_preset(preset.ablation_preset).size
     if params["size"] == preset.dataset_size:

@@ -26,6 +26,7 @@ import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from mogeflow.eval.attributes import saved_accuracy
 from mogeflow.eval.protocol import Interval
 
 DATA, TOKENIZER, GEOMETRY, EVALUATION, ABLATIONS, VISUALS = (
@@ -173,11 +174,8 @@ def _pm(mean: float, half_width: float, digits: int = 3) -> str:
 def attribute_interval(row: dict) -> tuple[float, float, int] | None:
     """(accuracy, binomial 95% half-width, checks) of one attributes.json row; None when the
     dataset has no attribute ground truth."""
-    checks = int(sum(row.get("checks_per_attribute", {}).values()))
-    if row.get("overall") is None or checks == 0:
-        return None
-    p = float(row["overall"])
-    return p, 1.96 * math.sqrt(p * (1 - p) / checks), checks
+    cell = saved_accuracy(row)
+    return None if cell is None else (cell["mean"], cell["half_width"], cell["checks"])
 
 
 def headline_rows(run_dir: Path) -> list[dict[str, str]]:

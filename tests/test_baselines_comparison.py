@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import matplotlib
 
 matplotlib.use("Agg")
@@ -14,6 +17,7 @@ from mogeflow.baselines.comparison import (  # noqa: E402
     comparison_table,
     get_preset,
     timed_reconstruction,
+    with_run_rows,
 )
 from mogeflow.baselines.plots import comparison_figure  # noqa: E402
 from mogeflow.eval.protocol import Reconstruction  # noqa: E402
@@ -91,3 +95,31 @@ def test_a_given_evaluator_of_another_corpus_is_refused_before_any_prior_trains(
                        evaluator_dir=pretrained_folder("builtin") / EVALUATOR, progress=False)
     assert not work.exists() or not any(p.name.startswith(("flow-", "masked-"))
                                         for p in work.iterdir())
+
+
+def test_a_runs_rows_join_a_committed_comparison_only_through_the_same_evaluator(tmp_path):
+    results = Path(__file__).resolve().parents[1] / "bench" / "results"
+    committed = json.loads((results / "quality_cpu.json").read_text())
+    # a saved protocol scored through the same evaluator file on the same corpus
+    protocol = json.loads((results / "training_steps_temporal4.json").read_text())["table"]
+    evaluation = tmp_path / "06_evaluation"
+    combined, note = with_run_rows(committed, evaluation)
+    assert combined is committed and "protocol.json does not exist" in note
+    evaluation.mkdir()
+    (evaluation / "protocol.json").write_text(json.dumps(protocol))
+    combined, note = with_run_rows(committed, evaluation)
+    rows = list(combined["splits"]["test"]["summary"])
+    assert rows[:len(committed["splits"]["test"]["summary"])] == list(
+        committed["splits"]["test"]["summary"])
+    assert rows[-3:] == ["MoGeFlow 6000 (this run)", "categorical 6000 (this run)",
+                         "tokenizer reconstruction (this run)"]
+    assert combined["splits"]["test"]["summary"]["MoGeFlow 6000 (this run)"] == \
+        protocol["summary"]["MoGeFlow 6000"]
+    assert "over 10 repeats against the comparison's 10" in note
+    assert "| MoGeFlow 6000 (this run) | 0.867 ± 0.008 |" in comparison_table(combined)
+    protocol["protocol"]["evaluator"]["fingerprint"] = "f" * 64
+    (evaluation / "protocol.json").write_text(json.dumps(protocol))
+    combined, note = with_run_rows(committed, evaluation)
+    assert combined is committed
+    assert note.startswith("This run's rows are not shown: it was scored by evaluator "
+                           "ffffffffffff on corpus 5e646dcf53af, the comparison by 5a3ffc50e256")

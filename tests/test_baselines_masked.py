@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -204,6 +205,25 @@ def test_body_and_parameter_count_match_the_flow_preset(preset):
     assert len(masked.blocks) == len(flow.blocks)
     assert count_parameters(masked.blocks) == count_parameters(flow.blocks)
     assert abs(count_parameters(masked) / count_parameters(flow) - 1) < 0.10
+
+
+def test_the_body_takes_the_dropout_in_training_only():
+    config = MaskedTransformerConfig.for_flow_preset("tiny", num_groups=6, num_codes=32,
+                                                     text_dim=16, pooled_dim=16)
+    masked = MaskedCodeTransformer(replace(config, dropout=0.3))
+    assert [block.drop.p for block in masked.blocks] == [0.3] * config.depth
+    g = torch.Generator().manual_seed(0)
+    with torch.no_grad():
+        for p in masked.parameters():
+            p.copy_(0.2 * torch.randn(p.shape, generator=g))
+    codes = torch.randint(0, 33, (2, 9, 6), generator=g)
+    cond = dict(text_tokens=torch.randn(2, 4, 16, generator=g),
+                text_mask=torch.ones(2, 4, dtype=torch.bool),
+                text_pooled=torch.randn(2, 16, generator=g))
+    masked.eval()
+    torch.testing.assert_close(masked(codes, **cond), masked(codes, **cond), rtol=0, atol=0)
+    masked.train()
+    assert not torch.allclose(masked(codes, **cond), masked(codes, **cond))
 
 
 def test_budget_matches_the_flow_run():

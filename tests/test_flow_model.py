@@ -91,6 +91,31 @@ def test_text_changes_velocity():
     assert not torch.allclose(model(x, t, **cond), model(x, t, **other), atol=1e-4)
 
 
+def test_dropout_acts_in_training_only_and_every_branch_is_dropped():
+    cfg, x, t, cond = _inputs()
+    plain = _randomise(FlowField(cfg))
+    dropped = FlowField(preset_config("tiny", group_dim=D, text_dim=16, pooled_dim=16,
+                                      velocity_head="linear", dropout=0.5))
+    dropped.load_state_dict(plain.state_dict())
+    # evaluation (sampling, validation) is the field without dropout, bit for bit
+    torch.testing.assert_close(dropped.eval()(x, t, **cond), plain.eval()(x, t, **cond),
+                               rtol=0, atol=0)
+    dropped.train()
+    torch.manual_seed(0)
+    first = dropped(x, t, **cond)
+    torch.manual_seed(1)
+    assert not torch.allclose(first, dropped(x, t, **cond))
+    # each of the three residual branches goes through the dropout, nothing else does
+    block = dropped.blocks[0]
+    seen = []
+    handle = block.drop.register_forward_hook(lambda m, i, o: seen.append(i[0].shape))
+    dropped(x, t, **cond)
+    handle.remove()
+    assert seen == [(3, 12, cfg.hidden)] * 3
+    with pytest.raises(ValueError, match="dropout must be in"):
+        preset_config("tiny", dropout=1.0)
+
+
 def test_bad_shapes_and_empty_text_mask():
     cfg, x, t, cond = _inputs()
     model = FlowField(cfg)

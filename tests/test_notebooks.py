@@ -183,6 +183,12 @@ def test_the_demo_shows_the_committed_comparison_and_the_report_judges_it(tmp_pa
     params = notebook_parameters(PRESETS["demo"], tmp_path)["07_ablations"]
     committed = Path(params["results_path"])
     assert committed == NOTEBOOK_DIR.parent / PRESETS["demo"].ablation_results
+    # this run's 06: a protocol scored through the committed run's evaluator on its corpus
+    evaluation = Path(params["evaluation_dir"])
+    assert evaluation == tmp_path / "06_evaluation"
+    evaluation.mkdir(parents=True)
+    protocol = json.loads((committed.parent / "training_steps_temporal4.json").read_text())
+    (evaluation / "protocol.json").write_text(json.dumps(protocol["table"]))
     out = Path(params["out_dir"])
     out.mkdir(parents=True)
     executed = out / "07_ablations.ipynb"
@@ -192,10 +198,13 @@ def test_the_demo_shows_the_committed_comparison_and_the_report_judges_it(tmp_pa
     shown = "\n".join(str(o) for c in nbformat.read(executed, as_version=4).cells
                       for o in c.get("outputs", []))
     assert f"These rows are read from `{committed}`" in shown
+    assert "Rows marked (this run) (MoGeFlow 6000, categorical 6000, tokenizer reconstruction)" \
+        in shown
     assert not (out / "quality.json").exists() and not (out / "work").exists()
     summary = json.loads(committed.read_text())["splits"]["test"]["summary"]
     table = (out / "quality.md").read_text()
     assert all(f"| {row} |" in table for row in summary), table
+    assert "| MoGeFlow 6000 (this run) |" in table
 
     def apart(low_row, high_row, metric):
         low, high = summary[low_row][metric], summary[high_row][metric]

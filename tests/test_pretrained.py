@@ -12,6 +12,7 @@ from safetensors.torch import load_file
 
 from mogeflow import pretrained
 from mogeflow.cli import main
+from mogeflow.eval.train_evaluator import evaluator_for
 from mogeflow.motion import Motion
 from mogeflow.pipeline import MoGeFlowPipeline
 from mogeflow.pretrained import (
@@ -101,7 +102,25 @@ def test_the_small_corpus_generated_here_is_the_one_the_artifacts_record():
     dataset = load_dataset("builtin", size=record["size"], seed=record["seed"],
                            progress=False)
     assert dataset.reference is not None and dataset.fingerprint == record["fingerprint"]
-    pretrained_evaluator("builtin").check_dataset(dataset.fingerprint, source="this machine")
+    shipped = pretrained_evaluator("builtin")
+    shipped.check_dataset(dataset.fingerprint, source="this machine")
+    # so the demo's 06_evaluation scores with the shipped file instead of training one
+    assert evaluator_for(dataset, "builtin").fingerprint == shipped.fingerprint
+
+
+def test_another_corpus_gets_its_own_evaluator_not_the_shipped_one(builtin_tiny, monkeypatch,
+                                                                    capsys):
+    from mogeflow.eval import train_evaluator
+
+    config = train_evaluator.EvaluatorTrainConfig(steps=7)
+    calls = []
+    monkeypatch.setattr(train_evaluator, "load_evaluator",
+                        lambda dataset, **kw: calls.append((dataset, kw)) or "its own")
+    assert evaluator_for(builtin_tiny, "builtin", config=config) == "its own"
+    assert calls[0][0] is builtin_tiny and calls[0][1]["config"] is config
+    said = capsys.readouterr().out
+    assert f"not on {builtin_tiny.name} ({builtin_tiny.fingerprint[:12]})" in said
+    assert evaluator_for(builtin_tiny, None, config=config) == "its own" and len(calls) == 2
 
 
 def test_the_artifacts_are_small_and_the_prior_is_stored_in_half_precision():

@@ -17,6 +17,7 @@ and, on the `real` subset (motion capture, never trained on), the reconstruction
 from __future__ import annotations
 
 import dataclasses
+import json
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -27,7 +28,7 @@ import torch
 from mogeflow.baselines.masked import MaskedPriorPipeline, MaskedTrainConfig, train_masked
 from mogeflow.baselines.rvq_flow import rvq_flow_pipeline
 from mogeflow.configs import config_to_dict
-from mogeflow.eval.attributes import attribute_accuracy, no_ground_truth_note
+from mogeflow.eval.attributes import attribute_accuracy, no_ground_truth_note, saved_accuracy
 from mogeflow.eval.evaluator import TextMotionEvaluator
 from mogeflow.eval.protocol import REAL_ROW, Reconstruction, evaluate, tokenizer_reconstruction
 from mogeflow.eval.train_evaluator import EvaluatorTrainConfig, load_evaluator
@@ -361,3 +362,45 @@ def comparison_table(result: dict, split: str = "test") -> str:
         cells.append(f"{ms:.1f}" if ms is not None else "-")
         lines.append(f"| {row} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
+
+
+def with_run_rows(result: dict, evaluation_dir: str | Path, *,
+                  suffix: str = " (this run)") -> tuple[dict, str]:
+    """A saved comparison `result` (e.g. bench/results/quality_cpu.json) with the generated
+    and reconstruction rows of one run's evaluation added to its test split as `row + suffix`,
+    and a sentence saying where they come from. The result comes back unchanged, with the
+    reason, when that evaluation does not exist or was scored through another evaluator or on
+    another corpus (its numbers would not compare).
+
+    Args:
+        evaluation_dir: the run's 06_evaluation folder (protocol.json, the saved
+            `ProtocolResult`; attributes.json, the attribute reports per row).
+    """
+    folder = Path(evaluation_dir)
+    if not (folder / "protocol.json").is_file():
+        return result, (f"This run's rows are not shown: {folder / 'protocol.json'} does not "
+                        "exist (run 06_evaluation first).")
+    protocol = json.loads((folder / "protocol.json").read_text())
+    attributes = (json.loads((folder / "attributes.json").read_text())
+                  if (folder / "attributes.json").is_file() else {})
+    evaluator = protocol["protocol"]["evaluator"]["fingerprint"]
+    corpus = protocol["protocol"]["dataset"]["fingerprint"]
+    theirs = result["artifacts"]["evaluator"], result["dataset"]["fingerprint"]
+    if (evaluator, corpus) != theirs:
+        return result, (f"This run's rows are not shown: it was scored by evaluator "
+                        f"{short(evaluator)} on corpus {short(corpus)}, the comparison by "
+                        f"{short(theirs[0])} on {short(theirs[1])}, so they do not compare.")
+    test = dict(result["splits"]["test"])
+    summary, cells = dict(test["summary"]), dict(test.get("attributes", {}))
+    added = [row for row in protocol["summary"] if row != REAL_ROW]
+    for row in added:
+        summary[row + suffix] = protocol["summary"][row]
+        cell = saved_accuracy(attributes.get(row, {}))
+        if cell is not None:
+            cells[row + suffix] = cell
+    test.update(summary=summary, attributes=cells)
+    note = (f"Rows marked{suffix} ({', '.join(added)}) come from this run's own evaluation, "
+            f"scored through the same evaluator file ({short(evaluator)}) on the same corpus, "
+            f"over {protocol['protocol']['repeats']} repeats against the comparison's "
+            f"{result['preset']['repeats']}; the other rows are the committed run's.")
+    return {**result, "splits": {**result["splits"], "test": test}}, note

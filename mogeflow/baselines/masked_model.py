@@ -30,6 +30,7 @@ class MaskedTransformerConfig:
         num_codes: K, entries per group codebook ([MASK] is id K).
         hidden, depth, heads, mlp_ratio: the transformer body (as the flow prior's preset).
         text_dim: C, size of the text token states; pooled_dim: the pooled text vector.
+        dropout: the body's residual-branch dropout in training (`FlowFieldConfig.dropout`).
     """
 
     num_groups: int = 6
@@ -40,6 +41,7 @@ class MaskedTransformerConfig:
     mlp_ratio: float = 4.0
     text_dim: int = 384
     pooled_dim: int = 384
+    dropout: float = 0.0
 
     def __post_init__(self) -> None:
         self.body()  # the flow config validates hidden / heads
@@ -52,7 +54,8 @@ class MaskedTransformerConfig:
         """The flow field config whose blocks this transformer reuses."""
         return FlowFieldConfig(num_groups=self.num_groups, hidden=self.hidden, depth=self.depth,
                                heads=self.heads, mlp_ratio=self.mlp_ratio,
-                               text_dim=self.text_dim, pooled_dim=self.pooled_dim)
+                               text_dim=self.text_dim, pooled_dim=self.pooled_dim,
+                               dropout=self.dropout)
 
     @classmethod
     def for_flow_preset(cls, preset: str, *, num_groups: int, num_codes: int, text_dim: int,
@@ -61,7 +64,7 @@ class MaskedTransformerConfig:
         if preset not in PRESETS:
             raise ValueError(f"unknown preset {preset!r}; choose one of {sorted(PRESETS)}")
         body = {k: v for k, v in PRESETS[preset].items()
-                if k in ("hidden", "depth", "heads", "mlp_ratio")}
+                if k in ("hidden", "depth", "heads", "mlp_ratio", "dropout")}
         return cls(num_groups=num_groups, num_codes=num_codes, text_dim=text_dim,
                    pooled_dim=pooled_dim, **body)
 

@@ -2,7 +2,8 @@
 attribute checks measured from joint positions.
 
 - `mogeflow.eval.train_evaluator`: `load_evaluator(dataset)` (the dataset's frozen evaluator,
-  trained on first use and cached), `train_evaluator`, and the script
+  trained on first use and cached), `evaluator_for(dataset, "builtin")` (the shipped one on
+  the corpus it was trained on, else the dataset's own), `train_evaluator`, and the script
   ``python -m mogeflow.eval.train_evaluator``.
 - `mogeflow.eval.evaluator`: `TextMotionEvaluator`, `EvaluatorConfig`,
   `load_official_evaluator` (published T2M / KIT checkpoints).

@@ -511,6 +511,18 @@ def attribute_accuracy(dataset, split: str = "test", generate_fn=None, seed: int
     if all(a is None for a in ground_truth_clips(dataset, split)[1]):
         return {"mean": float("nan"), "half_width": float("nan"), "checks": 0}
     report = dataset_attribute_report(dataset, split, generate_fn, seed=seed)
-    n, p = len(report.checks), report.overall
+    return _accuracy_cell(report.overall, len(report.checks))
+
+
+def saved_accuracy(report: dict) -> dict | None:
+    """`attribute_accuracy`'s cell from a saved report (`AttributeReport.to_dict()`, as
+    06_evaluation's attributes.json holds per row); None when it has no checks."""
+    checks = int(sum(report.get("checks_per_attribute", {}).values()))
+    if report.get("overall") is None or checks == 0:
+        return None
+    return _accuracy_cell(float(report["overall"]), checks)
+
+
+def _accuracy_cell(p: float, n: int) -> dict:
     half = 1.96 * math.sqrt(p * (1 - p) / n) if n else float("nan")
     return {"mean": p, "half_width": half, "checks": n}

@@ -292,6 +292,31 @@ def load_evaluator(dataset, cache_dir: str | Path | None = None,
     return model
 
 
+def evaluator_for(dataset, pretrained: str | None = None,
+                  config: EvaluatorTrainConfig | None = None, *,
+                  device: str | torch.device = "cpu", progress: bool = True
+                  ) -> TextMotionEvaluator:
+    """The pretrained evaluator `pretrained` ("builtin") when it was trained on `dataset`
+    (the same corpus fingerprint), else `load_evaluator(dataset, config=config)`.
+
+    A shipped evaluator makes a run's rows comparable with the committed benchmark's (they are
+    scored through the same file), and skips training one; on any other corpus, a user's
+    HumanML3D folder included, the evaluator is the dataset's own.
+    """
+    if pretrained is not None:
+        from mogeflow.pretrained import pretrained_evaluator
+
+        model = pretrained_evaluator(pretrained, device=device)
+        if model.dataset_fingerprint == dataset.fingerprint:
+            print(f"evaluator: the pretrained {pretrained!r} one ({model.fingerprint[:12]}), "
+                  f"trained on this corpus ({dataset.fingerprint[:12]})")
+            return model
+        print(f"evaluator: the pretrained {pretrained!r} one was trained on corpus "
+              f"{model.dataset_fingerprint[:12]}, not on {dataset.name} "
+              f"({dataset.fingerprint[:12]}); using this dataset's own instead")
+    return load_evaluator(dataset, config=config, device=device, progress=progress)
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(
         prog="python -m mogeflow.eval.train_evaluator",

@@ -68,6 +68,8 @@ class FlowFieldConfig:
             (`self_cond`, B, T, P, D; zeros = none), through per-group projections added to
             the input ones (self-conditioning, Chen et al. 2022, "Analog Bits"). Training
             feeds it half the time; the sampler feeds the previous evaluation's estimate.
+        dropout: probability of zeroing each residual branch's output (self-attention,
+            cross-attention, MLP) in training; 0 = none (the paper's field has none).
     """
 
     num_groups: int = 6
@@ -83,8 +85,11 @@ class FlowFieldConfig:
     num_codes: int = 128
     min_remaining_time: float = 0.05
     self_condition: bool = False
+    dropout: float = 0.0
 
     def __post_init__(self) -> None:
+        if not 0 <= self.dropout < 1:
+            raise ValueError(f"dropout must be in [0, 1), got {self.dropout}")
         if self.velocity_head not in VELOCITY_HEADS:
             raise ValueError(f"unknown velocity_head {self.velocity_head!r}; choose one of "
                              f"{list(VELOCITY_HEADS)}")
@@ -152,7 +157,8 @@ def modulate(x: torch.Tensor, shift: torch.Tensor, scale: torch.Tensor) -> torch
 
 
 class FlowBlock(nn.Module):
-    """Self-attention (rotary, frame mask) -> cross-attention to text -> MLP, each AdaLN-Zero."""
+    """Self-attention (rotary, frame mask) -> cross-attention to text -> MLP, each AdaLN-Zero,
+    each branch's output dropped out with p = config.dropout in training."""
 
     def __init__(self, config: FlowFieldConfig) -> None:
         super().__init__()
@@ -170,6 +176,7 @@ class FlowBlock(nn.Module):
         self.mlp = nn.Sequential(nn.Linear(h, width), nn.GELU(approximate="tanh"),
                                  nn.Linear(width, h))
         self.modulation = nn.Sequential(nn.SiLU(), nn.Linear(h, 9 * h))
+        self.drop = nn.Dropout(config.dropout)
 
     def _split(self, x: torch.Tensor) -> torch.Tensor:
         b, n, _ = x.shape
@@ -189,14 +196,14 @@ class FlowBlock(nn.Module):
         q, k, v = self._split(q), self._split(k), self._split(v)
         q, k = apply_rotary(q, *rope), apply_rotary(k, *rope)
         a = F.scaled_dot_product_attention(q, k, v, attn_mask=frame_keys)
-        x = x + g_s[:, None] * self.out_self(self._merge(a))
+        x = x + g_s[:, None] * self.drop(self.out_self(self._merge(a)))
 
         q = self._split(self.q_cross(modulate(self.norm_cross(x), sh_c, sc_c)))
         k, v = self.kv_cross(text).chunk(2, dim=-1)
         a = F.scaled_dot_product_attention(q, self._split(k), self._split(v), attn_mask=text_keys)
-        x = x + g_c[:, None] * self.out_cross(self._merge(a))
+        x = x + g_c[:, None] * self.drop(self.out_cross(self._merge(a)))
 
-        return x + g_m[:, None] * self.mlp(modulate(self.norm_mlp(x), sh_m, sc_m))
+        return x + g_m[:, None] * self.drop(self.mlp(modulate(self.norm_mlp(x), sh_m, sc_m)))
 
 
 class FlowField(nn.Module):
