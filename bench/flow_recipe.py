@@ -15,7 +15,8 @@ optimiser steps through the one training loop. Each lever names a whole set of
 the cpu preset itself, and the second group changes one thing of that. The masked categorical
 prior is trained with `MaskedTrainConfig.matching` of the cpu preset, and with `--masked-levers`
 also with `matching` of those levers (an optimiser lever such as lr2e-3 then changes both priors
-alike; a lever of the flow's loss or architecture has no categorical counterpart). Scored on
+alike, and so does a lever of the shared transformer body, `BODY`, such as dropout0.1; a lever of
+the flow's loss or its input/output has no categorical counterpart). Scored on
 the test split with the standard protocol (`--repeats` repeats, 95% intervals, no
 MultiModality), 10 Euler steps for the flows and 10 decoding steps for the masked prior, at
 each `--guidance`.

@@ -27,7 +27,9 @@ Reads, from bench/results:
                         `_temporal1_rerun` on the same command retrained, each prior at its
                         tuned lr, `_temporal0.5` at weight 0.5 and `_temporal4` at weight 4;
 - flow_recipe_6000_temporal4_dropout.json  residual dropout 0.1 in the field at 6000 steps on
-                        the weight-4 PartVQ (`--levers endpoint_code_ce dropout0.1 --no-masked`);
+                        the weight-4 PartVQ (`--levers endpoint_code_ce dropout0.1 --no-masked`),
+                        and `_masked` in the categorical prior's body (`--levers --masked-levers
+                        endpoint_code_ce dropout0.1`);
 - guidance.json         guidance scale and interval on the shipped prior (`bench/guidance.py`),
                         and `_temporal4_6000` the scale on the 6000-step MoGeFlow (`--tag`);
 - solvers.json          solver and step budget on the shipped prior (`bench/solvers.py`).
@@ -64,6 +66,24 @@ def _pairs(summary: dict) -> dict:
     """{row: {metric: {mean, half_width}}} -> {row: {metric: [mean, half_width]}}."""
     return {row: {m: [v["mean"], v["half_width"]] for m, v in metrics.items()}
             for row, metrics in summary.items()}
+
+
+def paired_fid(per_repeat: dict, baseline: str) -> dict:
+    """{row: [mean, 95% half-width]} of each row's FID minus the baseline's, repeat by repeat:
+    the rows of one scoring run share their draws (real crops, captions, lengths), so the
+    difference is measured on the same samples and its interval is the tighter, paired one."""
+    import numpy as np
+
+    base = per_repeat.get(baseline, {}).get("FID")
+    out = {}
+    for row, metrics in per_repeat.items():
+        ours = metrics.get("FID")
+        if row == baseline or base is None or ours is None or len(ours) != len(base) \
+                or len(base) < 2:
+            continue
+        d = np.asarray(ours) - np.asarray(base)
+        out[row] = [float(d.mean()), float(1.96 * d.std(ddof=1) / np.sqrt(len(d)))]
+    return out
 
 
 def _recipe_context(record: dict) -> str:
@@ -116,13 +136,17 @@ def sections() -> list[dict]:
              "(tokenizer seed 1; 3000 steps, each prior at its tuned lr)", "categorical s=2"),
             ("flow_recipe_6000_temporal4_dropout", "residual dropout in the field (6000 steps, "
              "the weight-4 PartVQ; endpoint_code_ce is training_steps_temporal4's MoGeFlow "
-             "6000)", "endpoint_code_ce s=2")):
+             "6000)", "endpoint_code_ce s=2"),
+            ("flow_recipe_6000_temporal4_dropout_masked", "residual dropout in the categorical "
+             "prior's body (6000 steps, the weight-4 PartVQ; categorical is "
+             "training_steps_temporal4's categorical 6000)", "categorical s=2")):
         path = RESULTS / f"{name}.json"
         if not path.is_file():
             continue
         record = json.loads(path.read_text())
         rows = _pairs(record["table"]["summary"])
         out.append({"name": title, "source": path.name, "baseline": baseline, "rows": rows,
+                    "paired_fid": paired_fid(record["table"]["per_repeat"], baseline),
                     "context": _recipe_context(record),
                     "departs": [r for r in rows if r.split(" ")[0] in
                                 record["departs_from_paper"]]})
@@ -138,6 +162,7 @@ def sections() -> list[dict]:
         record = json.loads(path.read_text())
         out.append({"name": title, "source": path.name, "baseline": baseline,
                     "rows": _pairs(record["table"]["summary"]),
+                    "paired_fid": paired_fid(record["table"]["per_repeat"], baseline),
                     "context": f"tokenizer {record['tokenizer_fingerprint'][:12]} "
                                f"({record['tokenizer']}), evaluator "
                                f"{record['evaluator_fingerprint'][:12]}, guidance "
@@ -168,6 +193,8 @@ def sections() -> list[dict]:
             record = json.loads(path.read_text())
             out.append({"name": title, "source": path.name, "baseline": "categorical prior",
                         "rows": _pairs(record["splits"]["test"]["summary"]),
+                        "paired_fid": paired_fid(record["splits"]["test"]["per_repeat"],
+                                                 "categorical prior"),
                         "context": f"{record['budget']['flow']['steps']} steps, guidance "
                                    f"{record['sampling']['guidance']}, evaluator "
                                    f"{record['artifacts']['evaluator'][:12]}, "
@@ -192,12 +219,15 @@ def markdown(found: list[dict], missing: list[str]) -> str:
     lines = ["# Flow recipe: every lever tried", "",
              "Verdicts against each section's baseline: better / worse when the 95% intervals "
              "are apart, same when they overlap. Rows marked * add a loss the paper does not "
-             "have.", ""]
+             "have. The paired column is the row's FID minus the baseline's repeat by repeat "
+             "(the rows of one scoring run share their draws), with its 95% interval; '-' where "
+             "the result keeps no per-repeat values or the rows were scored apart.", ""]
     for sec in found:
         lines += [f"## {sec['name']}", "", f"`{sec['source']}`: {sec['context']}; baseline "
                   f"`{sec['baseline']}`.", "",
-                  "| row | " + " | ".join(METRICS) + " | FID vs baseline | R@3 vs baseline |",
-                  "|---" * (len(METRICS) + 3) + "|"]
+                  "| row | " + " | ".join(METRICS) + " | FID vs baseline | R@3 vs baseline | "
+                  "FID - baseline, paired |",
+                  "|---" * (len(METRICS) + 4) + "|"]
         base = sec["rows"].get(sec["baseline"])
         for row, metrics in sec["rows"].items():
             cells = [f"{metrics[m][0]:.3f} ± {metrics[m][1]:.3f}" if m in metrics else "-"
@@ -207,8 +237,11 @@ def markdown(found: list[dict], missing: list[str]) -> str:
                           verdict(metrics, base, m) if base and m in metrics and m in base
                           else "-" for m in ("FID", "R@3")])
             star = "*" if row in sec["departs"] else ""
+            reference = row in REFERENCE_ROWS or "reconstruction" in row
+            paired = None if reference else sec.get("paired_fid", {}).get(row)
+            paired_cell = f"{paired[0]:+.3f} ± {paired[1]:.3f}" if paired else "-"
             lines.append(f"| {row}{star} | " + " | ".join(cells) + " | " + " | ".join(judged)
-                         + " |")
+                         + f" | {paired_cell} |")
         lines.append("")
     for name in missing:
         lines.append(f"- not measured: `{name}` is not in bench/results")

@@ -1,0 +1,29 @@
+"""bench/recipe_table.py: the paired FID difference of rows scored on the same draws."""
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from bench.recipe_table import RESULTS, paired_fid  # noqa: E402
+
+
+def test_the_paired_difference_is_taken_repeat_by_repeat():
+    per_repeat = json.loads((RESULTS / "flow_recipe_6000_temporal4_dropout.json").read_text())[
+        "table"]["per_repeat"]
+    paired = paired_fid(per_repeat, "endpoint_code_ce s=2")
+    assert "endpoint_code_ce s=2" not in paired
+    base = np.array(per_repeat["endpoint_code_ce s=2"]["FID"])
+    ours = np.array(per_repeat["dropout0.1 s=2"]["FID"])
+    mean, half = paired["dropout0.1 s=2"]
+    assert mean == (ours - base).mean() and mean < 0
+    # narrower than either row's own interval: the draws' shared noise cancels
+    own = 1.96 * ours.std(ddof=1) / np.sqrt(len(ours))
+    assert 0 < half < own
+    # repeats that do not line up (another scoring run) give no paired value
+    shorter = {**per_repeat, "dropout0.1 s=2": {"FID": list(ours[:5])}}
+    assert "dropout0.1 s=2" not in paired_fid(shorter, "endpoint_code_ce s=2")
+    assert paired_fid(per_repeat, "no such row") == {}
