@@ -115,6 +115,29 @@ def categorical_lr_weight4() -> list[dict]:
              "baseline": "categorical s=2", "rows": rows, "context": context, "departs": []}]
 
 
+def both_priors_with_dropout() -> list[dict]:
+    """One section of both priors with residual dropout 0.1 at 6000 steps, gathered from the
+    two runs that trained them; paired across the files only when their repeats drew the same
+    samples (the same protocol seeds)."""
+    names = ("flow_recipe_6000_temporal4_dropout", "flow_recipe_6000_temporal4_dropout_masked")
+    paths = [RESULTS / f"{n}.json" for n in names]
+    if not all(p.is_file() for p in paths):
+        return []
+    flow, masked = (json.loads(p.read_text()) for p in paths)
+    rows, per_repeat = {}, {}
+    for record, row in ((flow, "dropout0.1 s=2"), (masked, "categorical_dropout0.1 s=2")):
+        rows[row] = _pairs(record["table"]["summary"])[row]
+        per_repeat[row] = record["table"]["per_repeat"][row]
+    same_draws = (flow["table"]["protocol"]["repeat_seeds"]
+                  == masked["table"]["protocol"]["repeat_seeds"])
+    baseline = "categorical_dropout0.1 s=2"
+    return [{"name": "both priors with residual dropout 0.1 (6000 steps, the weight-4 PartVQ)",
+             "source": ", ".join(p.name for p in paths), "baseline": baseline,
+             "rows": {"real motion": _pairs(flow["table"]["summary"])["real motion"], **rows},
+             "paired_fid": paired_fid(per_repeat, baseline) if same_draws else {},
+             "context": _recipe_context(flow), "departs": ["dropout0.1 s=2"]}]
+
+
 def sections() -> list[dict]:
     out = []
     for name, title, baseline in (
@@ -151,6 +174,7 @@ def sections() -> list[dict]:
                     "departs": [r for r in rows if r.split(" ")[0] in
                                 record["departs_from_paper"]]})
     out += categorical_lr_weight4()
+    out += both_priors_with_dropout()
     for name, title, baseline in (
             ("training_steps", "optimiser steps, both priors (one complete run per count)",
              "MoGeFlow 3000"),
