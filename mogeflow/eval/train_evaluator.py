@@ -308,12 +308,12 @@ def evaluator_for(dataset, pretrained: str | None = None,
 
         model = pretrained_evaluator(pretrained, device=device)
         if model.dataset_fingerprint == dataset.fingerprint:
-            print(f"evaluator: the pretrained {pretrained!r} one ({model.fingerprint[:12]}), "
-                  f"trained on this corpus ({dataset.fingerprint[:12]})")
+            print(f"evaluator: the pretrained {pretrained!r} one ({short(model.fingerprint)}), "
+                  f"trained on this corpus ({short(dataset.fingerprint)})")
             return model
         print(f"evaluator: the pretrained {pretrained!r} one was trained on corpus "
-              f"{model.dataset_fingerprint[:12]}, not on {dataset.name} "
-              f"({dataset.fingerprint[:12]}); using this dataset's own instead")
+              f"{short(model.dataset_fingerprint)}, not on {dataset.name} "
+              f"({short(dataset.fingerprint)}); using this dataset's own instead")
     return load_evaluator(dataset, config=config, device=device, progress=progress)
 
 
