@@ -4,10 +4,10 @@
     python bench/guidance.py --prior PIPELINE --evaluator EVALUATOR --repeats 10
 
 Rows change one sampling setting of the pipeline's defaults (10 Euler steps): the guidance
-scale s (s = 1 is the conditional field alone) and the flow-time interval where guidance
-applies (t = 0 noise, t = 1 data; outside it the conditional field runs alone). R@3 above real
-motion's with a higher FID is the sign of too much guidance. Results:
-bench/results/guidance.{json,md} (guidance_TAG.* with --tag).
+scale s (s = 1 is the conditional field alone; s < 1 leans towards the unconditional one) and
+the flow-time interval where guidance applies (t = 0 noise, t = 1 data; outside it the
+conditional field runs alone). R@3 above real motion's with a higher FID is the sign of too
+much guidance. Results: bench/results/guidance.{json,md} (guidance_TAG.* with --tag).
 """
 
 from __future__ import annotations
@@ -21,10 +21,10 @@ from bench.common import RESULTS, write_result  # noqa: E402
 from bench.solvers import load_scored_prior, score_settings, scoring_parser  # noqa: E402
 
 # name -> (guidance scale, guidance interval)
-ROWS = {"s1": (1.0, (0.0, 1.0)), "s1.5": (1.5, (0.0, 1.0)), "s2": (2.0, (0.0, 1.0)),
-        "s3": (3.0, (0.0, 1.0)), "s2_from0.2": (2.0, (0.2, 1.0)),
-        "s3_from0.2": (3.0, (0.2, 1.0)), "s3_0.2to0.8": (3.0, (0.2, 0.8)),
-        "s2.5_to0.8": (2.5, (0.0, 0.8))}
+ROWS = {"s0.5": (0.5, (0.0, 1.0)), "s0.75": (0.75, (0.0, 1.0)), "s1": (1.0, (0.0, 1.0)),
+        "s1.5": (1.5, (0.0, 1.0)), "s2": (2.0, (0.0, 1.0)), "s3": (3.0, (0.0, 1.0)),
+        "s2_from0.2": (2.0, (0.2, 1.0)), "s3_from0.2": (3.0, (0.2, 1.0)),
+        "s3_0.2to0.8": (3.0, (0.2, 0.8)), "s2.5_to0.8": (2.5, (0.0, 0.8))}
 METRICS = ("R@3", "FID", "MM-Dist", "Diversity", "jerk_ratio", "yaw_travel_ratio")
 
 

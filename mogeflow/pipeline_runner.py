@@ -63,6 +63,9 @@ class Preset:
     # a pretrained name whose evaluator scores the corpus it was trained on (06_evaluation then
     # trains none, and its rows compare with bench/results'); any other corpus trains its own
     evaluator: str | None = None
+    # likewise a pretrained name whose tokenizer 01_tokenizer_freezing takes instead of
+    # training `tokenizer_steps` of its own, on the corpus it was trained on
+    pretrained_tokenizer: str | None = None
     eval_steps: int = 10
     prompts: tuple[str, ...] = (
         "a person walks forward and waves the right hand",
@@ -78,7 +81,8 @@ PRESETS: dict[str, Preset] = {
     "tiny": Preset("tiny", dataset_size="tiny", tokenizer_preset="tiny", tokenizer_steps=30,
                    flow_preset="tiny", flow_steps=30, evaluator_steps=60, repeats=2, n_perm=20,
                    sample_steps=4, guidance=2.5, n_min=3, n_replacements=20, mm_prompts=2,
-                   ablation_preset="tiny", eval_steps=4, evaluator="builtin"),
+                   ablation_preset="tiny", eval_steps=4, evaluator="builtin",
+                   pretrained_tokenizer="builtin"),
     # `make demo`: the whole method on the small built-in corpus within 20 minutes on 2 idle
     # cores, .venv included. The prior's steps set both its quality and the run time (fresh
     # clones, lr 1e-3): 800 steps R@3 0.773 / FID 2.47 in 9 min 3 s; 1600 steps 0.897 / 1.23
@@ -93,7 +97,8 @@ PRESETS: dict[str, Preset] = {
                    flow_preset="cpu", flow_steps=1600, evaluator_steps=800, repeats=3,
                    n_perm=200, sample_steps=25, guidance=2.0, n_min=20, n_replacements=100,
                    mm_prompts=4, ablation_preset="tiny",
-                   ablation_results="bench/results/quality_cpu.json", evaluator="builtin"),
+                   ablation_results="bench/results/quality_cpu.json", evaluator="builtin",
+                   pretrained_tokenizer="builtin"),
     # Benchmark-quality numbers on CPU (hours).
     "bench": Preset("bench", dataset_size="small", tokenizer_preset="cpu", tokenizer_steps=6000,
                     flow_preset="cpu", flow_steps=8000, evaluator_steps=4000, repeats=20,
@@ -125,6 +130,7 @@ def notebook_parameters(preset: Preset, run_dir: Path, dataset: str = "builtin"
         "00_data": {**common, "out_dir": out["00_data"]},
         "01_tokenizer_freezing": {**common, "preset": preset.tokenizer_preset, "kind": "partvq",
                                   "steps": preset.tokenizer_steps,
+                                  "pretrained": preset.pretrained_tokenizer,
                                   "out_dir": out["01_tokenizer_freezing"]},
         "02_geometry_diagnostics": {**common, "tokenizer_dir": tokenizer_dir, "split": "test",
                                     "n_min": preset.n_min, "n_perm": preset.n_perm,

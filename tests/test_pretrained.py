@@ -22,6 +22,7 @@ from mogeflow.pretrained import (
     pretrained_folder,
     provenance,
 )
+from mogeflow.tokenizer.train import tokenizer_for
 
 PROMPT = "a person jumps twice"
 
@@ -106,6 +107,56 @@ def test_the_small_corpus_generated_here_is_the_one_the_artifacts_record():
     shipped.check_dataset(dataset.fingerprint, source="this machine")
     # so the demo's 06_evaluation scores with the shipped file instead of training one
     assert evaluator_for(dataset, "builtin").fingerprint == shipped.fingerprint
+    # and its 01_tokenizer_freezing takes the shipped tokenizer instead of training one
+    import tempfile
+
+    from mogeflow.tokenizer.config import train_preset
+    from mogeflow.tokenizer.frozen import FrozenTokenizer
+
+    shipped_tokenizer = FrozenTokenizer.load(pretrained.pretrained_tokenizer_folder())
+    with tempfile.TemporaryDirectory() as out:
+        result = tokenizer_for(dataset, "builtin", train_preset("cpu", steps=5), out)
+        assert result.tokenizer.fingerprint == shipped_tokenizer.fingerprint
+        assert FrozenTokenizer.load(Path(out) / "tokenizer").fingerprint == \
+            shipped_tokenizer.fingerprint
+        assert result.tokenizer.dataset_fingerprint == dataset.fingerprint
+    assert result.history == pretrained.pretrained_tokenizer_history()
+
+
+def test_the_shipped_tokenizer_history_is_the_bench_record_of_that_tokenizer():
+    """Notebook 01 plots this curve for the shipped tokenizer: it must be that tokenizer's."""
+    import json
+
+    record = json.loads((Path(__file__).parents[1] / "bench" / "results" /
+                         "tokenizer_plateau_temporal4.json").read_text())
+    shipped = provenance()["artifacts"]["tokenizer"]["fingerprint"]
+    assert record["tokenizers"]["partvq"]["fingerprint"] == shipped
+    history = pretrained.pretrained_tokenizer_history()
+    assert history == record["curves"]["partvq"]
+    assert history[-1]["step"] == record["steps"]
+    assert all("val_mpjpe_root_aligned_mm" in row for row in history)
+
+
+def test_another_corpus_or_kind_trains_its_own_tokenizer(builtin_tiny, monkeypatch, capsys,
+                                                         tmp_path):
+    from mogeflow.tokenizer import train
+    from mogeflow.tokenizer.config import train_preset
+
+    calls = []
+    monkeypatch.setattr(train, "train_tokenizer",
+                        lambda dataset, config, out, **kw: calls.append((dataset, config))
+                        or "its own")
+    config = train_preset("tiny", steps=7)
+    assert tokenizer_for(builtin_tiny, "builtin", config, tmp_path) == "its own"
+    assert calls[0] == (builtin_tiny, config)
+    said = capsys.readouterr().out
+    assert f"not on {builtin_tiny.name} ({builtin_tiny.fingerprint[:12]})" in said
+    assert "training this dataset's own (7 steps)" in said
+    rvq = train_preset("tiny", kind="rvq", steps=7)
+    assert tokenizer_for(builtin_tiny, "builtin", rvq, tmp_path) == "its own"
+    assert "is a partvq, not a rvq" in capsys.readouterr().out
+    assert tokenizer_for(builtin_tiny, None, config, tmp_path) == "its own" and len(calls) == 3
+    assert not (tmp_path / "tokenizer").exists()
 
 
 def test_another_corpus_gets_its_own_evaluator_not_the_shipped_one(builtin_tiny, monkeypatch,

@@ -8,6 +8,10 @@
   pipeline/         a `save_pretrained` folder (prior/, with its network in half precision,
                     and tokenizer/), sampling defaults included;
   evaluator/        the evaluator of the corpus the artifacts were trained on;
+  tokenizer_history.jsonl
+                    the validation rows of the pipeline's tokenizer's training run (from
+                    bench/results/tokenizer_plateau_temporal4.json), which notebook 01 plots
+                    when it uses that tokenizer instead of training one;
   provenance.json   the corpus (name, generator version, fingerprint and `CorpusSignature`:
                     a regeneration on another machine matching it within float noise takes
                     its fingerprint), a generator check (the signature of the tiny corpus's
@@ -34,6 +38,7 @@ import torch
 ROOT = Path(__file__).resolve().parent
 NAMES = ("builtin",)
 PIPELINE, EVALUATOR, PROVENANCE = "pipeline", "evaluator", "provenance.json"
+TOKENIZER, TOKENIZER_HISTORY = "tokenizer", "tokenizer_history.jsonl"
 SYNTHETIC_SPLITS = ("train", "val", "test")
 """The generator's own splits; the real subset depends on the fixtures beside a checkout."""
 SAMPLING = {"steps": 10, "guidance": 2.0}
@@ -96,6 +101,21 @@ def pretrained_evaluator(name: str = "builtin", device: str | torch.device = "cp
     from mogeflow.eval.evaluator import TextMotionEvaluator
 
     return TextMotionEvaluator.load(pretrained_folder(name) / EVALUATOR, device=device)
+
+
+def pretrained_tokenizer_folder(name: str = "builtin") -> Path:
+    """The frozen tokenizer folder of the pretrained pipeline `name`."""
+    return pretrained_folder(name) / PIPELINE / TOKENIZER
+
+
+def pretrained_tokenizer_history(name: str = "builtin") -> list[dict]:
+    """The validation rows (`step`, `val_*`) of the training run of `name`'s tokenizer."""
+    path = pretrained_folder(name) / TOKENIZER_HISTORY
+    try:
+        return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    except (OSError, json.JSONDecodeError) as err:
+        raise ValueError(f"{path} is missing or corrupt ({err}); reinstall the package"
+                         ) from None
 
 
 def synthetic_signature(dataset):

@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import shutil
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -28,6 +29,7 @@ from mogeflow import training as T
 from mogeflow.configs import config_from_dict
 from mogeflow.data import WindowDataset, load_dataset
 from mogeflow.data.dataset import MotionDataset
+from mogeflow.fingerprint import short
 from mogeflow.motion.features import FeatureSlices, Normalizer
 from mogeflow.tokenizer.base import CodebookTokenizer
 from mogeflow.tokenizer.config import PRESETS, TrainConfig, train_preset
@@ -199,6 +201,43 @@ def train_tokenizer(dataset: MotionDataset, config: TrainConfig, out_dir: str | 
     if T.is_main():
         frozen.save(out_dir / FROZEN_DIR)
     return TrainResult(tokenizer=frozen, history=result.history, out_dir=out_dir)
+
+
+def tokenizer_for(dataset: MotionDataset, pretrained: str | None, config: TrainConfig,
+                  out_dir: str | Path, *, device: str | torch.device | None = None,
+                  progress: bool = True) -> TrainResult:
+    """The tokenizer of the pretrained pipeline `pretrained` ("builtin"), copied into
+    OUT/tokenizer, when it was trained on `dataset` (the same corpus fingerprint) and is of
+    `config`'s kind; else `train_tokenizer(dataset, config, out_dir)`.
+
+    The shipped one was trained for 6000 steps, which a short preset cannot afford, and a
+    prior trained on it compares with the committed benchmark's rows (the same tokenizer).
+    Its `history` is the validation rows of that training run. On any other corpus,
+    a user's HumanML3D folder included, the tokenizer is trained here.
+    """
+    if pretrained is not None:
+        from mogeflow.pretrained import pretrained_tokenizer_folder, pretrained_tokenizer_history
+
+        source = pretrained_tokenizer_folder(pretrained)
+        shipped = FrozenTokenizer.load(source)
+        kind = shipped.model.config.kind
+        if shipped.dataset_fingerprint == dataset.fingerprint and kind == config.tokenizer.kind:
+            target = Path(out_dir) / FROZEN_DIR
+            target.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copytree(source, target, dirs_exist_ok=True)
+            frozen = FrozenTokenizer.load(target, device=device or "cpu",
+                                          expected_fingerprint=shipped.fingerprint)
+            history = pretrained_tokenizer_history(pretrained)
+            print(f"tokenizer: the pretrained {pretrained!r} {kind} ({short(frozen.fingerprint)}"
+                  f"), trained for {history[-1]['step']} steps on this corpus "
+                  f"({short(dataset.fingerprint)}), instead of a {config.steps}-step run here")
+            return TrainResult(tokenizer=frozen, history=history, out_dir=Path(out_dir))
+        why = (f"is a {kind}, not a {config.tokenizer.kind}" if kind != config.tokenizer.kind
+               else f"was trained on corpus {short(shipped.dataset_fingerprint)}, not on "
+                    f"{dataset.name} ({short(dataset.fingerprint)})")
+        print(f"tokenizer: the pretrained {pretrained!r} one {why}; training this dataset's "
+              f"own ({config.steps} steps)")
+    return train_tokenizer(dataset, config, out_dir, device=device, progress=progress)
 
 
 def _parse(argv=None) -> argparse.Namespace:
