@@ -31,7 +31,8 @@ Reads, from bench/results:
                         and `_masked` in the categorical prior's body (`--levers --masked-levers
                         endpoint_code_ce dropout0.1`);
 - guidance.json         guidance scale and interval on the shipped prior (`bench/guidance.py`),
-                        and `_temporal4_6000` the scale on the 6000-step MoGeFlow (`--tag`);
+                        `_temporal4_6000` the scale on the 6000-step MoGeFlow (`--tag`), and
+                        `_shipped_low` s <= 1 on the shipped 3000-step one;
 - solvers.json          solver and step budget on the shipped prior (`bench/solvers.py`).
 Each section compares its rows with its own baseline on FID and R@3: "better" / "worse" when
 the 95% intervals are apart, "same" when they overlap. Writes bench/results/flow_recipe.{json,md}.
@@ -227,6 +228,8 @@ def sections() -> list[dict]:
                                    "s2"),
                                   ("guidance_temporal4_6000", "guidance scale on the 6000-step "
                                    "MoGeFlow of the weight-4 PartVQ (sampling only)", "s2"),
+                                  ("guidance_shipped_low", "guidance at and below 1 on the "
+                                   "shipped 3000-step MoGeFlow (sampling only)", "s2"),
                                   ("solvers", "solver and steps (sampling only)", "euler96")):
         path = RESULTS / f"{name}.json"
         if path.is_file():

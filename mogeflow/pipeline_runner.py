@@ -85,14 +85,12 @@ PRESETS: dict[str, Preset] = {
                    pretrained_tokenizer="builtin"),
     # `make demo`: the whole method on the small built-in corpus within 20 minutes on 2 idle
     # cores, .venv included. The prior's steps set both its quality and the run time (fresh
-    # clones, lr 1e-3): 800 steps R@3 0.773 / FID 2.47 in 9 min 3 s; 1600 steps 0.897 / 1.23
-    # in 15 min 58 s; 1800 steps 0.929 / 0.94 in 16 min 42 s; 2000 steps 0.952 / 0.710 in
-    # 20 min 42 s. At the cpu preset's lr 2e-3, 1800 steps: 0.972 / 0.452, and 21 min 24 s on
-    # a slower machine (03_flow_training 662 s, the evaluator's training 94 s), hence 1600
-    # steps and the shipped evaluator: R@3 0.973 / FID 0.895 on that evaluator's scale (its
-    # tokenizer's floor 0.433), 21 min 25 s there on a day its cores ran 12-18% slower.
-    # Guidance 2: with the cpu recipe at 800 steps FID 2.66 at s = 2 against 4.34 at s = 4
-    # (bench/results/flow_recipe_800.md).
+    # clones, lr 1e-3, a 1000-step tokenizer): 800 steps R@3 0.773 / FID 2.47 in 9 min 3 s;
+    # 1600 steps 0.897 / 1.23 in 15 min 58 s; 2000 steps 0.952 / 0.710 in 20 min 42 s. With
+    # the shipped tokenizer and evaluator (no training in 01 and 06; other corpora train
+    # their own) and the cpu preset's lr 2e-3, 1600 steps: R@3 0.968 / FID 0.682 (its floor
+    # 0.174) in 16 min 35 s, 03_flow_training 604 s. Guidance 2: with the cpu recipe at 800
+    # steps FID 2.66 at s = 2 against 4.34 at s = 4 (bench/results/flow_recipe_800.md).
     "demo": Preset("demo", dataset_size="small", tokenizer_preset="cpu", tokenizer_steps=1000,
                    flow_preset="cpu", flow_steps=1600, evaluator_steps=800, repeats=3,
                    n_perm=200, sample_steps=25, guidance=2.0, n_min=20, n_replacements=100,
