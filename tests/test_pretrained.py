@@ -152,10 +152,16 @@ def test_another_corpus_or_kind_trains_its_own_tokenizer(builtin_tiny, monkeypat
     said = capsys.readouterr().out
     assert f"not on {builtin_tiny.name} ({builtin_tiny.fingerprint[:12]})" in said
     assert "training this dataset's own (7 steps)" in said
-    rvq = train_preset("tiny", kind="rvq", steps=7)
+    # the right corpus but another model: trained, not swapped for the shipped one
+    monkeypatch.setattr(builtin_tiny, "fingerprint", provenance()["corpus"]["fingerprint"])
+    rvq = train_preset("cpu", kind="rvq", steps=7)
     assert tokenizer_for(builtin_tiny, "builtin", rvq, tmp_path) == "its own"
-    assert "is a partvq, not a rvq" in capsys.readouterr().out
-    assert tokenizer_for(builtin_tiny, None, config, tmp_path) == "its own" and len(calls) == 3
+    assert "another model than the configured one (kind 'partvq' against 'rvq')" in \
+        capsys.readouterr().out
+    wide = train_preset("paper", steps=7)
+    assert tokenizer_for(builtin_tiny, "builtin", wide, tmp_path) == "its own"
+    assert "width 64 against 512" in capsys.readouterr().out
+    assert tokenizer_for(builtin_tiny, None, config, tmp_path) == "its own" and len(calls) == 4
     assert not (tmp_path / "tokenizer").exists()
 
 

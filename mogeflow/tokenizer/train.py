@@ -207,8 +207,9 @@ def tokenizer_for(dataset: MotionDataset, pretrained: str | None, config: TrainC
                   out_dir: str | Path, *, device: str | torch.device | None = None,
                   progress: bool = True) -> TrainResult:
     """The tokenizer of the pretrained pipeline `pretrained` ("builtin"), copied into
-    OUT/tokenizer, when it was trained on `dataset` (the same corpus fingerprint) and is of
-    `config`'s kind; else `train_tokenizer(dataset, config, out_dir)`.
+    OUT/tokenizer, when it was trained on `dataset` (the same corpus fingerprint) and is the
+    model `config` describes (`config.tokenizer`); else `train_tokenizer(dataset, config,
+    out_dir)`, saying why.
 
     The shipped one was trained for 6000 steps, which a short preset cannot afford, and a
     prior trained on it compares with the committed benchmark's rows (the same tokenizer).
@@ -220,21 +221,27 @@ def tokenizer_for(dataset: MotionDataset, pretrained: str | None, config: TrainC
 
         source = pretrained_tokenizer_folder(pretrained)
         shipped = FrozenTokenizer.load(source)
-        kind = shipped.model.config.kind
-        if shipped.dataset_fingerprint == dataset.fingerprint and kind == config.tokenizer.kind:
+        theirs, ours = shipped.model.config, config.tokenizer
+        if shipped.dataset_fingerprint != dataset.fingerprint:
+            why = (f"was trained on corpus {short(shipped.dataset_fingerprint)}, not on "
+                   f"{dataset.name} ({short(dataset.fingerprint)})")
+        elif theirs != ours:
+            why = "is another model than the configured one (" + ", ".join(
+                f"{f.name} {getattr(theirs, f.name)!r} against {getattr(ours, f.name)!r}"
+                for f in dataclasses.fields(ours)
+                if getattr(theirs, f.name) != getattr(ours, f.name)) + ")"
+        else:
             target = Path(out_dir) / FROZEN_DIR
             target.parent.mkdir(parents=True, exist_ok=True)
             shutil.copytree(source, target, dirs_exist_ok=True)
             frozen = FrozenTokenizer.load(target, device=device or "cpu",
                                           expected_fingerprint=shipped.fingerprint)
             history = pretrained_tokenizer_history(pretrained)
-            print(f"tokenizer: the pretrained {pretrained!r} {kind} ({short(frozen.fingerprint)}"
-                  f"), trained for {history[-1]['step']} steps on this corpus "
-                  f"({short(dataset.fingerprint)}), instead of a {config.steps}-step run here")
+            print(f"tokenizer: the pretrained {pretrained!r} {ours.kind} "
+                  f"({short(frozen.fingerprint)}), trained for {history[-1]['step']} steps on "
+                  f"this corpus ({short(dataset.fingerprint)}), instead of a "
+                  f"{config.steps}-step run here")
             return TrainResult(tokenizer=frozen, history=history, out_dir=Path(out_dir))
-        why = (f"is a {kind}, not a {config.tokenizer.kind}" if kind != config.tokenizer.kind
-               else f"was trained on corpus {short(shipped.dataset_fingerprint)}, not on "
-                    f"{dataset.name} ({short(dataset.fingerprint)})")
         print(f"tokenizer: the pretrained {pretrained!r} one {why}; training this dataset's "
               f"own ({config.steps} steps)")
     return train_tokenizer(dataset, config, out_dir, device=device, progress=progress)
