@@ -30,6 +30,9 @@ Reads, from bench/results:
                         the weight-4 PartVQ (`--levers endpoint_code_ce dropout0.1 --no-masked`),
                         and `_masked` in the categorical prior's body (`--levers --masked-levers
                         endpoint_code_ce dropout0.1`);
+- flow_recipe_3000_temporal4_dropout_both.json  dropout 0.1 in both priors at 3000 steps
+                        (`--levers dropout0.1 --masked-levers dropout0.1`), gathered beside
+                        quality_cpu's rows without it;
 - guidance.json         guidance scale and interval on the shipped prior (`bench/guidance.py`),
                         `_temporal4_6000` the scale on the 6000-step MoGeFlow (`--tag`), and
                         `_shipped_low` s <= 1 on the shipped 3000-step one;
@@ -139,6 +142,31 @@ def both_priors_with_dropout() -> list[dict]:
              "context": _recipe_context(flow), "departs": ["dropout0.1 s=2"]}]
 
 
+def dropout_at_3000() -> list[dict]:
+    """Both priors with residual dropout 0.1 at the comparison's 3000 steps (one scoring run,
+    `flow_recipe_3000_temporal4_dropout_both`) beside quality_cpu's MoGeFlow and categorical
+    rows without it: the same tokenizer and evaluator, paired when the protocol seeds match."""
+    paths = [RESULTS / "flow_recipe_3000_temporal4_dropout_both.json", RESULTS / "quality_cpu.json"]
+    if not all(p.is_file() for p in paths):
+        return []
+    both, quality = (json.loads(p.read_text()) for p in paths)
+    test = quality["splits"]["test"]
+    ours = {"MoGeFlow (quality_cpu)": "MoGeFlow nearest",
+            "categorical (quality_cpu)": "categorical prior"}
+    rows = _pairs(both["table"]["summary"])
+    per_repeat = dict(both["table"]["per_repeat"])
+    for row, theirs in ours.items():
+        rows[row] = _pairs(test["summary"])[theirs]
+        per_repeat[row] = test["per_repeat"][theirs]
+    same_draws = both["table"]["protocol"]["repeat_seeds"] == test["protocol"]["repeat_seeds"]
+    baseline = "categorical_dropout0.1 s=2"
+    return [{"name": "both priors with residual dropout 0.1 at 3000 steps (the weight-4 PartVQ), "
+                     "beside quality_cpu's rows without it",
+             "source": ", ".join(p.name for p in paths), "baseline": baseline, "rows": rows,
+             "paired_fid": paired_fid(per_repeat, baseline) if same_draws else {},
+             "context": _recipe_context(both), "departs": ["dropout0.1 s=2"]}]
+
+
 def sections() -> list[dict]:
     out = []
     for name, title, baseline in (
@@ -176,6 +204,7 @@ def sections() -> list[dict]:
                                 record["departs_from_paper"]]})
     out += categorical_lr_weight4()
     out += both_priors_with_dropout()
+    out += dropout_at_3000()
     for name, title, baseline in (
             ("training_steps", "optimiser steps, both priors (one complete run per count)",
              "MoGeFlow 3000"),

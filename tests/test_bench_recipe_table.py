@@ -27,3 +27,24 @@ def test_the_paired_difference_is_taken_repeat_by_repeat():
     shorter = {**per_repeat, "dropout0.1 s=2": {"FID": list(ours[:5])}}
     assert "dropout0.1 s=2" not in paired_fid(shorter, "endpoint_code_ce s=2")
     assert paired_fid(per_repeat, "no such row") == {}
+
+
+def test_dropout_at_3000_pairs_quality_cpus_rows_with_the_dropout_run():
+    """The section joins two result files; it may pair them only because they share the
+    protocol's draws, and the pairing must be the repeat-by-repeat difference of the rows."""
+    from bench.recipe_table import dropout_at_3000
+
+    (section,) = dropout_at_3000()
+    both = json.loads((RESULTS / "flow_recipe_3000_temporal4_dropout_both.json").read_text())
+    quality = json.loads((RESULTS / "quality_cpu.json").read_text())["splits"]["test"]
+    assert both["table"]["protocol"]["repeat_seeds"] == quality["protocol"]["repeat_seeds"]
+    # the same draws give the same real-motion row in both files (to float noise: the two
+    # were scored on different machines)
+    assert np.allclose(both["table"]["per_repeat"]["real motion"]["FID"],
+                       quality["per_repeat"]["real motion"]["FID"], rtol=1e-5)
+    base = np.array(both["table"]["per_repeat"]["categorical_dropout0.1 s=2"]["FID"])
+    flow = np.array(quality["per_repeat"]["MoGeFlow nearest"]["FID"])
+    mean, half = section["paired_fid"]["MoGeFlow (quality_cpu)"]
+    assert np.isclose(mean, (flow - base).mean()) and mean + half < 0
+    assert section["rows"]["categorical (quality_cpu)"]["FID"][0] == \
+        quality["summary"]["categorical prior"]["FID"]["mean"]
