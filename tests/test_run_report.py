@@ -358,7 +358,7 @@ def test_the_chain_console_has_one_line_per_notebook_and_no_kernel_noise(tmp_pat
     nb = nbformat.v4.new_notebook(metadata={"kernelspec": {
         "name": "python3", "display_name": "Python 3", "language": "python"}})
     params = nbformat.v4.new_code_cell("\n".join(f"{k} = None" for k in (
-        "dataset", "size", "seed", "out_dir", "preset", "kind", "steps")))
+        "dataset", "size", "seed", "out_dir", "preset", "kind", "steps", "pretrained")))
     params.metadata["tags"] = ["parameters"]
     nb.cells = [params, nbformat.v4.new_code_cell(
         "import os, warnings\nwarnings.warn('the same warning in every notebook')\n"
