@@ -11,7 +11,9 @@
   tokenizer_history.jsonl
                     the validation rows of the pipeline's tokenizer's training run (from
                     bench/results/tokenizer_plateau_temporal4.json), which notebook 01 plots
-                    when it uses that tokenizer instead of training one;
+                    when it uses that tokenizer instead of training one (`pack` does not
+                    write it: packing another tokenizer means replacing it by hand, and
+                    tests/test_pretrained.py fails until then);
   provenance.json   the corpus (name, generator version, fingerprint and `CorpusSignature`:
                     a regeneration on another machine matching it within float noise takes
                     its fingerprint), a generator check (the signature of the tiny corpus's
