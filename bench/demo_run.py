@@ -23,6 +23,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench.common import write_result  # noqa: E402
+from mogeflow.chain_console import stream_text  # noqa: E402
 from mogeflow.pipeline_runner import NOTEBOOKS  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
@@ -70,13 +71,13 @@ def main(argv: list[str] | None = None) -> None:
                 status != "ran" for status, _ in notebooks.values()):
             raise SystemExit(f"a fresh clone must run every notebook; the console says "
                              f"{notebooks}")
-        tokenizer = re.search(r"tokenizer: .*", (clone / "runs" / "demo" /
-                                                 "01_tokenizer_freezing" /
-                                                 "01_tokenizer_freezing.ipynb").read_text())
+        said = stream_text(clone / "runs" / "demo" / "01_tokenizer_freezing" /
+                           "01_tokenizer_freezing.ipynb", "stdout")
+        tokenizer = re.search(r"^tokenizer: .*$", said, re.MULTILINE)
         result = {"commit": head, "seconds_total": round(seconds, 1),
                   "seconds_notebooks": {k: s for k, (_, s) in notebooks.items()},
                   "seconds_notebooks_sum": round(sum(s for _, s in notebooks.values()), 1),
-                  "tokenizer": tokenizer.group(0).split("\\n")[0] if tokenizer else None,
+                  "tokenizer": tokenizer.group(0) if tokenizer else None,
                   **protocol_rows(clone / "runs" / "demo" / "06_evaluation")}
     write_result("demo_run", result)
 

@@ -53,13 +53,14 @@ class ChainWarning:
         return self.category, self.message
 
 
-def stderr_text(executed: str | Path) -> str:
-    """Everything the code cells of an executed notebook wrote to stderr, in order."""
+def stream_text(executed: str | Path, stream: str = "stderr") -> str:
+    """Everything the code cells of an executed notebook wrote to `stream` ("stderr" or
+    "stdout"), in order."""
     cells = json.loads(Path(executed).read_text()).get("cells", [])
     parts = []
     for cell in cells:
         for out in cell.get("outputs", []):
-            if out.get("output_type") == "stream" and out.get("name") == "stderr":
+            if out.get("output_type") == "stream" and out.get("name") == stream:
                 text = out.get("text", "")
                 parts.append(text if isinstance(text, str) else "".join(text))
     return "".join(parts)
@@ -175,7 +176,7 @@ class ChainConsole:
         self.log(line + (f"  {note}" if note else ""))
         found = kernel_log_lines(kernel_log) if kernel_log is not None else []
         if executed is not None and Path(executed).exists():
-            found += parse_warnings(stderr_text(executed))
+            found += parse_warnings(stream_text(executed))
         for warning in found:
             seen = self.warnings.get(warning.key)
             if seen is not None:

@@ -268,3 +268,10 @@ def test_show_prints_the_provenance_with_signatures_cut_to_their_sizes(capsys):
     assert corpus["signature"]["clips"] == {"train": 2400, "val": 150, "test": 474}
     assert corpus["generator_check"]["signature"]["features"] == 263
     assert shown["protocol"] == provenance()["protocol"]
+
+
+def test_an_unknown_pretrained_tokenizer_name_is_refused(builtin_tiny, tmp_path):
+    from mogeflow.tokenizer.config import train_preset
+
+    with pytest.raises(ValueError, match="unknown pretrained artifacts 'nope'"):
+        tokenizer_for(builtin_tiny, "nope", train_preset("tiny", steps=7), tmp_path)

@@ -40,7 +40,7 @@ import torch
 ROOT = Path(__file__).resolve().parent
 NAMES = ("builtin",)
 PIPELINE, EVALUATOR, PROVENANCE = "pipeline", "evaluator", "provenance.json"
-TOKENIZER, TOKENIZER_HISTORY = "tokenizer", "tokenizer_history.jsonl"
+TOKENIZER_HISTORY = "tokenizer_history.jsonl"
 SYNTHETIC_SPLITS = ("train", "val", "test")
 """The generator's own splits; the real subset depends on the fixtures beside a checkout."""
 SAMPLING = {"steps": 10, "guidance": 2.0}
@@ -107,7 +107,9 @@ def pretrained_evaluator(name: str = "builtin", device: str | torch.device = "cp
 
 def pretrained_tokenizer_folder(name: str = "builtin") -> Path:
     """The frozen tokenizer folder of the pretrained pipeline `name`."""
-    return pretrained_folder(name) / PIPELINE / TOKENIZER
+    from mogeflow.pipeline import TOKENIZER_SUBDIR
+
+    return pretrained_folder(name) / PIPELINE / TOKENIZER_SUBDIR
 
 
 def pretrained_tokenizer_history(name: str = "builtin") -> list[dict]:

@@ -233,15 +233,15 @@ def tokenizer_for(dataset: MotionDataset, pretrained: str | None, config: TrainC
         else:
             target = Path(out_dir) / FROZEN_DIR
             target.parent.mkdir(parents=True, exist_ok=True)
+            # the copy is verified when it is next loaded (01 loads it to export codes)
             shutil.copytree(source, target, dirs_exist_ok=True)
-            frozen = FrozenTokenizer.load(target, device=device or "cpu",
-                                          expected_fingerprint=shipped.fingerprint)
             history = pretrained_tokenizer_history(pretrained)
             print(f"tokenizer: the pretrained {pretrained!r} {ours.kind} "
-                  f"({short(frozen.fingerprint)}), trained for {history[-1]['step']} steps on "
+                  f"({short(shipped.fingerprint)}), trained for {history[-1]['step']} steps on "
                   f"this corpus ({short(dataset.fingerprint)}), instead of a "
                   f"{config.steps}-step run here")
-            return TrainResult(tokenizer=frozen, history=history, out_dir=Path(out_dir))
+            return TrainResult(tokenizer=shipped.to(device or "cpu"), history=history,
+                               out_dir=Path(out_dir))
         print(f"tokenizer: the pretrained {pretrained!r} one {why}; training this dataset's "
               f"own ({config.steps} steps)")
     return train_tokenizer(dataset, config, out_dir, device=device, progress=progress)
