@@ -82,14 +82,13 @@ def lever_config(name: str, steps: int):
     return FlowTrainConfig.for_preset("cpu", steps=steps, **overrides)
 
 
-def masked_lever_config(name: str, steps: int, tokenizer):
-    """The categorical prior's `MaskedTrainConfig` matching lever `name`'s budget and optimiser,
-    and its transformer body where the lever changes the field's (`BODY` keys only); refuses a
-    lever that changes nothing the two priors share."""
-    from dataclasses import fields
+def masked_lever_config(name: str, steps: int):
+    """The categorical prior's `MaskedTrainConfig` matching lever `name`'s budget, optimiser
+    and transformer body (`BODY` keys only); refuses a lever that changes nothing the two
+    priors share."""
+    from dataclasses import fields, replace
 
     from mogeflow.baselines.masked import MaskedTrainConfig
-    from mogeflow.baselines.masked_model import MaskedTransformerConfig
 
     lever = dict(LEVERS[name])
     body = lever.pop("field", {})
@@ -100,14 +99,12 @@ def masked_lever_config(name: str, steps: int, tokenizer):
                          "categorical prior does not have; give an optimiser lever (lr, EMA, "
                          "batch), a body lever (" + ", ".join(BODY) + ") or endpoint_code_ce")
     flow = lever_config(name, steps)
+    # an lr or dropout lever sets the categorical prior's too; otherwise it keeps its own tuned
+    # one (TUNED_LR, TUNED_DROPOUT); `matching` takes the rest of the body from the flow's field
     overrides = {"lr": flow.lr} if "lr" in lever else {}
-    if body:
-        field = flow.field_config
-        overrides["model"] = MaskedTransformerConfig(
-            num_groups=tokenizer.num_groups, num_codes=tokenizer.num_codes,
-            text_dim=field.text_dim, pooled_dim=field.pooled_dim,
-            **{k: getattr(field, k) for k in BODY})
-    # an lr lever sets the categorical prior's lr too; otherwise it keeps its own tuned one
+    if "dropout" in body:
+        overrides["model"] = replace(MaskedTrainConfig.matching(flow).model,
+                                     dropout=body["dropout"])
     return MaskedTrainConfig.matching(flow, **overrides)
 
 
@@ -234,7 +231,7 @@ def main(argv: list[str] | None = None) -> None:
         for s in args.guidance:
             rows[f"{name} s={s:g}"] = sampler(s)
     for name in ([] if args.no_masked else args.masked_levers):
-        config = masked_lever_config(name, args.steps, tokenizer)
+        config = masked_lever_config(name, args.steps)
         began = time.perf_counter()
         folder = cached_masked(config, tokenizer, sets, root)
         row = "categorical" if name == "endpoint_code_ce" else f"categorical_{name}"

@@ -40,6 +40,9 @@ WORK = Path(__file__).resolve().parents[1] / "runs" / "bench_quality"
 
 def markdown(result: dict) -> str:
     p = result["parameters"]
+    # results written before the categorical prior had its own dropout record no masked model
+    flow_dropout = result["budget"]["flow"]["field_config"].get("dropout", 0.0)
+    masked_dropout = (result["budget"]["masked"]["model"] or {}).get("dropout", 0.0)
     parts = [f"# Quality comparison, preset `{result['preset']['name']}` "
              f"({result['dataset']['name']})", "",
              "Test split (mean ± 95% half-width over "
@@ -52,8 +55,9 @@ def markdown(result: dict) -> str:
              f"{result['budget']['flow']['steps']} steps, batch "
              f"{result['budget']['flow']['batch_size']}, AdamW at peak lr "
              f"{result['budget']['flow']['lr']:g} for the flows and "
-             f"{result['budget']['masked']['lr']:g} for the categorical prior (each its own "
-             f"tuned one). Sampling: {result['sampling']['steps']} steps, guidance "
+             f"{result['budget']['masked']['lr']:g} for the categorical prior, residual "
+             f"dropout {flow_dropout:g} and {masked_dropout:g} (each its own tuned one). "
+             f"Sampling: {result['sampling']['steps']} steps, guidance "
              f"{result['sampling']['guidance']}."]
     if "real" in result["splits"]:
         parts += ["", "Real subset (motion capture, never trained on; reconstruction rows):", "",

@@ -185,7 +185,7 @@ def main(argv: list[str] | None = None) -> None:
         if args.only in (None, "categorical"):
             began = time.perf_counter()
             folders[row_name("categorical", s)] = cached_masked(
-                masked_lever_config(RECIPE, s, tokenizer), tokenizer, sets, root)
+                masked_lever_config(RECIPE, s), tokenizer, sets, root)
             seconds[f"train categorical {s}"] = time.perf_counter() - began
     if args.train_only:
         print("trained:", ", ".join(f"{row} -> {folder}" for row, folder in folders.items()))

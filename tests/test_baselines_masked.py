@@ -10,6 +10,7 @@ import pytest
 import torch
 
 from mogeflow.baselines.masked import (
+    TUNED_DROPOUT,
     TUNED_LR,
     MaskedPriorPipeline,
     MaskedTrainConfig,
@@ -237,6 +238,33 @@ def test_budget_matches_the_flow_run():
     tiny = FlowTrainConfig.for_preset("tiny", lr=3e-4)
     assert "tiny" not in TUNED_LR and MaskedTrainConfig.matching(tiny).lr == 3e-4
     assert MaskedTrainConfig.matching(flow, lr=5e-4).lr == 5e-4
+
+
+def test_the_body_matches_the_flow_field_but_for_the_tuned_dropout():
+    flow = FlowTrainConfig.for_preset("cpu")
+    model = MaskedTrainConfig.matching(flow).model
+    field = flow.field_config
+    assert (model.hidden, model.depth, model.heads, model.mlp_ratio) == (
+        field.hidden, field.depth, field.heads, field.mlp_ratio)
+    # the categorical prior at its own dropout on the cpu preset, MoGeFlow at its preset's
+    assert (model.dropout, field.dropout) == (TUNED_DROPOUT["cpu"], 0.0) != (0.0, 0.0)
+    tiny = FlowTrainConfig.for_preset("tiny", field_config=replace(
+        FlowTrainConfig.for_preset("tiny").field_config, dropout=0.2))
+    assert "tiny" not in TUNED_DROPOUT and MaskedTrainConfig.matching(tiny).model.dropout == 0.2
+    given = replace(model, dropout=0.0)
+    assert MaskedTrainConfig.matching(flow, model=given).model is given
+
+
+def test_training_fits_the_body_to_its_tokenizer_and_text_encoder(trained, tiny_tokenizer):
+    # the config says the flow field's P = 6, K = 128 and text sizes; the run takes its partners'
+    config, model = trained["config"].model, trained["pipe"].model.config
+    assert (config.num_codes, config.text_dim) != (model.num_codes, model.text_dim)
+    assert (model.num_groups, model.num_codes) == (tiny_tokenizer.num_groups,
+                                                   tiny_tokenizer.num_codes)
+    assert (model.text_dim, model.pooled_dim) == (FakeTextEncoder().dim,
+                                                  FakeTextEncoder().pooled_dim)
+    assert (model.hidden, model.depth, model.dropout) == (config.hidden, config.depth,
+                                                          config.dropout)
 
 
 def test_training_lowers_the_masked_cross_entropy(trained):

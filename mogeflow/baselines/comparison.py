@@ -4,7 +4,8 @@ Trains (or reuses, keyed by fingerprints) a PartVQ and a parameter-matched Resid
 frozen evaluator, the MoGeFlow prior on each tokenizer and the masked categorical prior on the
 PartVQ, all priors under ONE budget (the flow preset's `FlowTrainConfig`: steps, batch,
 optimiser, schedule, EMA, condition dropout; body size of the same preset; each prior at its
-own tuned peak lr, `mogeflow.baselines.masked.TUNED_LR`), then scores every
+own tuned peak lr and body dropout, `mogeflow.baselines.masked.TUNED_LR` and `TUNED_DROPOUT`),
+then scores every
 row through `mogeflow.eval.protocol.evaluate` on the same draws (and attribute checks):
 
     real motion | PartVQ / RVQ reconstruction | MoGeFlow nearest | MoGeFlow continuous |

@@ -5,8 +5,9 @@ unordered labels on the same frozen tokenizer (paper Table 5, "categorical prior
 with the flow prior: the text encoder and caption cache, the transformer body (`FlowBlock`s at
 the flow preset's size), the training data (`CodeCaptionSet`), the optimiser and schedule
 (`MaskedTrainConfig.matching(flow_config)` copies steps, batch, warm-up, betas, weight
-decay, clipping, EMA and condition dropout, and the lr unless this prior has its own tuned one
-for the preset, `TUNED_LR`), and the one training loop, `mogeflow.training.fit`
+decay, clipping, EMA, condition dropout and the field's body size, and the lr and body dropout
+unless this prior has its own tuned ones for the preset, `TUNED_LR` and `TUNED_DROPOUT`), and
+the one training loop, `mogeflow.training.fit`
 (EMA warm-up, checkpoints, resume, DDP, progress), so the two priors differ only in what the
 comparison varies.
 
@@ -43,6 +44,7 @@ from mogeflow.configs import config_to_dict
 from mogeflow.fingerprint import json_file, safetensors_file, stored_as, write_artifact
 from mogeflow.flow.code_captions import CodeCaptionSet
 from mogeflow.flow.length import MAX_FRAMES, UNIT_FRAMES
+from mogeflow.flow.model import preset_config
 from mogeflow.flow.prior import CONFIG_FILE, WEIGHTS_FILE, check_partners, read_prior_folder
 from mogeflow.flow.sample import Terminal, frame_mask
 from mogeflow.flow.train import FlowTrainConfig
@@ -75,6 +77,13 @@ HISTORY_PANELS = (Panel("masked cross-entropy", ("ce", "val_ce"), "cross-entropy
 # its validation cross-entropy is lowest at 1500 steps and rises after, sooner at a higher lr
 TUNED_LR = {"cpu": 1e-3}
 
+# the categorical prior's residual-branch dropout per flow preset (MoGeFlow keeps its preset's,
+# 0): on the cpu preset (3000 steps, 6000-step weight-4 PartVQ, s = 2, 10 repeats) FID
+# 0.443 +- 0.016 at 0.1 against 0.533 +- 0.023 without, paired -0.090 +- 0.033, where MoGeFlow's
+# worsens, 0.432 +- 0.023 against 0.365 +- 0.016 (bench/results/flow_recipe_3000_temporal4_
+# dropout_both.md); its validation cross-entropy stops rising after 1500 steps
+TUNED_DROPOUT = {"cpu": 0.1}
+
 
 @dataclass
 class MaskedTrainConfig:
@@ -103,13 +112,22 @@ class MaskedTrainConfig:
 
     @classmethod
     def matching(cls, flow: FlowTrainConfig, **overrides) -> MaskedTrainConfig:
-        """The flow run's budget and optimiser (every field both configs share), except the
-        peak lr where this prior has its own tuned one for the flow's preset
-        (`TUNED_LR`); an `lr` override wins over both."""
+        """The flow run's budget and optimiser (every field both configs share) and its field's
+        body size, except the peak lr and the body's dropout where this prior has its own
+        tuned ones for the flow's preset (`TUNED_LR`, `TUNED_DROPOUT`); an `lr` or `model`
+        override wins over both."""
         shared = {f.name: getattr(flow, f.name) for f in fields(cls)
                   if f.name in {g.name for g in fields(FlowTrainConfig)}}
         if flow.preset in TUNED_LR:
             shared["lr"] = TUNED_LR[flow.preset]
+        # resolved here, as the flow's field is, so that every cache keyed by this config says
+        # which body it trains; train_masked fits P, K and the text sizes to its partners
+        body = flow.field_config or preset_config(flow.preset)
+        shared["model"] = MaskedTransformerConfig(
+            num_groups=body.num_groups, num_codes=body.num_codes, hidden=body.hidden,
+            depth=body.depth, heads=body.heads, mlp_ratio=body.mlp_ratio,
+            text_dim=body.text_dim, pooled_dim=body.pooled_dim,
+            dropout=TUNED_DROPOUT.get(flow.preset, body.dropout))
         return cls(**{**shared, **overrides})
 
 
@@ -239,14 +257,10 @@ def train_masked(tokenizer, train: CodeCaptionSet, val: CodeCaptionSet,
     ctx = init_distributed(device)
     dev = ctx.device
     encoder = text_encoder or build_text_encoder(config.text)
-    model_config = config.model or MaskedTransformerConfig.for_flow_preset(
-        config.preset, num_groups=tokenizer.num_groups, num_codes=tokenizer.num_codes,
-        text_dim=encoder.dim, pooled_dim=encoder.pooled_dim)
-    if (model_config.num_groups, model_config.num_codes) != (tokenizer.num_groups,
-                                                             tokenizer.num_codes):
-        raise ValueError(f"model config has P={model_config.num_groups}, K="
-                         f"{model_config.num_codes}; the tokenizer has P={tokenizer.num_groups},"
-                         f" K={tokenizer.num_codes}")
+    sizes = dict(num_groups=tokenizer.num_groups, num_codes=tokenizer.num_codes,
+                 text_dim=encoder.dim, pooled_dim=encoder.pooled_dim)
+    model_config = (replace(config.model, **sizes) if config.model else
+                    MaskedTransformerConfig.for_flow_preset(config.preset, **sizes))
     config = replace(config, model=model_config)
     cache = caption_cache(cache_dir or out_dir / "text_cache", encoder,
                           train.all_captions() + val.all_captions(), progress=progress)

@@ -1,0 +1,39 @@
+"""bench/flow_recipe.py: the categorical prior's config for a lever changes what the lever
+changes and keeps the prior's own tuned settings otherwise."""
+
+import sys
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from bench.flow_recipe import lever_config, masked_lever_config  # noqa: E402
+from mogeflow.baselines.masked import TUNED_DROPOUT, TUNED_LR  # noqa: E402
+
+
+def test_the_cpu_preset_lever_keeps_the_categorical_priors_own_lr_and_dropout():
+    config = masked_lever_config("endpoint_code_ce", 3000)
+    assert (config.lr, config.model.dropout) == (TUNED_LR["cpu"], TUNED_DROPOUT["cpu"])
+    assert lever_config("endpoint_code_ce", 3000).field_config.dropout == 0.0
+
+
+@pytest.mark.parametrize("name, dropout", [("dropout0.1", 0.1), ("dropout0.2", 0.2)])
+def test_a_dropout_lever_sets_both_priors_dropout(name, dropout):
+    assert masked_lever_config(name, 3000).model.dropout == dropout
+    assert lever_config(name, 3000).field_config.dropout == dropout
+
+
+def test_a_body_lever_changes_the_body_and_keeps_the_tuned_dropout():
+    config = masked_lever_config("deep6", 3000)
+    assert (config.model.depth, config.model.hidden) == (6, 120)
+    assert config.model.dropout == TUNED_DROPOUT["cpu"]
+
+
+def test_an_lr_lever_sets_both_priors_lr():
+    assert masked_lever_config("lr5e-4", 3000).lr == lever_config("lr5e-4", 3000).lr == 5e-4
+
+
+def test_a_lever_of_the_flows_loss_alone_is_refused():
+    with pytest.raises(SystemExit, match="time_sampling"):
+        masked_lever_config("cpu_logit_normal", 3000)
