@@ -19,8 +19,10 @@ Reads, from bench/results:
                         shipped tokenizer, `--steps 6000 --tag temporal4`);
 - quality_cpu.json      the final recipe at 3000 steps against both baselines
                         (`bench/quality.py --preset cpu --partvq ... --rvq ...`, the 6000-step
-                        weight-4 PartVQ and its matched ResidualVQ), and `_temporal0` the same
-                        on the 6000-step tokenizers of the reference's loss;
+                        weight-4 PartVQ and its matched ResidualVQ), `_masked_no_dropout` the
+                        same before the categorical prior took its tuned dropout, and
+                        `_temporal0` the same on the 6000-step tokenizers of the reference's
+                        loss;
 - quality_cpu_plateau.json  the same before the lr sweep (`--tag plateau`, every prior at 1e-3);
 - quality_cpu_partvq_only_temporal1.json  the PartVQ rows on the frame-difference tokenizer
                         (`--partvq ... --no-rvq --tag temporal1`, every prior at 1e-3), and
@@ -32,7 +34,7 @@ Reads, from bench/results:
                         endpoint_code_ce dropout0.1`);
 - flow_recipe_3000_temporal4_dropout_both.json  dropout 0.1 in both priors at 3000 steps
                         (`--levers dropout0.1 --masked-levers dropout0.1`), gathered beside
-                        quality_cpu's rows without it;
+                        the rows without it (`quality_cpu_masked_no_dropout`);
 - guidance.json         guidance scale and interval on the shipped prior (`bench/guidance.py`),
                         `_temporal4_6000` the scale on the 6000-step MoGeFlow (`--tag`), and
                         `_shipped_low` s <= 1 on the shipped 3000-step one;
@@ -144,15 +146,17 @@ def both_priors_with_dropout() -> list[dict]:
 
 def dropout_at_3000() -> list[dict]:
     """Both priors with residual dropout 0.1 at the comparison's 3000 steps (one scoring run,
-    `flow_recipe_3000_temporal4_dropout_both`) beside quality_cpu's MoGeFlow and categorical
-    rows without it: the same tokenizer and evaluator, paired when the protocol seeds match."""
-    paths = [RESULTS / "flow_recipe_3000_temporal4_dropout_both.json", RESULTS / "quality_cpu.json"]
+    `flow_recipe_3000_temporal4_dropout_both`) beside the MoGeFlow and categorical rows without
+    it (`quality_cpu_masked_no_dropout`, quality_cpu as it was before the categorical prior took
+    its tuned dropout): the same tokenizer and evaluator, paired when the protocol seeds match."""
+    paths = [RESULTS / "flow_recipe_3000_temporal4_dropout_both.json",
+             RESULTS / "quality_cpu_masked_no_dropout.json"]
     if not all(p.is_file() for p in paths):
         return []
     both, quality = (json.loads(p.read_text()) for p in paths)
     test = quality["splits"]["test"]
-    ours = {"MoGeFlow (quality_cpu)": "MoGeFlow nearest",
-            "categorical (quality_cpu)": "categorical prior"}
+    ours = {"MoGeFlow (no dropout)": "MoGeFlow nearest",
+            "categorical (no dropout)": "categorical prior"}
     rows = _pairs(both["table"]["summary"])
     per_repeat = dict(both["table"]["per_repeat"])
     for row, theirs in ours.items():
@@ -161,7 +165,8 @@ def dropout_at_3000() -> list[dict]:
     same_draws = both["table"]["protocol"]["repeat_seeds"] == test["protocol"]["repeat_seeds"]
     baseline = "categorical_dropout0.1 s=2"
     return [{"name": "both priors with residual dropout 0.1 at 3000 steps (the weight-4 PartVQ), "
-                     "beside quality_cpu's rows without it",
+                     "beside the rows without it (quality_cpu before the categorical prior's "
+                     "dropout)",
              "source": ", ".join(p.name for p in paths), "baseline": baseline, "rows": rows,
              "paired_fid": paired_fid(per_repeat, baseline) if same_draws else {},
              "context": _recipe_context(both), "departs": ["dropout0.1 s=2"]}]
@@ -224,7 +229,9 @@ def sections() -> list[dict]:
                     "departs": []})
     for name, title in (("quality_cpu", "the final recipe at the comparison's budget (the "
                                         "6000-step weight-4 PartVQ and its matched ResidualVQ, "
-                                        "each prior at its tuned lr)"),
+                                        "each prior at its tuned lr and dropout)"),
+                        ("quality_cpu_masked_no_dropout", "the same before the categorical "
+                         "prior took its tuned dropout (neither prior with dropout)"),
                         ("quality_cpu_temporal0", "the same comparison on the 6000-step "
                          "tokenizers of the reference's loss (weight 0), each prior at its "
                          "tuned lr"),

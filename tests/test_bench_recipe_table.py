@@ -29,14 +29,15 @@ def test_the_paired_difference_is_taken_repeat_by_repeat():
     assert paired_fid(per_repeat, "no such row") == {}
 
 
-def test_dropout_at_3000_pairs_quality_cpus_rows_with_the_dropout_run():
+def test_dropout_at_3000_pairs_the_rows_without_dropout_with_the_dropout_run():
     """The section joins two result files; it may pair them only because they share the
     protocol's draws, and the pairing must be the repeat-by-repeat difference of the rows."""
     from bench.recipe_table import dropout_at_3000
 
     (section,) = dropout_at_3000()
     both = json.loads((RESULTS / "flow_recipe_3000_temporal4_dropout_both.json").read_text())
-    quality = json.loads((RESULTS / "quality_cpu.json").read_text())["splits"]["test"]
+    quality = json.loads((RESULTS / "quality_cpu_masked_no_dropout.json").read_text())[
+        "splits"]["test"]
     assert both["table"]["protocol"]["repeat_seeds"] == quality["protocol"]["repeat_seeds"]
     # the same draws give the same real-motion row in both files (to float noise: the two
     # were scored on different machines)
@@ -44,7 +45,23 @@ def test_dropout_at_3000_pairs_quality_cpus_rows_with_the_dropout_run():
                        quality["per_repeat"]["real motion"]["FID"], rtol=1e-5)
     base = np.array(both["table"]["per_repeat"]["categorical_dropout0.1 s=2"]["FID"])
     flow = np.array(quality["per_repeat"]["MoGeFlow nearest"]["FID"])
-    mean, half = section["paired_fid"]["MoGeFlow (quality_cpu)"]
+    mean, half = section["paired_fid"]["MoGeFlow (no dropout)"]
     assert np.isclose(mean, (flow - base).mean()) and mean + half < 0
-    assert section["rows"]["categorical (quality_cpu)"]["FID"][0] == \
+    assert section["rows"]["categorical (no dropout)"]["FID"][0] == \
         quality["summary"]["categorical prior"]["FID"]["mean"]
+
+
+def test_the_headline_categorical_prior_is_the_one_with_its_tuned_dropout():
+    """quality_cpu trains the categorical prior through `MaskedTrainConfig.matching` at its
+    tuned dropout, MoGeFlow without: its row is the dropout run's row, repeat by repeat (the
+    same cached prior on the same draws), and not the row it had without dropout."""
+    from mogeflow.baselines.masked import TUNED_DROPOUT
+
+    quality = json.loads((RESULTS / "quality_cpu.json").read_text())
+    assert quality["budget"]["masked"]["model"]["dropout"] == TUNED_DROPOUT["cpu"]
+    assert quality["budget"]["flow"]["field_config"]["dropout"] == 0.0
+    both = json.loads((RESULTS / "flow_recipe_3000_temporal4_dropout_both.json").read_text())
+    ours = quality["splits"]["test"]["per_repeat"]["categorical prior"]["FID"]
+    assert ours == both["table"]["per_repeat"]["categorical_dropout0.1 s=2"]["FID"]
+    before = json.loads((RESULTS / "quality_cpu_masked_no_dropout.json").read_text())
+    assert ours != before["splits"]["test"]["per_repeat"]["categorical prior"]["FID"]
