@@ -29,6 +29,7 @@ os.environ.setdefault("TRANSFORMERS_OFFLINE", "1")
 
 from bench.common import RESULTS, write_result  # noqa: E402
 from mogeflow.baselines.comparison import (  # noqa: E402
+    budget_pairs,
     comparison_table,
     get_preset,
     run_comparison,
@@ -40,9 +41,7 @@ WORK = Path(__file__).resolve().parents[1] / "runs" / "bench_quality"
 
 def markdown(result: dict) -> str:
     p = result["parameters"]
-    # results written before the categorical prior had its own dropout record no masked model
-    flow_dropout = result["budget"]["flow"]["field_config"].get("dropout", 0.0)
-    masked_dropout = (result["budget"]["masked"]["model"] or {}).get("dropout", 0.0)
+    flow_dropout, masked_dropout = budget_pairs(result)["dropout"]
     parts = [f"# Quality comparison, preset `{result['preset']['name']}` "
              f"({result['dataset']['name']})", "",
              "Test split (mean ± 95% half-width over "

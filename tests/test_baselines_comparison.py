@@ -14,6 +14,7 @@ import pytest  # noqa: E402
 
 from mogeflow.baselines.comparison import (  # noqa: E402
     TimedGenerator,
+    budget_pairs,
     comparison_table,
     get_preset,
     timed_reconstruction,
@@ -123,3 +124,14 @@ def test_a_runs_rows_join_a_committed_comparison_only_through_the_same_evaluator
     assert combined is committed
     assert note.startswith("This run's rows are not shown: it was scored by evaluator "
                            "ffffffffffff on corpus 5e646dcf53af, the comparison by 5a3ffc50e256")
+
+
+def test_the_budget_pairs_show_each_priors_own_lr_and_dropout():
+    results = Path(__file__).resolve().parents[1] / "bench" / "results"
+    now = budget_pairs(json.loads((results / "quality_cpu.json").read_text()))
+    assert now["steps"] == (3000, 3000) and now["batch_size"] == (64, 64)
+    assert now["lr"] == (2e-3, 1e-3) and now["dropout"] == (0.0, 0.1)
+    # written before the categorical prior had its own dropout: no resolved body, no dropout
+    before = json.loads((results / "quality_cpu_masked_no_dropout.json").read_text())
+    assert before["budget"]["masked"]["model"] is None
+    assert budget_pairs(before)["dropout"] == (0.0, 0.0)

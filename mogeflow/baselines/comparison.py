@@ -365,6 +365,22 @@ def comparison_table(result: dict, split: str = "test") -> str:
     return "\n".join(lines)
 
 
+# the budget fields both priors take from the flow preset (the lr: each its own tuned one)
+BUDGET_FIELDS = ("steps", "batch_size", "lr", "warmup_steps", "betas", "weight_decay",
+                 "ema_decay")
+
+
+def budget_pairs(result: dict) -> dict[str, tuple]:
+    """(flow, categorical prior) of each of `BUDGET_FIELDS` in a saved comparison `result`, and
+    of the transformer body's residual dropout (0 where a result written before the
+    categorical prior had its own records no resolved body)."""
+    flow, masked = result["budget"]["flow"], result["budget"]["masked"]
+    pairs = {k: (flow[k], masked[k]) for k in BUDGET_FIELDS}
+    pairs["dropout"] = ((flow.get("field_config") or {}).get("dropout", 0.0),
+                        (masked.get("model") or {}).get("dropout", 0.0))
+    return pairs
+
+
 def with_run_rows(result: dict, evaluation_dir: str | Path, *,
                   suffix: str = " (this run)") -> tuple[dict, str]:
     """A saved comparison `result` (e.g. bench/results/quality_cpu.json) with the generated
