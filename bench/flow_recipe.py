@@ -64,6 +64,9 @@ LEVERS = {
     "wide2": {"field": {"depth": 2, "hidden": 204, "heads": 6}},
     # residual-branch dropout: both priors' validation losses rise after ~2000 of 6000 steps
     "dropout0.1": {"field": {"dropout": 0.1}},
+    # the categorical prior as it trained before its tuned dropout became its default (every
+    # categorical row measured before then); for the flow, the cpu preset itself
+    "dropout0": {"field": {"dropout": 0.0}},
     "dropout0.2": {"field": {"dropout": 0.2}},
 }
 # the field settings the categorical prior's transformer body shares

@@ -18,7 +18,8 @@ def test_the_cpu_preset_lever_keeps_the_categorical_priors_own_lr_and_dropout():
     assert lever_config("endpoint_code_ce", 3000).field_config.dropout == 0.0
 
 
-@pytest.mark.parametrize("name, dropout", [("dropout0.1", 0.1), ("dropout0.2", 0.2)])
+@pytest.mark.parametrize("name, dropout", [("dropout0", 0.0), ("dropout0.1", 0.1),
+                                           ("dropout0.2", 0.2)])
 def test_a_dropout_lever_sets_both_priors_dropout(name, dropout):
     assert masked_lever_config(name, 3000).model.dropout == dropout
     assert lever_config(name, 3000).field_config.dropout == dropout
