@@ -2,7 +2,7 @@
 target, measured on the same clips.
 
     python bench/tokenizer_gap.py --partvq PARTVQ_DIR --rvq RVQ_DIR \
-        [--quality bench/results/quality_cpu.json]
+        [--quality bench/results/quality_cpu.json] [--tag TAG]
 
 For each frozen tokenizer, on the test split of its corpus (the frame states are what the
 flow learns: `CodeSpace.endpoints`, each codebook at unit scale):
@@ -15,7 +15,7 @@ flow learns: `CodeSpace.endpoints`, each codebook at unit scale):
   and the fraction of consecutive latent frames whose code changes, per codebook;
 - the floor and the prior from `--quality` (a `bench/quality.py` result): reconstruction FID,
   flow FID and their ratio.
-Writes bench/results/tokenizer_gap.{json,md}.
+Writes bench/results/tokenizer_gap[_<tag>].{json,md}.
 """
 
 from __future__ import annotations
@@ -118,14 +118,19 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--size", default="small")
     parser.add_argument("--replacements", type=int, default=100)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--tag", help="added to the result's name, e.g. which ResidualVQ")
     args = parser.parse_args(argv if argv is not None else [])
     dataset = load_dataset("builtin", size=args.size, seed=0)
     rows = {key: measure(FrozenTokenizer.load(path), dataset, args.replacements, args.seed)
             for key, path in (("partvq", args.partvq), ("rvq", args.rvq))}
-    result = {"corpus": f"{args.size}-0", "quality": args.quality,
+    quality = Path(args.quality).resolve()
+    root = RESULTS.parents[1]  # the repository: the result names a file in it by its path there
+    shown = quality.relative_to(root) if quality.is_relative_to(root) else quality
+    result = {"corpus": f"{args.size}-0", "quality": str(shown),
               "tokenizers": with_quality(rows, Path(args.quality))}
-    write_result("tokenizer_gap", result)
-    (RESULTS / "tokenizer_gap.md").write_text(markdown(result))
+    name = "tokenizer_gap" + (f"_{args.tag}" if args.tag else "")
+    write_result(name, result)
+    (RESULTS / f"{name}.md").write_text(markdown(result))
 
 
 if __name__ == "__main__":
