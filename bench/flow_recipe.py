@@ -15,8 +15,8 @@ optimiser steps through the one training loop. Each lever names a whole set of
 the cpu preset itself, and the second group changes one thing of that. The masked categorical
 prior is trained with `MaskedTrainConfig.matching` of the cpu preset, and with `--masked-levers`
 also with `matching` of those levers (an optimiser lever such as lr2e-3 then changes both priors
-alike, and so does a lever of the shared transformer body, `BODY`, such as dropout0.1; a lever of
-the flow's loss or its input/output has no categorical counterpart). Scored on
+alike, and so does a lever of the shared transformer body, `BODY_FIELDS`, such as dropout0.1; a
+lever of the flow's loss or its input/output has no categorical counterpart). Scored on
 the test split with the standard protocol (`--repeats` repeats, 95% intervals, no
 MultiModality), 10 Euler steps for the flows and 10 decoding steps for the masked prior, at
 each `--guidance`.
@@ -69,8 +69,6 @@ LEVERS = {
     "dropout0": {"field": {"dropout": 0.0}},
     "dropout0.2": {"field": {"dropout": 0.2}},
 }
-# the field settings the categorical prior's transformer body shares
-BODY = ("hidden", "depth", "heads", "mlp_ratio", "dropout")
 
 
 def lever_config(name: str, steps: int):
@@ -87,28 +85,30 @@ def lever_config(name: str, steps: int):
 
 def masked_lever_config(name: str, steps: int):
     """The categorical prior's `MaskedTrainConfig` matching lever `name`'s budget, optimiser
-    and transformer body (`BODY` keys only); refuses a lever that changes nothing the two
+    and transformer body (`BODY_FIELDS` only); refuses a lever that changes nothing the two
     priors share."""
     from dataclasses import fields, replace
 
     from mogeflow.baselines.masked import MaskedTrainConfig
+    from mogeflow.baselines.masked_model import BODY_FIELDS
 
     lever = dict(LEVERS[name])
     body = lever.pop("field", {})
     shared = {f.name for f in fields(MaskedTrainConfig)}
-    foreign = sorted(set(lever) - shared) + sorted(f"field.{k}" for k in set(body) - set(BODY))
+    foreign = sorted(set(lever) - shared) + sorted(f"field.{k}"
+                                                   for k in set(body) - set(BODY_FIELDS))
     if foreign:
         raise SystemExit(f"--masked-levers {name}: the lever sets {', '.join(foreign)}, which the "
                          "categorical prior does not have; give an optimiser lever (lr, EMA, "
-                         "batch), a body lever (" + ", ".join(BODY) + ") or endpoint_code_ce")
+                         "batch), a body lever (" + ", ".join(BODY_FIELDS) + ") or "
+                         "endpoint_code_ce")
     flow = lever_config(name, steps)
     # an lr or dropout lever sets the categorical prior's too; otherwise it keeps its own tuned
     # one (TUNED_LR, TUNED_DROPOUT); `matching` takes the rest of the body from the flow's field
-    overrides = {"lr": flow.lr} if "lr" in lever else {}
+    config = MaskedTrainConfig.matching(flow, **({"lr": flow.lr} if "lr" in lever else {}))
     if "dropout" in body:
-        overrides["model"] = replace(MaskedTrainConfig.matching(flow).model,
-                                     dropout=body["dropout"])
-    return MaskedTrainConfig.matching(flow, **overrides)
+        config = replace(config, model=replace(config.model, dropout=body["dropout"]))
+    return config
 
 
 def _run_folder(root: Path, prefix: str, tokenizer, config) -> Path:

@@ -41,7 +41,7 @@ WORK = Path(__file__).resolve().parents[1] / "runs" / "bench_quality"
 
 def markdown(result: dict) -> str:
     p = result["parameters"]
-    flow_dropout, masked_dropout = budget_pairs(result)["dropout"]
+    budget = budget_pairs(result)
     parts = [f"# Quality comparison, preset `{result['preset']['name']}` "
              f"({result['dataset']['name']})", "",
              "Test split (mean ± 95% half-width over "
@@ -51,11 +51,10 @@ def markdown(result: dict) -> str:
              + f"masked transformer {p['masked_transformer']:,} "
              f"({100 * p['masked_vs_flow']:+.1f}% vs flow); length predictor "
              f"{p['flow_length_predictor']:,} (not used: lengths are given). Budget: "
-             f"{result['budget']['flow']['steps']} steps, batch "
-             f"{result['budget']['flow']['batch_size']}, AdamW at peak lr "
-             f"{result['budget']['flow']['lr']:g} for the flows and "
-             f"{result['budget']['masked']['lr']:g} for the categorical prior, residual "
-             f"dropout {flow_dropout:g} and {masked_dropout:g} (each its own tuned one). "
+             f"{budget['steps'][0]} steps, batch {budget['batch_size'][0]}, AdamW at peak lr "
+             f"{budget['lr'][0]:g} for the flows and {budget['lr'][1]:g} for the categorical "
+             f"prior, residual dropout {budget['dropout'][0]:g} and {budget['dropout'][1]:g} "
+             "(each its own tuned one). "
              f"Sampling: {result['sampling']['steps']} steps, guidance "
              f"{result['sampling']['guidance']}."]
     if "real" in result["splits"]:

@@ -122,12 +122,9 @@ class MaskedTrainConfig:
             shared["lr"] = TUNED_LR[flow.preset]
         # resolved here, as the flow's field is, so that every cache keyed by this config says
         # which body it trains; train_masked fits P, K and the text sizes to its partners
-        body = flow.field_config or preset_config(flow.preset)
-        shared["model"] = MaskedTransformerConfig(
-            num_groups=body.num_groups, num_codes=body.num_codes, hidden=body.hidden,
-            depth=body.depth, heads=body.heads, mlp_ratio=body.mlp_ratio,
-            text_dim=body.text_dim, pooled_dim=body.pooled_dim,
-            dropout=TUNED_DROPOUT.get(flow.preset, body.dropout))
+        field = flow.field_config or preset_config(flow.preset)
+        shared["model"] = MaskedTransformerConfig.for_field(
+            field, dropout=TUNED_DROPOUT.get(flow.preset, field.dropout))
         return cls(**{**shared, **overrides})
 
 

@@ -20,6 +20,9 @@ from torch import nn
 
 from mogeflow.flow.model import PRESETS, FlowBlock, FlowFieldConfig, modulate, rotary_angles
 
+# the flow field's settings this transformer's body shares with it
+BODY_FIELDS = ("hidden", "depth", "heads", "mlp_ratio", "dropout")
+
 
 @dataclass
 class MaskedTransformerConfig:
@@ -63,10 +66,16 @@ class MaskedTransformerConfig:
         """The body size of flow preset `preset` ("tiny", "cpu", "S", ...)."""
         if preset not in PRESETS:
             raise ValueError(f"unknown preset {preset!r}; choose one of {sorted(PRESETS)}")
-        body = {k: v for k, v in PRESETS[preset].items()
-                if k in ("hidden", "depth", "heads", "mlp_ratio", "dropout")}
+        body = {k: v for k, v in PRESETS[preset].items() if k in BODY_FIELDS}
         return cls(num_groups=num_groups, num_codes=num_codes, text_dim=text_dim,
                    pooled_dim=pooled_dim, **body)
+
+    @classmethod
+    def for_field(cls, field: FlowFieldConfig, **overrides) -> MaskedTransformerConfig:
+        """The body, sizes and text dims of flow field config `field`; `overrides` win."""
+        own = {f: getattr(field, f) for f in ("num_groups", "num_codes", "text_dim",
+                                              "pooled_dim", *BODY_FIELDS)}
+        return cls(**{**own, **overrides})
 
 
 class MaskedCodeTransformer(nn.Module):
