@@ -22,7 +22,8 @@ Reads, from bench/results:
                         weight-4 PartVQ and its matched ResidualVQ), `_masked_no_dropout` the
                         same before the categorical prior took its tuned dropout, and
                         `_temporal0` the same on the 6000-step tokenizers of the reference's
-                        loss;
+                        loss, `_temporal4_10000` on the weight-4 tokenizers trained 10000
+                        steps (`--partvq ... --rvq ... --tag temporal4_10000`);
 - quality_cpu_plateau.json  the same before the lr sweep (`--tag plateau`, every prior at 1e-3);
 - quality_cpu_partvq_only_temporal1.json  the PartVQ rows on the frame-difference tokenizer
                         (`--partvq ... --no-rvq --tag temporal1`, every prior at 1e-3), and
@@ -232,6 +233,10 @@ def sections() -> list[dict]:
                                         "each prior at its tuned lr and dropout)"),
                         ("quality_cpu_masked_no_dropout", "the same before the categorical "
                          "prior took its tuned dropout (neither prior with dropout)"),
+                        ("quality_cpu_temporal4_10000", "the same comparison on the weight-4 "
+                         "tokenizers trained 10000 steps (the PartVQ flat on validation MPJPE, "
+                         "the ResidualVQ still falling), each prior at its tuned lr and "
+                         "dropout"),
                         ("quality_cpu_temporal0", "the same comparison on the 6000-step "
                          "tokenizers of the reference's loss (weight 0), each prior at its "
                          "tuned lr"),

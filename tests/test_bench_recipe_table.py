@@ -65,3 +65,26 @@ def test_the_headline_categorical_prior_is_the_one_with_its_tuned_dropout():
     assert ours == both["table"]["per_repeat"]["categorical_dropout0.1 s=2"]["FID"]
     before = json.loads((RESULTS / "quality_cpu_masked_no_dropout.json").read_text())
     assert ours != before["splits"]["test"]["per_repeat"]["categorical prior"]["FID"]
+
+
+def test_the_10000_step_comparison_reuses_the_priors_of_its_partvq_only_run():
+    """quality_cpu_temporal4_10000 adds the ResidualVQ rows to the PartVQ-only run on the same
+    10000-step PartVQ: its PartVQ rows must be that run's repeat by repeat (the same cached
+    priors on the same draws), and the recipe table must judge them against its own
+    categorical row."""
+    from bench.recipe_table import sections
+
+    full = json.loads((RESULTS / "quality_cpu_temporal4_10000.json").read_text())
+    alone = json.loads((RESULTS / "quality_cpu_partvq_only_temporal4_10000.json").read_text())
+    assert full["artifacts"]["partvq"] == alone["artifacts"]["partvq"]
+    assert full["artifacts"]["masked"] == alone["artifacts"]["masked"]
+    assert "rvq" in full["artifacts"] and "rvq" not in alone["artifacts"]
+    ours, theirs = (r["splits"]["test"]["per_repeat"] for r in (full, alone))
+    for row in theirs:
+        assert ours[row]["FID"] == theirs[row]["FID"], row
+    (section,) = [s for s in sections() if s["source"] == "quality_cpu_temporal4_10000.json"]
+    flow = np.array(ours["MoGeFlow nearest"]["FID"])
+    categorical = np.array(ours["categorical prior"]["FID"])
+    mean, half = section["paired_fid"]["MoGeFlow nearest"]
+    assert np.isclose(mean, (flow - categorical).mean()) and half > 0
+    assert "RVQ + flow" in section["paired_fid"]
