@@ -73,9 +73,9 @@ def measure(tokenizer, dataset, n_replacements: int, seed: int) -> dict:
             **target_smoothness(tokenizer, codes, seed)}
 
 
-def with_quality(rows: dict, quality: Path | None) -> dict:
-    if quality is None or not quality.is_file():
-        return rows
+def with_quality(rows: dict, quality: Path) -> dict:
+    """`rows` with each tokenizer's floor, prior FID and their ratio from `quality`'s test
+    summary (a `bench/quality.py` result); a row the result lacks stays without them."""
     table = json.loads(quality.read_text())["splits"]["test"]["summary"]
     for key, (floor, prior) in ROWS.items():
         if key in rows and floor in table and prior in table:
@@ -120,14 +120,18 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--tag", help="added to the result's name, e.g. which ResidualVQ")
     args = parser.parse_args(argv if argv is not None else [])
+    quality = Path(args.quality).resolve()
+    # checked before the minutes of measuring, not after
+    if not quality.is_file():
+        parser.error(f"--quality {args.quality}: no such file; give a bench/quality.py result "
+                     "(e.g. bench/results/quality_cpu.json)")
     dataset = load_dataset("builtin", size=args.size, seed=0)
     rows = {key: measure(FrozenTokenizer.load(path), dataset, args.replacements, args.seed)
             for key, path in (("partvq", args.partvq), ("rvq", args.rvq))}
-    quality = Path(args.quality).resolve()
     root = RESULTS.parents[1]  # the repository: the result names a file in it by its path there
     shown = quality.relative_to(root) if quality.is_relative_to(root) else quality
     result = {"corpus": f"{args.size}-0", "quality": str(shown),
-              "tokenizers": with_quality(rows, Path(args.quality))}
+              "tokenizers": with_quality(rows, quality)}
     name = "tokenizer_gap" + (f"_{args.tag}" if args.tag else "")
     write_result(name, result)
     (RESULTS / f"{name}.md").write_text(markdown(result))
