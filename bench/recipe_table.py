@@ -173,6 +173,16 @@ def dropout_at_3000() -> list[dict]:
              "context": _recipe_context(both), "departs": ["dropout0.1 s=2"]}]
 
 
+def temperature_runs() -> list[tuple[str, str, str]]:
+    """(result name, section title, baseline) of every `bench/head_temperature.py` result."""
+    runs = []
+    for path in sorted(RESULTS.glob("head_temperature*.json")):
+        tag = path.stem.removeprefix("head_temperature").strip("_") or "untagged"
+        runs.append((path.stem, f"the codebook head's temperature at sampling ({tag}; "
+                                "sampling only)", "T1"))
+    return runs
+
+
 def sections() -> list[dict]:
     out = []
     for name, title, baseline in (
@@ -271,12 +281,14 @@ def sections() -> list[dict]:
                                    "MoGeFlow of the weight-4 PartVQ (sampling only)", "s2"),
                                   ("guidance_shipped_low", "guidance at and below 1 on the "
                                    "shipped 3000-step MoGeFlow (sampling only)", "s2"),
-                                  ("solvers", "solver and steps (sampling only)", "euler96")):
+                                  ("solvers", "solver and steps (sampling only)", "euler96"),
+                                  *temperature_runs()):
         path = RESULTS / f"{name}.json"
         if path.is_file():
             record = json.loads(path.read_text())
             out.append({"name": title, "source": path.name, "baseline": baseline,
                         "rows": {r: v["metrics"] for r, v in record["rows"].items()},
+                        "paired_fid": record.get("paired_fid", {}),
                         "context": f"prior {record['prior']}, tokenizer {record['tokenizer']}, "
                                    f"evaluator {record['evaluator']}, "
                                    f"{record['repeats']} repeats", "departs": []})

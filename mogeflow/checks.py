@@ -109,7 +109,7 @@ def check_interval(value, name: str) -> tuple[float, float]:
 
 
 def check_sampling(*, steps, guidance, solver, terminal, batch_size=1, guidance_interval=None,
-                   names: Mapping[str, str] | None = None) -> None:
+                   head_temperature=None, names: Mapping[str, str] | None = None) -> None:
     """The settings of a flow-pipeline call (None: the pipeline's default, checked when the
     pipeline resolves it); `names` renames arguments in the messages (e.g. {"steps":
     "--steps"} on the command line)."""
@@ -117,7 +117,7 @@ def check_sampling(*, steps, guidance, solver, terminal, batch_size=1, guidance_
     from mogeflow.flow.solvers import SOLVERS
 
     names = {k: k for k in ("steps", "guidance", "solver", "terminal", "batch_size",
-                            "guidance_interval")} | dict(names or {})
+                            "guidance_interval", "head_temperature")} | dict(names or {})
     if solver is not None:
         check_choice(solver, names["solver"], sorted(SOLVERS))
     if steps is not None:
@@ -130,3 +130,6 @@ def check_sampling(*, steps, guidance, solver, terminal, batch_size=1, guidance_
         check_count(batch_size, names["batch_size"])
     if guidance_interval is not None:
         check_interval(guidance_interval, names["guidance_interval"])
+    if head_temperature is not None and check_number(head_temperature,
+                                                     names["head_temperature"]) == 0:
+        raise ValueError(f"{names['head_temperature']} must be > 0, got {head_temperature}")

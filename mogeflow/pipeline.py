@@ -83,7 +83,12 @@ PRIOR_SUBDIR, TOKENIZER_SUBDIR = "prior", "tokenizer"
 
 @dataclass
 class SamplingSettings:
-    """Defaults of a pipeline call. The reference samples with 96 Euler steps and s = 6."""
+    """Defaults of a pipeline call. The reference samples with 96 Euler steps and s = 6.
+
+    `head_temperature` is the codebook head's softmax temperature (1: as trained; see
+    `FlowField.velocity_and_logits`); calls use it, while `edit`, `continue_motion` and
+    `compose` sample at 1 (and their motions' meta says so).
+    """
 
     steps: int = 50
     guidance: float = 4.0
@@ -91,11 +96,13 @@ class SamplingSettings:
     terminal: str = "nearest"
     batch_size: int = 32
     guidance_interval: tuple[float, float] = (0.0, 1.0)
+    head_temperature: float = 1.0
 
 
 def _check_settings(s: SamplingSettings) -> None:
     check_sampling(steps=s.steps, guidance=s.guidance, solver=s.solver, terminal=s.terminal,
-                   batch_size=s.batch_size, guidance_interval=s.guidance_interval)
+                   batch_size=s.batch_size, guidance_interval=s.guidance_interval,
+                   head_temperature=s.head_temperature)
 
 
 # ---------------------------------------------------------------------------- shared steps
@@ -435,9 +442,9 @@ class MoGeFlowPipeline(TextToMotionPipeline):
     def __init__(self, prior: FlowPrior, space: CodeSpace, tokenizer, text_encoder: TextEncoder,
                  info: PriorInfo, *, tokenizer_dir: str | Path | None = None,
                  defaults: SamplingSettings | None = None) -> None:
+        self.prior, self.space = prior.eval(), space  # before the defaults' check reads it
         super().__init__(tokenizer, text_encoder, info, tokenizer_dir=tokenizer_dir,
                          defaults=defaults)
-        self.prior, self.space = prior.eval(), space
 
     @property
     def module(self) -> torch.nn.Module:
@@ -460,6 +467,10 @@ class MoGeFlowPipeline(TextToMotionPipeline):
 
     def _check(self, settings: SamplingSettings) -> None:
         _check_settings(settings)
+        head = self.prior.field.config.velocity_head
+        if settings.head_temperature != 1.0 and head != "codebook":
+            raise ValueError(f"head_temperature={settings.head_temperature} needs a prior with "
+                             f"the codebook head; this one's velocity_head is {head!r}")
 
     @property
     def min_frames(self) -> int:
@@ -479,7 +490,8 @@ class MoGeFlowPipeline(TextToMotionPipeline):
         # 5. integrate the guided ODE from t=0 to t=1; terminal projection
         states = sample_states(self.prior.field, x_0, cond, uncond, latent, steps=s.steps,
                                guidance=s.guidance, solver=s.solver,
-                               guidance_interval=s.guidance_interval)
+                               guidance_interval=s.guidance_interval,
+                               head_temperature=s.head_temperature)
         return terminal_codes(states, self.space, self.tokenizer, s.terminal)
 
     @torch.no_grad()
@@ -487,7 +499,8 @@ class MoGeFlowPipeline(TextToMotionPipeline):
                  guidance: float | None = None, solver: str | None = None,
                  terminal: str | None = None, seed: int = 0,
                  batch_size: int | None = None,
-                 guidance_interval: tuple[float, float] | None = None) -> list[Motion]:
+                 guidance_interval: tuple[float, float] | None = None,
+                 head_temperature: float | None = None) -> list[Motion]:
         """Generate one `Motion` per prompt ("" = unconditional).
 
         Args:
@@ -499,6 +512,7 @@ class MoGeFlowPipeline(TextToMotionPipeline):
             guidance: classifier-free guidance scale s >= 0 in v_u + s (v_c - v_u).
             guidance_interval: (lo, hi): guide only where lo <= t <= hi (t = 0 noise), the
                 conditional field alone elsewhere; default (0, 1), everywhere.
+            head_temperature: the codebook head's softmax temperature (> 0; 1 as trained).
             terminal: "nearest" (project to codes, decode codes) or "continuous".
             seed: the noise of prompt i depends only on (seed, i): same inputs, same motions.
 
@@ -508,7 +522,8 @@ class MoGeFlowPipeline(TextToMotionPipeline):
         """
         return super().__call__(prompts, lengths, seed=seed, steps=steps, guidance=guidance,
                                 solver=solver, terminal=terminal, batch_size=batch_size,
-                                guidance_interval=guidance_interval)
+                                guidance_interval=guidance_interval,
+                                head_temperature=head_temperature)
 
     # -- editing ----------------------------------------------------------------------------
     def edit(self, motion: Motion, prompt: str, *, frames=None, seconds=None, groups=None,
@@ -623,8 +638,8 @@ class MoGeFlowPipeline(TextToMotionPipeline):
             `meta["compose"]` holds segments, boundaries, transitions and windows in frames.
         """
         # 1. check every input before any compute
-        settings = self.settings(steps=steps, guidance=guidance, solver=solver,
-                                 terminal=terminal)
+        settings = self._replacement_settings(steps=steps, guidance=guidance, solver=solver,
+                                              terminal=terminal)
         transition_scale = settings.guidance if transition_guidance is None else \
             check_number(transition_guidance, "transition_guidance")
         check_seed(seed)
@@ -681,7 +696,14 @@ class MoGeFlowPipeline(TextToMotionPipeline):
             raise ValueError(f"prompt must be a string ('' = unconditional), got "
                              f"{type(prompt).__name__}")
         check_seed(seed)
-        return self.settings(steps=steps, guidance=guidance, solver=solver, terminal=terminal)
+        return self._replacement_settings(steps=steps, guidance=guidance, solver=solver,
+                                          terminal=terminal)
+
+    def _replacement_settings(self, **overrides) -> SamplingSettings:
+        """A call's settings for the replacement passes (edits, continuations, transitions),
+        which sample the field as trained: head_temperature 1, so that the motion's meta
+        records what ran."""
+        return replace(self.settings(**overrides), head_temperature=1.0)
 
     @torch.no_grad()
     def _regenerate(self, codes: torch.Tensor, keep: torch.Tensor, prompt: str,

@@ -149,6 +149,22 @@ def test_same_seed_same_edit(pipe, source):
     assert not np.array_equal(a.codes, c.codes)
 
 
+def test_edits_sample_the_field_as_trained_whatever_the_head_temperature(pipe, linear_pipe,
+                                                                        source):
+    kwargs = dict(groups=pipe.tokenizer.group_names[-1:], frames=(20, 100), steps=STEPS, seed=3)
+    plain = pipe.edit(source, "someone claps", **kwargs)
+    pipe.defaults.head_temperature = 0.25
+    try:
+        edited = pipe.edit(source, "someone claps", **kwargs)
+        generated = pipe(["someone claps"], [120], steps=STEPS)[0]
+    finally:
+        pipe.defaults.head_temperature = 1.0
+    np.testing.assert_array_equal(edited.features, plain.features)
+    assert edited.meta["head_temperature"] == 1.0 and generated.meta["head_temperature"] == 0.25
+    with pytest.raises(ValueError, match="needs a prior with the codebook head"):
+        linear_pipe(["someone claps"], [120], steps=STEPS, head_temperature=0.5)
+
+
 @pytest.mark.parametrize("at", ["end", "start"])
 def test_continuation_adds_frames_and_keeps_the_source(pipe, source, at):
     src = source_codes(pipe, source)

@@ -177,6 +177,40 @@ def test_codebook_head_points_into_the_codebooks_convex_hull():
     assert not torch.allclose(x1_hat, x[:, :, 0])  # the check is not vacuous
 
 
+def test_the_head_temperature_sharpens_or_flattens_the_codebook_mixture():
+    model, books, x, t, cond = _codebook_field()
+    model = _randomise(model).eval()
+    with torch.no_grad():
+        model.codebooks.copy_(books)
+    t = torch.tensor([0.0, 0.5, 0.9])
+    remaining = (1 - t).clamp_min(0.05)[:, None, None]
+    with torch.no_grad():
+        v, logits = model.velocity_and_logits(x, t, **cond)
+        torch.testing.assert_close(model(x, t, **cond, head_temperature=1.0), v)
+
+        def endpoint(temperature):
+            return x[:, :, 0] + remaining * model(x, t, **cond,
+                                                  head_temperature=temperature)[:, :, 0]
+
+        # T -> 0: each frame's likeliest entry of group 0; T large: the codebook mean
+        likeliest = books[0][logits[:, :, 0].argmax(-1)]
+        torch.testing.assert_close(endpoint(1e-4), likeliest, atol=1e-4, rtol=1e-4)
+        mean = books[0].mean(0).expand_as(likeliest)
+        torch.testing.assert_close(endpoint(1e4), mean, atol=1e-3, rtol=1e-3)
+        torch.testing.assert_close(endpoint(0.5), (logits[:, :, 0] / 0.5).softmax(-1) @ books[0],
+                                   atol=1e-5, rtol=1e-5)
+        # the returned logits are the trained ones, whatever the temperature
+        _, again = model.velocity_and_logits(x, t, **cond, head_temperature=0.5)
+        torch.testing.assert_close(again, logits)
+    for bad in (0.0, -1.0, float("nan")):
+        with pytest.raises(ValueError, match="head_temperature must be > 0"):
+            model(x, t, **cond, head_temperature=bad)
+    linear = FlowField(preset_config("tiny", group_dim=D, text_dim=16, pooled_dim=16,
+                                     velocity_head="linear"))
+    with pytest.raises(ValueError, match="needs the codebook head"):
+        linear(x, t, **cond, head_temperature=0.5)
+
+
 def test_codebook_head_config_and_shape_errors():
     with pytest.raises(ValueError, match="velocity_head"):
         preset_config("tiny", velocity_head="softmax")

@@ -57,6 +57,18 @@ def test_a_guidance_interval_changes_only_the_guided_steps(trained):
         assert e.meta["guidance_interval"] == (0.5, 1.0)
 
 
+def test_the_head_temperature_changes_the_draw_and_is_recorded(trained):
+    pipe, _ = trained
+    prompts, call = ["a person jumps up", "a person walks forward"], dict(steps=4, seed=0)
+    plain = pipe(prompts, [80, 80], **call)
+    one = pipe(prompts, [80, 80], head_temperature=1.0, **call)
+    sharp = pipe(prompts, [80, 80], head_temperature=0.25, **call)
+    for a, b, c in zip(plain, one, sharp, strict=True):
+        np.testing.assert_array_equal(a.features, b.features)
+        assert not np.allclose(a.features, c.features)
+        assert c.meta["head_temperature"] == 0.25 and a.meta["head_temperature"] == 1.0
+
+
 def test_motions_are_typed_and_deterministic(trained):
     pipe, tok = trained
     prompts = ["a person jumps up", "someone strolls ahead", ""]
@@ -154,6 +166,9 @@ class _CountingEncoder:
     (dict(guidance_interval=(0.8, 0.2)), "guidance_interval"),
     (dict(guidance_interval=(0.0, 1.5)), "guidance_interval"),
     (dict(guidance_interval=0.5), "guidance_interval"),
+    (dict(head_temperature=0.0), "head_temperature must be > 0"),
+    (dict(head_temperature=-0.5), "head_temperature"),
+    (dict(head_temperature=float("nan")), "head_temperature"),
 ])
 def test_bad_input_fails_before_compute(trained, kwargs, match):
     pipe, _ = trained

@@ -263,16 +263,19 @@ class FlowField(nn.Module):
     def forward(self, x: torch.Tensor, t: torch.Tensor | float, *, text_tokens: torch.Tensor,
                 text_mask: torch.Tensor, text_pooled: torch.Tensor,
                 frame_mask: torch.Tensor | None = None,
-                self_cond: torch.Tensor | None = None) -> torch.Tensor:
+                self_cond: torch.Tensor | None = None,
+                head_temperature: float = 1.0) -> torch.Tensor:
         """Velocity (B, T, P, D) at state x and flow time t (see `velocity_and_logits`)."""
         return self.velocity_and_logits(x, t, text_tokens=text_tokens, text_mask=text_mask,
                                         text_pooled=text_pooled, frame_mask=frame_mask,
-                                        self_cond=self_cond)[0]
+                                        self_cond=self_cond,
+                                        head_temperature=head_temperature)[0]
 
     def velocity_and_logits(self, x: torch.Tensor, t: torch.Tensor | float, *,
                             text_tokens: torch.Tensor, text_mask: torch.Tensor,
                             text_pooled: torch.Tensor, frame_mask: torch.Tensor | None = None,
-                            self_cond: torch.Tensor | None = None
+                            self_cond: torch.Tensor | None = None,
+                            head_temperature: float = 1.0
                             ) -> tuple[torch.Tensor, torch.Tensor | None]:
         """Velocity at state x and flow time t, and the codebook head's code logits.
 
@@ -284,12 +287,21 @@ class FlowField(nn.Module):
             frame_mask: (B, T) bool, True = valid latent frame (None = all valid).
             self_cond: (B, T, P, D) earlier endpoint estimate, for a `self_condition` field
                 only (None = zeros, i.e. no estimate yet).
+            head_temperature: the codebook head's softmax temperature (> 0) in the endpoint
+                estimate: below 1 the estimate leans to the likeliest codes, above 1 towards
+                the codebook mean. A sampling setting: training and the returned logits use 1.
+                The linear head has none (only 1 is accepted).
 
         Returns:
             (B, T, P, D) velocity, zero at padded frames, which never influence valid ones;
             (B, T, P, K) logits over each group's codebook entries (None for the linear head).
         """
         b, n, p, d = x.shape
+        if not head_temperature > 0:
+            raise ValueError(f"head_temperature must be > 0, got {head_temperature}")
+        if head_temperature != 1.0 and self.config.velocity_head != "codebook":
+            raise ValueError(f"head_temperature={head_temperature} needs the codebook head; this "
+                             f"field's velocity_head is {self.config.velocity_head!r}")
         if (p, d) != (self.config.num_groups, self.config.group_dim):
             raise ValueError(f"x must be (B, T, {self.config.num_groups}, "
                              f"{self.config.group_dim}), got {tuple(x.shape)}")
@@ -327,7 +339,8 @@ class FlowField(nn.Module):
         out = torch.stack([head(h) for head in self.group_out], dim=2)
         if self.config.velocity_head == "linear":
             return out * frame_mask[..., None, None], None
-        x1_hat = torch.einsum("btpk,pkd->btpd", out.softmax(-1), self.codebooks.to(out.dtype))
+        weights = (out / head_temperature).softmax(-1)
+        x1_hat = torch.einsum("btpk,pkd->btpd", weights, self.codebooks.to(out.dtype))
         velocity = RectifiedPath.velocity_toward(x1_hat, x, t, self.config.min_remaining_time)
         return velocity * frame_mask[..., None, None], out
 

@@ -13,6 +13,7 @@ the terminal state for one of two terminal modes:
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import torch
@@ -69,25 +70,29 @@ class SelfConditionedVelocity:
 def sample_states(field: FlowField, x_0: torch.Tensor, cond: TextEmbedding,
                   uncond: TextEmbedding, latent_lengths: torch.Tensor, *, steps: int,
                   guidance: float, solver: str = "euler",
-                  guidance_interval: tuple[float, float] = (0.0, 1.0)) -> torch.Tensor:
+                  guidance_interval: tuple[float, float] = (0.0, 1.0),
+                  head_temperature: float = 1.0) -> torch.Tensor:
     """Integrate the (guided) field from noise x_0 (B, T, P, D) at t=0 to t=1.
 
     Guidance convention: v = v_uncond + s (v_cond - v_uncond); s = 1 runs the conditional
     field alone (no unconditional pass is needed for it). `guidance_interval` (lo, hi) limits
     guidance to lo <= t <= hi (`GuidedVelocity`). A self-conditioning field reads its own
-    previous (guided) endpoint estimate (`SelfConditionedVelocity`).
+    previous (guided) endpoint estimate (`SelfConditionedVelocity`). `head_temperature` is
+    the codebook head's softmax temperature in both passes (`FlowField.velocity_and_logits`).
 
     Returns:
         (B, T, P, D) terminal states in the normalised code space; padded frames are zero.
     """
     mask = frame_mask(latent_lengths, x_0.shape[1])
+    model = (field if head_temperature == 1.0 else
+             functools.partial(field, head_temperature=head_temperature))
     if guidance == 1.0:
         conditions = {**cond.as_conditions(), "frame_mask": mask}
 
         def velocity(x, t, **extra):
-            return field(x, t, **conditions, **extra)
+            return model(x, t, **conditions, **extra)
     else:
-        velocity = GuidedVelocity(field, cond, uncond, guidance, mask, guidance_interval)
+        velocity = GuidedVelocity(model, cond, uncond, guidance, mask, guidance_interval)
     config = getattr(field, "config", None)
     if config is not None and config.self_condition:
         velocity = SelfConditionedVelocity(velocity, config.min_remaining_time)
