@@ -163,7 +163,7 @@ def figure(result: dict):
                yerr=[c["half_width"] for c in cells], capsize=2, label=name)
     ax.set_xticks(x, attributes, rotation=45, ha="right")
     ax.set(ylabel="accuracy", ylim=(0, 1.05), title="attribute accuracy by attribute (test)")
-    ax.legend(fontsize=7, ncol=2, loc="lower left")
+    ax.legend(fontsize=7, ncol=len(rows), loc="upper center", bbox_to_anchor=(0.5, -0.42))
     fig.tight_layout()
     return fig
 

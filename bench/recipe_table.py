@@ -145,32 +145,50 @@ def both_priors_with_dropout() -> list[dict]:
              "context": _recipe_context(flow), "departs": ["dropout0.1 s=2"]}]
 
 
+def beside_quality_rows(recipe: str, quality: str, ours: dict[str, str], baseline: str,
+                        title: str) -> list[dict]:
+    """One section of a flow_recipe result's rows beside rows of a quality result (`ours`:
+    section row -> quality row), on the same tokenizer and evaluator; paired when the protocol
+    seeds match (the same draws)."""
+    paths = [RESULTS / f"{recipe}.json", RESULTS / f"{quality}.json"]
+    if not all(p.is_file() for p in paths):
+        return []
+    record, result = (json.loads(p.read_text()) for p in paths)
+    test = result["splits"]["test"]
+    rows = _pairs(record["table"]["summary"])
+    per_repeat = dict(record["table"]["per_repeat"])
+    for row, theirs in ours.items():
+        rows[row] = _pairs(test["summary"])[theirs]
+        per_repeat[row] = test["per_repeat"][theirs]
+    same_draws = record["table"]["protocol"]["repeat_seeds"] == test["protocol"]["repeat_seeds"]
+    return [{"name": title, "source": ", ".join(p.name for p in paths), "baseline": baseline,
+             "rows": rows, "paired_fid": paired_fid(per_repeat, baseline) if same_draws else {},
+             "context": _recipe_context(record),
+             "departs": [r for r in rows if r.split(" ")[0] in record["departs_from_paper"]]}]
+
+
 def dropout_at_3000() -> list[dict]:
     """Both priors with residual dropout 0.1 at the comparison's 3000 steps (one scoring run,
     `flow_recipe_3000_temporal4_dropout_both`) beside the MoGeFlow and categorical rows without
     it (`quality_cpu_masked_no_dropout`, quality_cpu as it was before the categorical prior took
-    its tuned dropout): the same tokenizer and evaluator, paired when the protocol seeds match."""
-    paths = [RESULTS / "flow_recipe_3000_temporal4_dropout_both.json",
-             RESULTS / "quality_cpu_masked_no_dropout.json"]
-    if not all(p.is_file() for p in paths):
-        return []
-    both, quality = (json.loads(p.read_text()) for p in paths)
-    test = quality["splits"]["test"]
-    ours = {"MoGeFlow (no dropout)": "MoGeFlow nearest",
-            "categorical (no dropout)": "categorical prior"}
-    rows = _pairs(both["table"]["summary"])
-    per_repeat = dict(both["table"]["per_repeat"])
-    for row, theirs in ours.items():
-        rows[row] = _pairs(test["summary"])[theirs]
-        per_repeat[row] = test["per_repeat"][theirs]
-    same_draws = both["table"]["protocol"]["repeat_seeds"] == test["protocol"]["repeat_seeds"]
-    baseline = "categorical_dropout0.1 s=2"
-    return [{"name": "both priors with residual dropout 0.1 at 3000 steps (the weight-4 PartVQ), "
-                     "beside the rows without it (quality_cpu before the categorical prior's "
-                     "dropout)",
-             "source": ", ".join(p.name for p in paths), "baseline": baseline, "rows": rows,
-             "paired_fid": paired_fid(per_repeat, baseline) if same_draws else {},
-             "context": _recipe_context(both), "departs": ["dropout0.1 s=2"]}]
+    its tuned dropout)."""
+    return beside_quality_rows(
+        "flow_recipe_3000_temporal4_dropout_both", "quality_cpu_masked_no_dropout",
+        {"MoGeFlow (no dropout)": "MoGeFlow nearest",
+         "categorical (no dropout)": "categorical prior"}, "categorical_dropout0.1 s=2",
+        "both priors with residual dropout 0.1 at 3000 steps (the weight-4 PartVQ), beside the "
+        "rows without it (quality_cpu before the categorical prior's dropout)")
+
+
+def dropout_at_6000_on_the_10000_step_partvq() -> list[dict]:
+    """MoGeFlow at 6000 steps with and without residual dropout on the PartVQ trained 10000
+    steps (`flow_recipe_6000_temporal4_10000_dropout`) beside both priors at the comparison's
+    3000 steps on it (`quality_cpu_temporal4_10000`)."""
+    return beside_quality_rows(
+        "flow_recipe_6000_temporal4_10000_dropout", "quality_cpu_temporal4_10000",
+        {"MoGeFlow 3000": "MoGeFlow nearest", "categorical 3000": "categorical prior"},
+        "MoGeFlow 3000", "MoGeFlow at 6000 steps with and without residual dropout on the "
+        "10000-step weight-4 PartVQ, beside both priors at 3000 steps on it")
 
 
 def temperature_runs() -> list[tuple[str, str, str]]:
@@ -221,6 +239,7 @@ def sections() -> list[dict]:
     out += categorical_lr_weight4()
     out += both_priors_with_dropout()
     out += dropout_at_3000()
+    out += dropout_at_6000_on_the_10000_step_partvq()
     for name, title, baseline in (
             ("training_steps", "optimiser steps, both priors (one complete run per count)",
              "MoGeFlow 3000"),

@@ -92,3 +92,24 @@ def test_bad_arguments_are_refused_before_anything_is_loaded(tmp_path, capsys):
             main(["--quality", str(quality), "--prior", item])
         assert stop.value.code == 2
         assert says in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("name,quality", [("attribute_breakdown", "quality_cpu")])
+def test_the_committed_breakdown_adds_up_to_its_quality_result(name, quality):
+    import json
+
+    from bench.common import RESULTS
+
+    result = json.loads((RESULTS / f"{name}.json").read_text())
+    cells = json.loads((RESULTS / f"{quality}.json").read_text())["splits"]["test"]["attributes"]
+    assert result["quality"].endswith(f"{quality}.json")
+    for row, r in result["rows"].items():
+        assert r["overall"]["mean"] == pytest.approx(cells[row]["mean"], abs=1e-12)
+        assert sum(c["checks"] for c in r["per_attribute"].values()) == r["checks"] == \
+            cells[row]["checks"]
+        passed = sum(c["mean"] * c["checks"] for c in r["per_attribute"].values())
+        assert passed == pytest.approx(r["overall"]["mean"] * r["checks"])
+    for pair, d in result["paired"].items():
+        a, b = pair.split(" - ")
+        assert d["overall"]["mean"] == pytest.approx(
+            result["rows"][a]["overall"]["mean"] - result["rows"][b]["overall"]["mean"])
