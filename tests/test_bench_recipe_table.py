@@ -88,3 +88,27 @@ def test_the_10000_step_comparison_reuses_the_priors_of_its_partvq_only_run():
     mean, half = section["paired_fid"]["MoGeFlow nearest"]
     assert np.isclose(mean, (flow - categorical).mean()) and half > 0
     assert "RVQ + flow" in section["paired_fid"]
+
+
+def test_the_6000_step_runs_on_the_10000_step_partvq_pair_with_its_3000_step_priors():
+    """flow_recipe_6000_temporal4_10000_dropout and quality_cpu_temporal4_10000 score on the
+    same tokenizer, evaluator and draws: the section may pair them, and does so repeat by
+    repeat against the 3000-step MoGeFlow."""
+    from bench.recipe_table import dropout_at_6000_on_the_10000_step_partvq
+
+    (section,) = dropout_at_6000_on_the_10000_step_partvq()
+    recipe = json.loads((RESULTS / "flow_recipe_6000_temporal4_10000_dropout.json").read_text())
+    quality = json.loads((RESULTS / "quality_cpu_temporal4_10000.json").read_text())
+    test = quality["splits"]["test"]
+    assert recipe["tokenizer_fingerprint"] == quality["artifacts"]["partvq"]["fingerprint"]
+    assert recipe["evaluator_fingerprint"] == quality["artifacts"]["evaluator"]
+    assert recipe["table"]["protocol"]["repeat_seeds"] == test["protocol"]["repeat_seeds"]
+    # the same draws and the same tokenizer: the same floors, repeat by repeat (to the float
+    # noise of scoring at 2 torch threads against 1)
+    assert np.allclose(recipe["table"]["per_repeat"]["tokenizer reconstruction"]["FID"],
+                       test["per_repeat"]["PartVQ reconstruction"]["FID"], rtol=1e-3)
+    base = np.array(test["per_repeat"]["MoGeFlow nearest"]["FID"])
+    for row in ("endpoint_code_ce s=2", "dropout0.1 s=2", "categorical 3000"):
+        ours = np.array((recipe["table"]["per_repeat"].get(row)
+                         or test["per_repeat"]["categorical prior"])["FID"])
+        assert np.isclose(section["paired_fid"][row][0], (ours - base).mean()), row
