@@ -94,7 +94,9 @@ def test_bad_arguments_are_refused_before_anything_is_loaded(tmp_path, capsys):
         assert says in capsys.readouterr().err
 
 
-@pytest.mark.parametrize("name,quality", [("attribute_breakdown", "quality_cpu")])
+@pytest.mark.parametrize("name,quality", [("attribute_breakdown", "quality_cpu"),
+                                          ("attribute_breakdown_temporal4_10000",
+                                           "quality_cpu_temporal4_10000")])
 def test_the_committed_breakdown_adds_up_to_its_quality_result(name, quality):
     import json
 
@@ -103,10 +105,12 @@ def test_the_committed_breakdown_adds_up_to_its_quality_result(name, quality):
     result = json.loads((RESULTS / f"{name}.json").read_text())
     cells = json.loads((RESULTS / f"{quality}.json").read_text())["splits"]["test"]["attributes"]
     assert result["quality"].endswith(f"{quality}.json")
+    assert set(result["rows"]) - set(cells) == set(result["extra_priors"])
     for row, r in result["rows"].items():
-        assert r["overall"]["mean"] == pytest.approx(cells[row]["mean"], abs=1e-12)
+        if row in cells:
+            assert r["overall"]["mean"] == pytest.approx(cells[row]["mean"], abs=1e-12)
         assert sum(c["checks"] for c in r["per_attribute"].values()) == r["checks"] == \
-            cells[row]["checks"]
+            cells["real motion"]["checks"]
         passed = sum(c["mean"] * c["checks"] for c in r["per_attribute"].values())
         assert passed == pytest.approx(r["overall"]["mean"] * r["checks"])
     for pair, d in result["paired"].items():
