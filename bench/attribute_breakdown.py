@@ -48,8 +48,9 @@ def per_attribute(checks: dict[tuple, bool]) -> dict[str, dict]:
 
 
 def binomial_cell(oks: list[bool]) -> dict:
-    p, n = float(np.mean(oks)), len(oks)
-    return {"mean": p, "half_width": 1.96 * math.sqrt(p * (1 - p) / n), "checks": n}
+    from mogeflow.eval.attributes import accuracy_cell
+
+    return accuracy_cell(float(np.mean(oks)), len(oks))
 
 
 def paired_difference(a: dict[tuple, bool], b: dict[tuple, bool]) -> dict[str, dict]:
@@ -174,6 +175,7 @@ def row_generators(quality: dict, extra: dict[str, Path], dataset, device: str =
     from mogeflow.baselines.masked import MaskedPriorPipeline
     from mogeflow.baselines.rvq_flow import rvq_flow_pipeline
     from mogeflow.eval.protocol import tokenizer_reconstruction
+    from mogeflow.fingerprint import check_fingerprint
     from mogeflow.pipeline import MoGeFlowPipeline
     from mogeflow.tokenizer.frozen import FrozenTokenizer
 
@@ -189,7 +191,8 @@ def row_generators(quality: dict, extra: dict[str, Path], dataset, device: str =
         raise SystemExit(f"the quality result records no folder for its {', '.join(missing)} "
                          "tokenizer (run bench/quality.py with --partvq / --rvq folders)")
     partvq = FrozenTokenizer.load(given["partvq"])
-    check_fingerprint(partvq, artifacts["partvq"]["fingerprint"], "PartVQ")
+    check_fingerprint(artifacts["partvq"]["fingerprint"], partvq.fingerprint, what="tokenizer",
+                      expected_from="the quality result", actual_from=given["partvq"])
     flow = MoGeFlowPipeline.from_pretrained(artifacts["flow_partvq"], tokenizer=partvq,
                                             device=device)
     masked = MaskedPriorPipeline.from_pretrained(artifacts["masked"], partvq, device=device)
@@ -199,7 +202,8 @@ def row_generators(quality: dict, extra: dict[str, Path], dataset, device: str =
             CATEGORICAL: lambda c, n, s: masked.generate_fn(c, n, s, **masked_settings)}
     if "flow_rvq" in artifacts:
         rvq = FrozenTokenizer.load(given["rvq"])
-        check_fingerprint(rvq, artifacts["rvq"]["fingerprint"], "ResidualVQ")
+        check_fingerprint(artifacts["rvq"]["fingerprint"], rvq.fingerprint, what="tokenizer",
+                          expected_from="the quality result", actual_from=given["rvq"])
         rvq_flow = rvq_flow_pipeline(artifacts["flow_rvq"], rvq, device=device)
         rows[RVQ] = tokenizer_reconstruction(rvq)
         rows[RVQ_FLOW] = lambda c, n, s: rvq_flow.generate_fn(c, n, s, terminal="nearest",
@@ -209,12 +213,6 @@ def row_generators(quality: dict, extra: dict[str, Path], dataset, device: str =
         rows[name] = (lambda p: lambda c, n, s: p.generate_fn(c, n, s, terminal="nearest",
                                                               **flow_settings))(pipe)
     return rows
-
-
-def check_fingerprint(tokenizer, expected: str, kind: str) -> None:
-    if tokenizer.fingerprint != expected:
-        raise SystemExit(f"the {kind} folder now holds tokenizer {tokenizer.fingerprint[:12]}, "
-                         f"not the quality result's {expected[:12]}")
 
 
 def parse_priors(items: list[str], parser) -> dict[str, Path]:
@@ -249,14 +247,14 @@ def main(argv: list[str] | None = None) -> None:
 
     from mogeflow.data import load_dataset
     from mogeflow.eval.attributes import dataset_attribute_report
+    from mogeflow.fingerprint import check_fingerprint
 
     torch.set_num_threads(args.threads)
     quality = json.loads(quality_path.read_text())
     seed = 0  # bench/quality.py's: its corpus, draws and attribute samples all use seed 0
     dataset = load_dataset("builtin", size=quality["preset"]["size"], seed=seed)
-    if dataset.fingerprint != quality["dataset"]["fingerprint"]:
-        raise SystemExit(f"the built-in corpus is now {dataset.fingerprint[:12]}, not the "
-                         f"quality result's {quality['dataset']['fingerprint'][:12]}")
+    check_fingerprint(quality["dataset"]["fingerprint"], dataset.fingerprint, what="dataset",
+                      expected_from="the quality result", actual_from="the built-in corpus")
     rows, numeric = {}, {}
     for name, fn in row_generators(quality, extra, dataset).items():
         print(f"checking {name} ...", flush=True)

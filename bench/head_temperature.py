@@ -18,45 +18,19 @@ import time
 from functools import partial
 from pathlib import Path
 
-import numpy as np
-
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench.common import RESULTS, write_result  # noqa: E402
-from bench.solvers import scoring_parser  # noqa: E402
+from bench.recipe_table import paired_fid as recipe_paired_fid  # noqa: E402
+from bench.solvers import load_scored_prior, scoring_parser  # noqa: E402
 
 ROWS = {"T0.5": 0.5, "T0.7": 0.7, "T0.85": 0.85, "T1": 1.0, "T1.25": 1.25, "T1.5": 1.5}
 BASELINE = "T1"
 METRICS = ("R@3", "FID", "MM-Dist", "Diversity", "jerk_ratio", "yaw_travel_ratio")
 
 
-def load_prior(prior: str, evaluator_dir: str | None, tokenizer_dir: str | None):
-    """(pipeline, evaluator, dataset, corpus): a pretrained name, a pipeline folder, or a
-    trainer's prior folder (with its tokenizer folder when the prior records none)."""
-    from bench.solvers import load_scored_prior
-    from mogeflow.data import load_dataset
-    from mogeflow.eval.evaluator import TextMotionEvaluator
-    from mogeflow.pipeline import MoGeFlowPipeline
-
-    if tokenizer_dir is None:
-        return load_scored_prior(prior, evaluator_dir)
-    if evaluator_dir is None:
-        raise SystemExit("--evaluator is needed for a prior folder")
-    pipe = MoGeFlowPipeline.from_pretrained(prior, tokenizer_dir=tokenizer_dir)
-    corpus = {"size": "small", "seed": 0}
-    return (pipe, TextMotionEvaluator.load(evaluator_dir),
-            load_dataset("builtin", size=corpus["size"], seed=corpus["seed"]), corpus)
-
-
-def paired_fid(per_repeat: dict, baseline: str = BASELINE) -> dict:
-    """{row: [mean, 95% half-width]} of each row's FID minus the baseline's, repeat by repeat."""
-    base = np.asarray(per_repeat[baseline]["FID"])
-    out = {}
-    for row, values in per_repeat.items():
-        if row != baseline and len(base) > 1:
-            d = np.asarray(values["FID"]) - base
-            out[row] = [float(d.mean()), float(1.96 * d.std(ddof=1) / np.sqrt(len(d)))]
-    return out
+# each row's FID minus T1's, repeat by repeat (the rows of one run share their draws)
+paired_fid = partial(recipe_paired_fid, baseline=BASELINE)
 
 
 def run(prior: str, evaluator_dir: str | None, tokenizer_dir: str | None, rows: list[str],
@@ -64,7 +38,7 @@ def run(prior: str, evaluator_dir: str | None, tokenizer_dir: str | None, rows: 
     from mogeflow.eval.protocol import evaluate
 
     rows = rows if BASELINE in rows else [BASELINE, *rows]
-    pipe, evaluator, dataset, corpus = load_prior(prior, evaluator_dir, tokenizer_dir)
+    pipe, evaluator, dataset, corpus = load_scored_prior(prior, evaluator_dir, tokenizer_dir)
     scale = pipe.defaults.guidance if guidance is None else guidance
     steps = pipe.defaults.steps if steps is None else steps
     fns = {name: partial(pipe.generate_fn, steps=steps, guidance=scale,

@@ -38,14 +38,15 @@ def agreement(row: dict, reference: dict, metrics=("R@3", "FID")) -> dict[str, b
     return {m: abs(row[m][0] - reference[m][0]) <= reference[m][1] for m in metrics}
 
 
-def load_scored_prior(prior: str, evaluator_dir: str | None):
-    """(pipeline, frozen evaluator, dataset, corpus) for a pretrained name or a folder."""
+def load_scored_prior(prior: str, evaluator_dir: str | None, tokenizer_dir: str | None = None):
+    """(pipeline, frozen evaluator, dataset, corpus) for a pretrained name or a folder (a
+    trainer's prior folder that records no tokenizer takes `tokenizer_dir`)."""
     from mogeflow.data import load_dataset
     from mogeflow.eval.evaluator import TextMotionEvaluator
     from mogeflow.pipeline import MoGeFlowPipeline
     from mogeflow.pretrained import is_pretrained_name, pretrained_evaluator, provenance
 
-    pipe = MoGeFlowPipeline.from_pretrained(prior)
+    pipe = MoGeFlowPipeline.from_pretrained(prior, tokenizer_dir=tokenizer_dir)
     if evaluator_dir is not None:
         evaluator = TextMotionEvaluator.load(evaluator_dir)
     elif is_pretrained_name(prior):

@@ -511,7 +511,7 @@ def attribute_accuracy(dataset, split: str = "test", generate_fn=None, seed: int
     if all(a is None for a in ground_truth_clips(dataset, split)[1]):
         return {"mean": float("nan"), "half_width": float("nan"), "checks": 0}
     report = dataset_attribute_report(dataset, split, generate_fn, seed=seed)
-    return _accuracy_cell(report.overall, len(report.checks))
+    return accuracy_cell(report.overall, len(report.checks))
 
 
 def saved_accuracy(report: dict) -> dict | None:
@@ -520,9 +520,10 @@ def saved_accuracy(report: dict) -> dict | None:
     checks = int(sum(report.get("checks_per_attribute", {}).values()))
     if report.get("overall") is None or checks == 0:
         return None
-    return _accuracy_cell(float(report["overall"]), checks)
+    return accuracy_cell(float(report["overall"]), checks)
 
 
-def _accuracy_cell(p: float, n: int) -> dict:
+def accuracy_cell(p: float, n: int) -> dict:
+    """{"mean": p, "half_width": the 95% binomial half-width over n checks, "checks": n}."""
     half = 1.96 * math.sqrt(p * (1 - p) / n) if n else float("nan")
     return {"mean": p, "half_width": half, "checks": n}

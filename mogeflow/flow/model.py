@@ -339,7 +339,7 @@ class FlowField(nn.Module):
         out = torch.stack([head(h) for head in self.group_out], dim=2)
         if self.config.velocity_head == "linear":
             return out * frame_mask[..., None, None], None
-        weights = (out / head_temperature).softmax(-1)
+        weights = (out if head_temperature == 1.0 else out / head_temperature).softmax(-1)
         x1_hat = torch.einsum("btpk,pkd->btpd", weights, self.codebooks.to(out.dtype))
         velocity = RectifiedPath.velocity_toward(x1_hat, x, t, self.config.min_remaining_time)
         return velocity * frame_mask[..., None, None], out
