@@ -60,11 +60,16 @@ def _check_sample_args(args) -> None:
                   min_frames=min(min_frames_for(s) for s in SKELETONS))
     check_sampling(steps=args.steps, guidance=args.guidance, solver=args.solver,
                    terminal=args.terminal, guidance_interval=args.guidance_interval,
+                   head_temperature=args.head_temperature,
                    names={k: f"--{k.replace('_', '-')}" for k in
-                          ("steps", "guidance", "solver", "terminal", "guidance_interval")})
+                          ("steps", "guidance", "solver", "terminal", "guidance_interval",
+                           "head_temperature")})
     if args.guidance_interval is not None and args.timeline is not None:
         raise ValueError("--guidance-interval applies to one prompt, not to --timeline (its "
                          "transitions set their own guidance)")
+    if args.head_temperature is not None and args.timeline is not None:
+        raise ValueError("--head-temperature applies to one prompt, not to --timeline (a "
+                         "timeline samples the field at temperature 1)")
     check_seed(args.seed, name="--seed")
     out = Path(args.out)
     if out.suffix not in WRITERS:
@@ -134,7 +139,8 @@ def _cmd_sample(args) -> int:
             raise ValueError(f"--timeline {args.timeline}: {err}") from None
     else:
         motion = pipeline([args.prompt], lengths=args.frames,
-                          guidance_interval=args.guidance_interval, **settings)[0]
+                          guidance_interval=args.guidance_interval,
+                          head_temperature=args.head_temperature, **settings)[0]
     out = Path(args.out)
     writers = {".mp4": to_mp4, ".gif": to_gif, ".npy": to_npy,
                ".npz": lambda m, p: m.save(p)}
@@ -239,6 +245,9 @@ def build_parser() -> argparse.ArgumentParser:
                         metavar=("LO", "HI"),
                         help="guide only for flow time LO <= t <= HI (t = 0 noise, 1 data); "
                              "default: everywhere")
+    sample.add_argument("--head-temperature", type=float, default=None,
+                        help="the codebook head's softmax temperature (> 0; default 1, as "
+                             "trained; below 1 leans to the likeliest codes)")
     sample.add_argument("--solver", default=None, help="euler | heun | midpoint")
     sample.add_argument("--terminal", default=None, help="nearest | continuous")
     sample.add_argument("--seed", type=int, default=0)

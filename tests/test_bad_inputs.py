@@ -237,6 +237,8 @@ CLI_CASES = [
     (["--guidance-interval", "0.8", "0.2"],
      "--guidance-interval must satisfy 0 <= lo < hi <= 1, got (0.8, 0.2)"),
     (["--guidance-interval", "0", "2"], "--guidance-interval must satisfy 0 <= lo < hi <= 1"),
+    (["--head-temperature", "0"], "--head-temperature must be > 0, got 0.0"),
+    (["--head-temperature", "nan"], "--head-temperature must be a finite number >= 0, got nan"),
     (["--solver", "rk4"], "unknown --solver 'rk4'; choose one of"),
     (["--terminal", "snap"], "unknown --terminal 'snap'; choose one of"),
     (["--seed", str(2**70)], "--seed must be an integer with 0 <= --seed < 2**63"),
@@ -264,6 +266,15 @@ def test_cli_refuses_bad_arguments_in_one_line(args, words, capsys):
     assert status == 2
     assert err.count("\n") == 1 and "Traceback" not in err
     assert words in err, err
+
+
+def test_cli_refuses_a_head_temperature_for_a_timeline(tmp_path, capsys):
+    timeline = tmp_path / "timeline.tsv"
+    timeline.write_text("3\ta person walks forward\n3\ta person jumps\n")
+    status, err = _run_cli(["sample", "--timeline", str(timeline), "--prior", "/nonexistent",
+                            "--head-temperature", "0.5"], capsys)
+    assert status == 2 and err.count("\n") == 1
+    assert "--head-temperature applies to one prompt, not to --timeline" in err
 
 
 def test_cli_refuses_prior_folders_without_config(tmp_path, capsys):
