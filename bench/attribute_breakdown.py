@@ -2,13 +2,15 @@
 `bench/quality.py`, split by attribute.
 
     python bench/attribute_breakdown.py [--quality bench/results/quality_cpu.json] \
-        [--prior NAME=PRIOR_DIR ...] [--tag TAG]
+        [--prior NAME=PRIOR_DIR ...] [--categorical NAME=PRIOR_DIR ...] [--tag TAG]
 
 The rows are the quality result's own (real motion, each tokenizer's reconstruction, MoGeFlow,
 the categorical prior, RVQ + flow), rebuilt from the folders it records and sampled with its
 settings and seed, so each row's overall accuracy must equal the result's attribute cell: the
 JSON records both and the bench refuses to write a table where they differ. `--prior` adds a
-MoGeFlow prior trained on the same PartVQ (e.g. a `bench/flow_recipe.py` lever's).
+MoGeFlow prior trained on the same PartVQ (e.g. a `bench/flow_recipe.py` lever's), and
+`--categorical` a categorical prior on it (a `--masked-levers` one), each paired against the
+quality result's prior of its kind and against each other.
 
 Per attribute: accuracy with its 95% binomial half-width, and the paired difference of two
 rows over the same checks (MoGeFlow against the categorical prior, and each prior against its
@@ -169,9 +171,11 @@ def figure(result: dict):
     return fig
 
 
-def row_generators(quality: dict, extra: dict[str, Path], dataset, device: str = "cpu"):
+def row_generators(quality: dict, extra: dict[str, Path], dataset, device: str = "cpu",
+                   extra_categorical: dict[str, Path] | None = None):
     """Row name -> generate_fn (None: real motion; a `Reconstruction`; else a sampler), built
-    from the folders and sampling settings `quality` records."""
+    from the folders and sampling settings `quality` records; `extra` adds MoGeFlow priors and
+    `extra_categorical` categorical ones on the same PartVQ, sampled with the same settings."""
     from mogeflow.baselines.masked import MaskedPriorPipeline
     from mogeflow.baselines.rvq_flow import rvq_flow_pipeline
     from mogeflow.eval.protocol import tokenizer_reconstruction
@@ -212,17 +216,20 @@ def row_generators(quality: dict, extra: dict[str, Path], dataset, device: str =
         pipe = MoGeFlowPipeline.from_pretrained(folder, tokenizer=partvq, device=device)
         rows[name] = (lambda p: lambda c, n, s: p.generate_fn(c, n, s, terminal="nearest",
                                                               **flow_settings))(pipe)
+    for name, folder in (extra_categorical or {}).items():
+        pipe = MaskedPriorPipeline.from_pretrained(folder, partvq, device=device)
+        rows[name] = (lambda p: lambda c, n, s: p.generate_fn(c, n, s, **masked_settings))(pipe)
     return rows
 
 
-def parse_priors(items: list[str], parser) -> dict[str, Path]:
+def parse_priors(items: list[str], parser, option: str = "--prior") -> dict[str, Path]:
     out = {}
     for item in items:
         name, sep, folder = item.partition("=")
         if not sep or not name or not folder:
-            parser.error(f"--prior {item!r}: expected NAME=PRIOR_DIR")
+            parser.error(f"{option} {item!r}: expected NAME=PRIOR_DIR")
         if not (Path(folder) / "config.json").is_file():
-            parser.error(f"--prior {item!r}: {folder} has no config.json (not a prior folder)")
+            parser.error(f"{option} {item!r}: {folder} has no config.json (not a prior folder)")
         out[name] = Path(folder)
     return out
 
@@ -235,6 +242,8 @@ def main(argv: list[str] | None = None) -> None:
                         help="a bench/quality.py result")
     parser.add_argument("--prior", nargs="*", default=[],
                         help="NAME=PRIOR_DIR: another MoGeFlow prior on the same PartVQ")
+    parser.add_argument("--categorical", nargs="*", default=[],
+                        help="NAME=PRIOR_DIR: another categorical prior on the same PartVQ")
     parser.add_argument("--tag", help="added to the result's name")
     parser.add_argument("--threads", type=int, default=2)
     args = parser.parse_args(argv if argv is not None else [])
@@ -242,6 +251,11 @@ def main(argv: list[str] | None = None) -> None:
     if not quality_path.is_file():
         parser.error(f"--quality {quality_path}: no such file")
     extra = parse_priors(args.prior, parser)
+    extra_categorical = parse_priors(args.categorical, parser, "--categorical")
+    clash = sorted(set(extra) & set(extra_categorical))
+    if clash:
+        parser.error(f"--prior and --categorical both name {', '.join(clash)}: give each row "
+                     "its own name")
 
     import torch
 
@@ -256,7 +270,8 @@ def main(argv: list[str] | None = None) -> None:
     check_fingerprint(quality["dataset"]["fingerprint"], dataset.fingerprint, what="dataset",
                       expected_from="the quality result", actual_from="the built-in corpus")
     rows, numeric = {}, {}
-    for name, fn in row_generators(quality, extra, dataset).items():
+    for name, fn in row_generators(quality, extra, dataset,
+                                   extra_categorical=extra_categorical).items():
         print(f"checking {name} ...", flush=True)
         report = dataset_attribute_report(dataset, "test", fn, seed=seed)
         rows[name] = {(c.clip, c.segment, c.attribute): c.ok for c in report.checks}
@@ -266,13 +281,15 @@ def main(argv: list[str] | None = None) -> None:
 
     result = {"quality": str(quality_path), "seed": seed,
               "sampling": ", ".join(f"{k} {v}" for k, v in quality["sampling"].items()),
-              "extra_priors": {k: str(v) for k, v in extra.items()},
+              "extra_priors": {k: str(v) for k, v in {**extra, **extra_categorical}.items()},
               "attributes": sorted({k[2] for c in rows.values() for k in c}),
               "rows": {name: {"overall": binomial_cell(list(c.values())), "checks": len(c),
                               "per_attribute": per_attribute(c),
                               "numeric": numeric[name]} for name, c in rows.items()},
               "paired": {f"{a} - {b}": paired_difference(rows[a], rows[b])
-                         for a, b in [*PAIRS, *((e, MOGEFLOW) for e in extra)]
+                         for a, b in [*PAIRS, *((e, MOGEFLOW) for e in extra),
+                                      *((e, CATEGORICAL) for e in extra_categorical),
+                                      *((e, c) for e in extra for c in extra_categorical)]
                          if a in rows and b in rows}}
     name = "attribute_breakdown" + (f"_{args.tag}" if args.tag else "")
     write_result(name, result)

@@ -68,6 +68,9 @@ LEVERS = {
     # categorical row measured before then); for the flow, the cpu preset itself
     "dropout0": {"field": {"dropout": 0.0}},
     "dropout0.2": {"field": {"dropout": 0.2}},
+    # each frame reads how far into its clip it is: the priors miss the captions' counts and
+    # distances (bench/results/attribute_breakdown.md), which spread over the clip's length
+    "clip_position": {"field": {"clip_position": True}},
 }
 
 

@@ -23,7 +23,8 @@ Reads, from bench/results:
                         same before the categorical prior took its tuned dropout, and
                         `_temporal0` the same on the 6000-step tokenizers of the reference's
                         loss, `_temporal4_10000` on the weight-4 tokenizers trained 10000
-                        steps (`--partvq ... --rvq ... --tag temporal4_10000`);
+                        steps (`--partvq ... --rvq ... --tag temporal4_10000`), and
+                        `_temporal4_10000_rvq16000` with the ResidualVQ trained 16000 steps;
 - quality_cpu_plateau.json  the same before the lr sweep (`--tag plateau`, every prior at 1e-3);
 - quality_cpu_partvq_only_temporal1.json  the PartVQ rows on the frame-difference tokenizer
                         (`--partvq ... --no-rvq --tag temporal1`, every prior at 1e-3), and
@@ -36,6 +37,9 @@ Reads, from bench/results:
 - flow_recipe_3000_temporal4_dropout_both.json  dropout 0.1 in both priors at 3000 steps
                         (`--levers dropout0.1 --masked-levers dropout0.1`), gathered beside
                         the rows without it (`quality_cpu_masked_no_dropout`);
+- flow_recipe_3000_clip_position.json  both priors reading each frame's position in its clip
+                        (`--levers clip_position --masked-levers clip_position`), gathered
+                        beside the headline rows without it (`quality_cpu`);
 - guidance.json         guidance scale and interval on the shipped prior (`bench/guidance.py`),
                         `_temporal4_6000` the scale on the 6000-step MoGeFlow (`--tag`), and
                         `_shipped_low` s <= 1 on the shipped 3000-step one;
@@ -191,6 +195,17 @@ def dropout_at_6000_on_the_10000_step_partvq() -> list[dict]:
         "10000-step weight-4 PartVQ, beside both priors at 3000 steps on it")
 
 
+def clip_position_at_3000() -> list[dict]:
+    """Both priors reading each frame's position in its clip (`clip_position`, one scoring
+    run, `flow_recipe_3000_clip_position`) beside both without it (`quality_cpu`, the headline
+    comparison, same tokenizer, evaluator and draws)."""
+    return beside_quality_rows(
+        "flow_recipe_3000_clip_position", "quality_cpu",
+        {"MoGeFlow": "MoGeFlow nearest", "categorical": "categorical prior"}, "MoGeFlow",
+        "both priors reading how far into its clip each frame is (clip_position, 3000 steps, "
+        "the shipped weight-4 PartVQ), beside the headline rows without it")
+
+
 def temperature_runs() -> list[tuple[str, str, str]]:
     """(result name, section title, baseline) of every `bench/head_temperature.py` result."""
     runs = []
@@ -240,6 +255,7 @@ def sections() -> list[dict]:
     out += both_priors_with_dropout()
     out += dropout_at_3000()
     out += dropout_at_6000_on_the_10000_step_partvq()
+    out += clip_position_at_3000()
     for name, title, baseline in (
             ("training_steps", "optimiser steps, both priors (one complete run per count)",
              "MoGeFlow 3000"),
@@ -266,6 +282,9 @@ def sections() -> list[dict]:
                          "tokenizers trained 10000 steps (the PartVQ flat on validation MPJPE, "
                          "the ResidualVQ still falling), each prior at its tuned lr and "
                          "dropout"),
+                        ("quality_cpu_temporal4_10000_rvq16000", "the same comparison with the "
+                         "ResidualVQ trained 16000 steps (both tokenizers flat on validation "
+                         "MPJPE: the PartVQ at 10000 steps, the ResidualVQ at 16000)"),
                         ("quality_cpu_temporal0", "the same comparison on the 6000-step "
                          "tokenizers of the reference's loss (weight 0), each prior at its "
                          "tuned lr"),

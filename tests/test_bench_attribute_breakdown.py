@@ -92,6 +92,18 @@ def test_bad_arguments_are_refused_before_anything_is_loaded(tmp_path, capsys):
             main(["--quality", str(quality), "--prior", item])
         assert stop.value.code == 2
         assert says in capsys.readouterr().err
+    with pytest.raises(SystemExit) as stop:
+        main(["--quality", str(quality), "--categorical", str(tmp_path)])
+    assert stop.value.code == 2
+    assert f"--categorical {str(tmp_path)!r}: expected NAME=PRIOR_DIR" in capsys.readouterr().err
+    prior = tmp_path / "prior"
+    prior.mkdir()
+    (prior / "config.json").write_text("{}")
+    with pytest.raises(SystemExit) as stop:
+        main(["--quality", str(quality), "--prior", f"pos={prior}", "--categorical",
+              f"pos={prior}"])
+    assert stop.value.code == 2
+    assert "--prior and --categorical both name pos" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("name,quality", [("attribute_breakdown", "quality_cpu"),

@@ -90,6 +90,29 @@ def test_the_10000_step_comparison_reuses_the_priors_of_its_partvq_only_run():
     assert "RVQ + flow" in section["paired_fid"]
 
 
+def test_the_16000_step_residualvq_run_keeps_the_partvq_rows_of_the_10000_step_one():
+    """quality_cpu_temporal4_10000_rvq16000 swaps only the ResidualVQ: the PartVQ, its priors
+    and the draws are quality_cpu_temporal4_10000's, so its PartVQ rows must be that run's,
+    repeat by repeat (to scoring's float noise), and its RVQ rows another tokenizer's."""
+    from bench.recipe_table import sections
+
+    new = json.loads((RESULTS / "quality_cpu_temporal4_10000_rvq16000.json").read_text())
+    old = json.loads((RESULTS / "quality_cpu_temporal4_10000.json").read_text())
+    for key in ("partvq", "masked", "flow_partvq", "evaluator"):
+        assert new["artifacts"][key] == old["artifacts"][key], key
+    assert new["artifacts"]["rvq"]["fingerprint"] != old["artifacts"]["rvq"]["fingerprint"]
+    assert new["artifacts"]["rvq"]["parameters"] == old["artifacts"]["rvq"]["parameters"]
+    ours, theirs = (r["splits"]["test"]["per_repeat"] for r in (new, old))
+    for row in ("PartVQ reconstruction", "MoGeFlow nearest", "categorical prior"):
+        assert np.allclose(ours[row]["FID"], theirs[row]["FID"], rtol=1e-3), row
+    assert not np.allclose(ours["RVQ + flow"]["FID"], theirs["RVQ + flow"]["FID"], rtol=1e-2)
+    (section,) = [s for s in sections()
+                  if s["source"] == "quality_cpu_temporal4_10000_rvq16000.json"]
+    rvq = np.array(ours["RVQ + flow"]["FID"])
+    categorical = np.array(ours["categorical prior"]["FID"])
+    assert np.isclose(section["paired_fid"]["RVQ + flow"][0], (rvq - categorical).mean())
+
+
 def test_the_6000_step_runs_on_the_10000_step_partvq_pair_with_its_3000_step_priors():
     """flow_recipe_6000_temporal4_10000_dropout and quality_cpu_temporal4_10000 score on the
     same tokenizer, evaluator and draws: the section may pair them, and does so repeat by

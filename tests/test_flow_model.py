@@ -219,3 +219,36 @@ def test_codebook_head_config_and_shape_errors():
     cfg = preset_config("tiny", group_dim=D, num_codes=16, velocity_head="codebook")
     with pytest.raises(ValueError, match="codebooks must be"):
         FlowField(cfg, torch.zeros(P, 8, D))
+
+
+def test_clip_position_reads_each_frame_s_fraction_of_its_own_clip():
+    cfg, x, t, cond = _inputs()
+    with_position = preset_config("tiny", group_dim=D, text_dim=16, pooled_dim=16,
+                                  velocity_head="linear", clip_position=True)
+    torch.manual_seed(0)
+    plain = _randomise(FlowField(cfg)).eval()
+    model = FlowField(with_position).eval()
+    # zero-initialised: at the start it is the field without the option, weight for weight
+    missing, unexpected = model.load_state_dict(plain.state_dict(), strict=False)
+    assert missing == ["clip_position.project.weight"] and unexpected == []
+    torch.testing.assert_close(model(x, t, **cond), plain(x, t, **cond), rtol=0, atol=0)
+
+    with torch.no_grad():
+        model.clip_position.project.weight.normal_(
+            0, 0.2, generator=torch.Generator().manual_seed(2))
+    frame_mask = torch.ones(3, 12, dtype=torch.bool)
+    frame_mask[0, 7:] = False
+    v = model(x, t, frame_mask=frame_mask, **cond)
+    # the fraction is of the clip's valid frames, not of the padded batch: a padded clip gives
+    # what it gives alone, and its last valid frame reads the same position as a full clip's
+    alone = model(x[:1, :7], t[:1], **{k: val[:1] for k, val in cond.items()})
+    torch.testing.assert_close(alone[0], v[0, :7], atol=1e-5, rtol=1e-5)
+    assert torch.count_nonzero(v[0, 7:]) == 0
+    from mogeflow.flow.model import clip_position_features, timestep_features
+    features = clip_position_features(frame_mask, 32)
+    ends = timestep_features(torch.ones(1), 32)[0]
+    torch.testing.assert_close(features[0, 6], ends)
+    torch.testing.assert_close(features[1, 11], ends)
+    torch.testing.assert_close(features[:, 0], timestep_features(torch.zeros(3), 32))
+    # and the field reads it: same weights otherwise, different velocity
+    assert not torch.allclose(v, plain(x, t, frame_mask=frame_mask, **cond), atol=1e-4)

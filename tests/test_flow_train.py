@@ -166,12 +166,12 @@ def test_cli_takes_the_recipe_levers(builtin_tiny, tiny_tokenizer, tmp_path):
                      str(builtin_tiny.path), "--preset", "tiny", "--steps", "2",
                      "--batch-size", "4", "--loss-weighting", "endpoint", "--code-ce-weight",
                      "0.5", "--time-sampling", "logit_normal", "--self-condition",
-                     "--out", str(tmp_path / "run")])
+                     "--clip-position", "--out", str(tmp_path / "run")])
     stored = torch.load(tmp_path / "run" / CHECKPOINT, weights_only=True)["config"]
     config = config_from_dict(FlowTrainConfig, stored)
     assert (config.loss_weighting, config.code_ce_weight, config.time_sampling) == (
         "endpoint", 0.5, "logit_normal")
-    assert config.field_config.self_condition
+    assert config.field_config.self_condition and config.field_config.clip_position
 
 
 def test_length_classes_follow_the_skeletons_shortest_clip():

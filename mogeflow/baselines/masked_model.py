@@ -18,10 +18,17 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
-from mogeflow.flow.model import PRESETS, FlowBlock, FlowFieldConfig, modulate, rotary_angles
+from mogeflow.flow.model import (
+    PRESETS,
+    ClipPosition,
+    FlowBlock,
+    FlowFieldConfig,
+    modulate,
+    rotary_angles,
+)
 
 # the flow field's settings this transformer's body shares with it
-BODY_FIELDS = ("hidden", "depth", "heads", "mlp_ratio", "dropout")
+BODY_FIELDS = ("hidden", "depth", "heads", "mlp_ratio", "dropout", "clip_position")
 
 
 @dataclass
@@ -34,6 +41,8 @@ class MaskedTransformerConfig:
         hidden, depth, heads, mlp_ratio: the transformer body (as the flow prior's preset).
         text_dim: C, size of the text token states; pooled_dim: the pooled text vector.
         dropout: the body's residual-branch dropout in training (`FlowFieldConfig.dropout`).
+        clip_position: each frame token also reads how far into its clip it is
+            (`FlowFieldConfig.clip_position`, the same `ClipPosition`).
     """
 
     num_groups: int = 6
@@ -45,6 +54,7 @@ class MaskedTransformerConfig:
     text_dim: int = 384
     pooled_dim: int = 384
     dropout: float = 0.0
+    clip_position: bool = False
 
     def __post_init__(self) -> None:
         self.body()  # the flow config validates hidden / heads
@@ -58,7 +68,7 @@ class MaskedTransformerConfig:
         return FlowFieldConfig(num_groups=self.num_groups, hidden=self.hidden, depth=self.depth,
                                heads=self.heads, mlp_ratio=self.mlp_ratio,
                                text_dim=self.text_dim, pooled_dim=self.pooled_dim,
-                               dropout=self.dropout)
+                               dropout=self.dropout, clip_position=self.clip_position)
 
     @classmethod
     def for_flow_preset(cls, preset: str, *, num_groups: int, num_codes: int, text_dim: int,
@@ -88,6 +98,8 @@ class MaskedCodeTransformer(nn.Module):
         body = config.body()
         self.code_in = nn.ModuleList(nn.Embedding(c.num_codes + 1, h)
                                      for _ in range(c.num_groups))
+        if c.clip_position:
+            self.clip_position = ClipPosition(h)
         self.pooled_in = nn.Sequential(nn.Linear(c.pooled_dim, h), nn.SiLU(), nn.Linear(h, h))
         self.text_in = nn.Sequential(nn.LayerNorm(c.text_dim), nn.Linear(c.text_dim, h))
         self.blocks = nn.ModuleList(FlowBlock(body) for _ in range(c.depth))
@@ -98,17 +110,21 @@ class MaskedCodeTransformer(nn.Module):
 
     def reset_parameters(self) -> None:
         """Xavier linears, small embeddings; AdaLN-Zero gates and output heads start at zero
-        (every block the identity, uniform logits)."""
+        (every block the identity, uniform logits), and so does the clip-position projection."""
         for m in self.modules():
             if isinstance(m, nn.Linear):
                 nn.init.xavier_uniform_(m.weight)
-                nn.init.zeros_(m.bias)
+                if m.bias is not None:
+                    nn.init.zeros_(m.bias)
             elif isinstance(m, nn.Embedding):
                 nn.init.normal_(m.weight, std=0.02)
-        for m in [b.modulation[-1] for b in self.blocks] + [self.modulation_out[-1],
-                                                             *self.group_out]:
+        zeroed = [b.modulation[-1] for b in self.blocks] + [self.modulation_out[-1],
+                                                           *self.group_out]
+        zeroed += [self.clip_position.project] if self.config.clip_position else []
+        for m in zeroed:
             nn.init.zeros_(m.weight)
-            nn.init.zeros_(m.bias)
+            if m.bias is not None:
+                nn.init.zeros_(m.bias)
 
     def forward(self, codes: torch.Tensor, *, text_tokens: torch.Tensor,
                 text_mask: torch.Tensor, text_pooled: torch.Tensor,
@@ -138,6 +154,8 @@ class MaskedCodeTransformer(nn.Module):
             raise ValueError("every text_mask row needs at least one real token (encode '' "
                              "for the unconditional input)")
         h = sum(embed(codes[..., g]) for g, embed in enumerate(self.code_in))
+        if c.clip_position:
+            h = h + self.clip_position(frame_mask)
         h = h * frame_mask[..., None]
         cond = self.pooled_in(text_pooled)
         text = self.text_in(text_tokens)

@@ -7,7 +7,9 @@ One token per latent frame. Each group's D-dim embedding gets its own LayerNorm 
 projection to H/P, and the P projections are concatenated to the hidden size. A sinusoidal
 flow-time embedding through an MLP, plus a projection of the pooled text vector, is the
 conditioning vector that drives AdaLN-Zero modulation in every block. Rotary position
-embeddings on the frame index enter self-attention. Per-group output heads map back to D.
+embeddings on the frame index enter self-attention; with `clip_position` each frame token also
+reads where in its clip it is (its index as a fraction of the clip's valid frames). Per-group
+output heads map back to D.
 
 Text tokens enter through CROSS-attention (frames query, text tokens are keys/values), not the
 reference's joint attention. Why: the text states come from a frozen encoder that already
@@ -70,6 +72,11 @@ class FlowFieldConfig:
             feeds it half the time; the sampler feeds the previous evaluation's estimate.
         dropout: probability of zeroing each residual branch's output (self-attention,
             cross-attention, MLP) in training; 0 = none (the paper's field has none).
+        clip_position: each frame token also reads its index as a fraction of the clip's
+            valid frames, i / (n - 1) (`ClipPosition`, added to the frame tokens). Rotary
+            embeddings give only the offsets between frames, so without it no frame knows how
+            far into its clip it is, which a caption's counts and distances ("jumps three
+            times", "walks forward a few steps") spread over. Not in the paper's field.
     """
 
     num_groups: int = 6
@@ -86,6 +93,7 @@ class FlowFieldConfig:
     min_remaining_time: float = 0.05
     self_condition: bool = False
     dropout: float = 0.0
+    clip_position: bool = False
 
     def __post_init__(self) -> None:
         if not 0 <= self.dropout < 1:
@@ -134,6 +142,35 @@ def timestep_features(t: torch.Tensor, dim: int, max_period: float = 10000.0) ->
     freqs = torch.exp(-math.log(max_period) * torch.arange(half, device=t.device) / half)
     angles = 1000.0 * t.float()[:, None] * freqs[None]
     return torch.cat([torch.cos(angles), torch.sin(angles)], dim=-1)
+
+
+def clip_position_features(frame_mask: torch.Tensor, dim: int) -> torch.Tensor:
+    """Sinusoidal features (B, T, dim) of each frame's index as a fraction of its clip's
+    valid frames, i / (n - 1), from frame_mask (B, T) (True = valid; 0 for a one-frame clip,
+    above 1 at padded frames, which the field masks)."""
+    b, n = frame_mask.shape
+    valid = frame_mask.sum(1, keepdim=True).clamp(min=2) - 1
+    fraction = torch.arange(n, device=frame_mask.device)[None].float() / valid
+    return timestep_features(fraction.flatten(), dim).view(b, n, dim)
+
+
+class ClipPosition(nn.Module):
+    """Each frame's index as a fraction of its clip's valid frames, as an addition (B, T, H)
+    to the frame tokens: `clip_position_features` through a linear that starts at zero, so a
+    model starts as the one without it. Shared by the flow field and the categorical prior's
+    transformer, so the two read the same positions."""
+
+    features = 64
+
+    def __init__(self, hidden: int) -> None:
+        super().__init__()
+        self.project = nn.Linear(self.features, hidden, bias=False)
+        nn.init.zeros_(self.project.weight)
+
+    def forward(self, frame_mask: torch.Tensor) -> torch.Tensor:
+        """frame_mask (B, T) bool, True = valid -> (B, T, H)."""
+        features = clip_position_features(frame_mask, self.features)
+        return self.project(features.to(self.project.weight.dtype))
 
 
 def rotary_angles(num_frames: int, head_dim: int, device: torch.device,
@@ -227,6 +264,8 @@ class FlowField(nn.Module):
             self.self_cond_in = nn.ModuleList(
                 nn.Linear(c.group_dim, h // c.num_groups, bias=False)
                 for _ in range(c.num_groups))
+        if c.clip_position:
+            self.clip_position = ClipPosition(h)
         self.time_mlp = nn.Sequential(nn.Linear(c.time_freq_dim, h), nn.SiLU(), nn.Linear(h, h))
         self.pooled_in = nn.Linear(c.pooled_dim, h)
         self.text_in = nn.Sequential(nn.LayerNorm(c.text_dim), nn.Linear(c.text_dim, h))
@@ -246,7 +285,8 @@ class FlowField(nn.Module):
 
     def reset_parameters(self) -> None:
         """Xavier linears; AdaLN-Zero: modulations and output heads start at zero, and so do
-        the self-conditioning projections (the field starts as one without them)."""
+        the self-conditioning and clip-position projections (the field starts as one without
+        them)."""
         for m in self.modules():
             if isinstance(m, nn.Linear):
                 nn.init.xavier_uniform_(m.weight)
@@ -255,6 +295,7 @@ class FlowField(nn.Module):
         zeroed = [b.modulation[-1] for b in self.blocks]
         zeroed += [self.modulation_out[-1], *self.group_out]
         zeroed += list(self.self_cond_in) if self.config.self_condition else []
+        zeroed += [self.clip_position.project] if self.config.clip_position else []
         for m in zeroed:
             nn.init.zeros_(m.weight)
             if m.bias is not None:
@@ -324,6 +365,8 @@ class FlowField(nn.Module):
                 raise ValueError(f"self_cond must have x's shape {tuple(x.shape)}, got "
                                  f"{tuple(sc.shape)}")
             h = h + per_group(self.self_cond_in, sc)
+        if self.config.clip_position:
+            h = h + self.clip_position(frame_mask).to(x.dtype)
         h = h * frame_mask[..., None]
         cond = self.time_mlp(timestep_features(t, self.config.time_freq_dim).to(x.dtype))
         cond = cond + self.pooled_in(text_pooled)

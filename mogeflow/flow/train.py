@@ -397,6 +397,9 @@ def _parse(argv=None) -> argparse.Namespace:
                    help="the field's output head (default: the preset's)")
     p.add_argument("--self-condition", action="store_true",
                    help="feed the field its own endpoint estimate (self-conditioning)")
+    p.add_argument("--clip-position", action="store_true",
+                   help="each frame also reads how far into its clip it is "
+                        "(FlowFieldConfig.clip_position)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--text", default="minilm", choices=("minilm", "clip"))
     p.add_argument("--clip-path", default="", help="local CLIP weights for --text clip")
@@ -420,7 +423,8 @@ def main(argv=None) -> None:
                                    "code_ce_weight": args.code_ce_weight}.items()
                  if v is not None}
     field = {k: v for k, v in {"velocity_head": args.velocity_head,
-                               "self_condition": args.self_condition or None}.items()
+                               "self_condition": args.self_condition or None,
+                               "clip_position": args.clip_position or None}.items()
              if v is not None}
     if field:
         overrides["field_config"] = preset_config(args.preset, **field)
