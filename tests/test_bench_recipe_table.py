@@ -135,3 +135,27 @@ def test_the_6000_step_runs_on_the_10000_step_partvq_pair_with_its_3000_step_pri
         ours = np.array((recipe["table"]["per_repeat"].get(row)
                          or test["per_repeat"]["categorical prior"])["FID"])
         assert np.isclose(section["paired_fid"][row][0], (ours - base).mean()), row
+
+
+def test_the_clip_position_priors_pair_with_the_headline_rows_without_it():
+    """flow_recipe_3000_clip_position scores both priors with clip_position on the headline's
+    tokenizer, evaluator and draws: the floors agree repeat by repeat, and the section pairs
+    each row against the headline MoGeFlow without it."""
+    from bench.recipe_table import clip_position_at_3000
+
+    (section,) = clip_position_at_3000()
+    recipe = json.loads((RESULTS / "flow_recipe_3000_clip_position.json").read_text())
+    quality = json.loads((RESULTS / "quality_cpu.json").read_text())
+    test = quality["splits"]["test"]
+    assert recipe["tokenizer_fingerprint"] == quality["artifacts"]["partvq"]["fingerprint"]
+    assert recipe["evaluator_fingerprint"] == quality["artifacts"]["evaluator"]
+    assert recipe["table"]["protocol"]["repeat_seeds"] == test["protocol"]["repeat_seeds"]
+    assert np.allclose(recipe["table"]["per_repeat"]["tokenizer reconstruction"]["FID"],
+                       test["per_repeat"]["PartVQ reconstruction"]["FID"], rtol=1e-3)
+    assert recipe["levers"] == {"clip_position": {"field": {"clip_position": True}}}
+    base = np.array(test["per_repeat"]["MoGeFlow nearest"]["FID"])
+    for row in ("clip_position s=2", "categorical_clip_position s=2"):
+        ours = np.array(recipe["table"]["per_repeat"][row]["FID"])
+        assert np.isclose(section["paired_fid"][row][0], (ours - base).mean()), row
+    categorical = np.array(test["per_repeat"]["categorical prior"]["FID"])
+    assert np.isclose(section["paired_fid"]["categorical"][0], (categorical - base).mean())
