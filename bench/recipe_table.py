@@ -39,7 +39,8 @@ Reads, from bench/results:
                         the rows without it (`quality_cpu_masked_no_dropout`);
 - flow_recipe_3000_clip_position.json  both priors reading each frame's position in its clip
                         (`--levers clip_position --masked-levers clip_position`), gathered
-                        beside the headline rows without it (`quality_cpu`);
+                        beside the headline rows without it (`quality_cpu`), and
+                        `_guidance` both at s = 1.5 and 3 (`--guidance 1.5 3 --repeats 5`);
 - guidance.json         guidance scale and interval on the shipped prior (`bench/guidance.py`),
                         `_temporal4_6000` the scale on the 6000-step MoGeFlow (`--tag`), and
                         `_shipped_low` s <= 1 on the shipped 3000-step one;
@@ -240,7 +241,11 @@ def sections() -> list[dict]:
              "6000)", "endpoint_code_ce s=2"),
             ("flow_recipe_6000_temporal4_dropout_masked", "residual dropout in the categorical "
              "prior's body (6000 steps, the weight-4 PartVQ; categorical is "
-             "training_steps_temporal4's categorical 6000)", "categorical s=2")):
+             "training_steps_temporal4's categorical 6000)", "categorical s=2"),
+            ("flow_recipe_3000_clip_position_guidance", "guidance scale of both priors with "
+             "clip_position (3000 steps, the shipped weight-4 PartVQ; their s = 2 rows are in "
+             "the clip_position section, whose first 5 repeats are these draws)",
+             "categorical_clip_position s=1.5")):
         path = RESULTS / f"{name}.json"
         if not path.is_file():
             continue

@@ -159,3 +159,16 @@ def test_the_clip_position_priors_pair_with_the_headline_rows_without_it():
         assert np.isclose(section["paired_fid"][row][0], (ours - base).mean()), row
     categorical = np.array(test["per_repeat"]["categorical prior"]["FID"])
     assert np.isclose(section["paired_fid"]["categorical"][0], (categorical - base).mean())
+
+
+def test_the_clip_position_guidance_run_draws_the_first_repeats_of_the_10_repeat_one():
+    """The README pairs the s = 1.5 / 3 rows with the s = 2 rows of the 10-repeat run on its
+    first 5 repeats: that holds only if those are the same draws and the same priors."""
+    short = json.loads((RESULTS / "flow_recipe_3000_clip_position_guidance.json").read_text())
+    full = json.loads((RESULTS / "flow_recipe_3000_clip_position.json").read_text())
+    seeds = short["table"]["protocol"]["repeat_seeds"]
+    assert len(seeds) == 5 and full["table"]["protocol"]["repeat_seeds"][:5] == seeds
+    assert short["levers"] == full["levers"] and short["parameters"] == full["parameters"]
+    floors = (r["table"]["per_repeat"]["tokenizer reconstruction"]["FID"] for r in (short, full))
+    ours, theirs = floors
+    assert np.allclose(ours, theirs[:5], rtol=1e-6)
