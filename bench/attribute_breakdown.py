@@ -26,6 +26,7 @@ import json
 import math
 import os
 import sys
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -214,11 +215,10 @@ def row_generators(quality: dict, extra: dict[str, Path], dataset, device: str =
                                                               **flow_settings)
     for name, folder in extra.items():
         pipe = MoGeFlowPipeline.from_pretrained(folder, tokenizer=partvq, device=device)
-        rows[name] = (lambda p: lambda c, n, s: p.generate_fn(c, n, s, terminal="nearest",
-                                                              **flow_settings))(pipe)
+        rows[name] = partial(pipe.generate_fn, terminal="nearest", **flow_settings)
     for name, folder in (extra_categorical or {}).items():
         pipe = MaskedPriorPipeline.from_pretrained(folder, partvq, device=device)
-        rows[name] = (lambda p: lambda c, n, s: p.generate_fn(c, n, s, **masked_settings))(pipe)
+        rows[name] = partial(pipe.generate_fn, **masked_settings)
     return rows
 
 

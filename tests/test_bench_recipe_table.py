@@ -113,6 +113,19 @@ def test_the_16000_step_residualvq_run_keeps_the_partvq_rows_of_the_10000_step_o
     assert np.isclose(section["paired_fid"]["RVQ + flow"][0], (rvq - categorical).mean())
 
 
+def assert_scored_on_the_same_draws(recipe: dict, quality: dict) -> dict:
+    """A flow_recipe result and a quality result on one tokenizer, evaluator and set of draws:
+    the same floors, repeat by repeat (to the float noise of scoring at 2 torch threads against
+    1). Returns the quality result's test split."""
+    test = quality["splits"]["test"]
+    assert recipe["tokenizer_fingerprint"] == quality["artifacts"]["partvq"]["fingerprint"]
+    assert recipe["evaluator_fingerprint"] == quality["artifacts"]["evaluator"]
+    assert recipe["table"]["protocol"]["repeat_seeds"] == test["protocol"]["repeat_seeds"]
+    assert np.allclose(recipe["table"]["per_repeat"]["tokenizer reconstruction"]["FID"],
+                       test["per_repeat"]["PartVQ reconstruction"]["FID"], rtol=1e-3)
+    return test
+
+
 def test_the_6000_step_runs_on_the_10000_step_partvq_pair_with_its_3000_step_priors():
     """flow_recipe_6000_temporal4_10000_dropout and quality_cpu_temporal4_10000 score on the
     same tokenizer, evaluator and draws: the section may pair them, and does so repeat by
@@ -122,14 +135,7 @@ def test_the_6000_step_runs_on_the_10000_step_partvq_pair_with_its_3000_step_pri
     (section,) = dropout_at_6000_on_the_10000_step_partvq()
     recipe = json.loads((RESULTS / "flow_recipe_6000_temporal4_10000_dropout.json").read_text())
     quality = json.loads((RESULTS / "quality_cpu_temporal4_10000.json").read_text())
-    test = quality["splits"]["test"]
-    assert recipe["tokenizer_fingerprint"] == quality["artifacts"]["partvq"]["fingerprint"]
-    assert recipe["evaluator_fingerprint"] == quality["artifacts"]["evaluator"]
-    assert recipe["table"]["protocol"]["repeat_seeds"] == test["protocol"]["repeat_seeds"]
-    # the same draws and the same tokenizer: the same floors, repeat by repeat (to the float
-    # noise of scoring at 2 torch threads against 1)
-    assert np.allclose(recipe["table"]["per_repeat"]["tokenizer reconstruction"]["FID"],
-                       test["per_repeat"]["PartVQ reconstruction"]["FID"], rtol=1e-3)
+    test = assert_scored_on_the_same_draws(recipe, quality)
     base = np.array(test["per_repeat"]["MoGeFlow nearest"]["FID"])
     for row in ("endpoint_code_ce s=2", "dropout0.1 s=2", "categorical 3000"):
         ours = np.array((recipe["table"]["per_repeat"].get(row)
@@ -146,12 +152,7 @@ def test_the_clip_position_priors_pair_with_the_headline_rows_without_it():
     (section,) = clip_position_at_3000()
     recipe = json.loads((RESULTS / "flow_recipe_3000_clip_position.json").read_text())
     quality = json.loads((RESULTS / "quality_cpu.json").read_text())
-    test = quality["splits"]["test"]
-    assert recipe["tokenizer_fingerprint"] == quality["artifacts"]["partvq"]["fingerprint"]
-    assert recipe["evaluator_fingerprint"] == quality["artifacts"]["evaluator"]
-    assert recipe["table"]["protocol"]["repeat_seeds"] == test["protocol"]["repeat_seeds"]
-    assert np.allclose(recipe["table"]["per_repeat"]["tokenizer reconstruction"]["FID"],
-                       test["per_repeat"]["PartVQ reconstruction"]["FID"], rtol=1e-3)
+    test = assert_scored_on_the_same_draws(recipe, quality)
     assert recipe["levers"] == {"clip_position": {"field": {"clip_position": True}}}
     base = np.array(test["per_repeat"]["MoGeFlow nearest"]["FID"])
     for row in ("clip_position s=2", "categorical_clip_position s=2"):
