@@ -74,22 +74,22 @@ LEVERS = {
 }
 
 
-def lever_config(name: str, steps: int):
-    """The `FlowTrainConfig` of lever `name` at `steps` (a "field" entry overrides the cpu
-    preset's architecture)."""
+def lever_config(name: str, steps: int, seed: int = 0):
+    """The `FlowTrainConfig` of lever `name` at `steps`, trained from `seed` (a "field" entry
+    overrides the cpu preset's architecture)."""
     from mogeflow.flow.model import preset_config
     from mogeflow.flow.train import FlowTrainConfig
 
     overrides = dict(LEVERS[name])
     if "field" in overrides:
         overrides["field_config"] = preset_config("cpu", **overrides.pop("field"))
-    return FlowTrainConfig.for_preset("cpu", steps=steps, **overrides)
+    return FlowTrainConfig.for_preset("cpu", steps=steps, seed=seed, **overrides)
 
 
-def masked_lever_config(name: str, steps: int):
-    """The categorical prior's `MaskedTrainConfig` matching lever `name`'s budget, optimiser
-    and transformer body (`BODY_FIELDS` only); refuses a lever that changes nothing the two
-    priors share."""
+def masked_lever_config(name: str, steps: int, seed: int = 0):
+    """The categorical prior's `MaskedTrainConfig` matching lever `name`'s budget, optimiser,
+    seed and transformer body (`BODY_FIELDS` only); refuses a lever that changes nothing the
+    two priors share."""
     from dataclasses import fields, replace
 
     from mogeflow.baselines.masked import MaskedTrainConfig
@@ -105,7 +105,7 @@ def masked_lever_config(name: str, steps: int):
                          "categorical prior does not have; give an optimiser lever (lr, EMA, "
                          "batch), a body lever (" + ", ".join(BODY_FIELDS) + ") or "
                          "endpoint_code_ce")
-    flow = lever_config(name, steps)
+    flow = lever_config(name, steps, seed)
     # an lr or dropout lever sets the categorical prior's too; otherwise it keeps its own tuned
     # one (TUNED_LR, TUNED_DROPOUT); `matching` takes the rest of the body from the flow's field
     config = MaskedTrainConfig.matching(flow, **({"lr": flow.lr} if "lr" in lever else {}))
@@ -196,6 +196,10 @@ def main(argv: list[str] | None = None) -> None:
                         help="train (or find) the levers' priors and stop before scoring")
     parser.add_argument("--tag", help="added to the result's name")
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--seed", type=int, default=0,
+                        help="training seed of every prior (the sampling draws stay the same, "
+                             "so rows of two seeds pair by repeat); a seed other than 0 is "
+                             "added to the result's name")
     args = parser.parse_args(argv if argv is not None else [])
 
     import torch
@@ -226,7 +230,7 @@ def main(argv: list[str] | None = None) -> None:
 
     rows, configs, parameters, departs = {}, {}, {}, []
     for name in args.levers:
-        config = lever_config(name, args.steps)
+        config = lever_config(name, args.steps, args.seed)
         began = time.perf_counter()
         prior = cached_flow(name, config, tokenizer, tok_dir, sets, root)
         seconds[f"train_{name}"] = time.perf_counter() - began
@@ -237,7 +241,7 @@ def main(argv: list[str] | None = None) -> None:
         for s in args.guidance:
             rows[f"{name} s={s:g}"] = sampler(s)
     for name in ([] if args.no_masked else args.masked_levers):
-        config = masked_lever_config(name, args.steps)
+        config = masked_lever_config(name, args.steps, args.seed)
         began = time.perf_counter()
         folder = cached_masked(config, tokenizer, sets, root)
         row = "categorical" if name == "endpoint_code_ce" else f"categorical_{name}"
@@ -256,12 +260,13 @@ def main(argv: list[str] | None = None) -> None:
     seconds["scoring"] = time.perf_counter() - began
     print(result.table())
     table = result.to_dict()
-    name = f"flow_recipe_{args.steps}" + (f"_{args.tag}" if args.tag else "")
+    name = (f"flow_recipe_{args.steps}" + (f"_{args.tag}" if args.tag else "")
+            + (f"_seed{args.seed}" if args.seed else ""))
     tokenizer_text = (f"tokenizer {tok_dir}" if args.tokenizer else
                       f"tokenizer {args.tokenizer_steps} steps")
     evaluator_text = ("the shipped evaluator" if args.default_evaluator else
                       f"evaluator {args.evaluator_steps} steps")
-    write_result(name, {"steps": args.steps,
+    write_result(name, {"steps": args.steps, "seed": args.seed,
                         "tokenizer_steps": None if args.tokenizer else args.tokenizer_steps,
                         "evaluator_steps": None if args.default_evaluator else
                         args.evaluator_steps, "repeats": args.repeats,
@@ -272,7 +277,8 @@ def main(argv: list[str] | None = None) -> None:
     summary = table["summary"]
     floor = summary["tokenizer reconstruction"]["FID"]["mean"]
     metrics = ("R@3", "FID", "MM-Dist", "Diversity", "jerk_ratio")
-    lines = [f"# Flow recipe levers: {args.steps} steps, {args.repeats} repeats (test split, "
+    lines = [f"# Flow recipe levers: {args.steps} steps, training seed {args.seed}, "
+             f"{args.repeats} repeats (test split, "
              f"small corpus; {tokenizer_text}, fingerprint {short(tokenizer.fingerprint)}; "
              f"{evaluator_text}, {short(evaluator.fingerprint)})", "",
              "Rows marked * add a loss the paper does not have (the code cross-entropy).", "",

@@ -38,3 +38,18 @@ def test_an_lr_lever_sets_both_priors_lr():
 def test_a_lever_of_the_flows_loss_alone_is_refused():
     with pytest.raises(SystemExit, match="time_sampling"):
         masked_lever_config("cpu_logit_normal", 3000)
+
+
+def test_a_training_seed_reaches_both_priors_and_their_cache_keys():
+    from dataclasses import replace
+
+    from bench.flow_recipe import _run_folder
+
+    flow, masked = lever_config("clip_position", 3000, 1), masked_lever_config("clip_position",
+                                                                               3000, 1)
+    assert (flow.seed, masked.seed) == (1, 1)
+    assert replace(flow, seed=0) == lever_config("clip_position", 3000)
+    tokenizer = type("Tokenizer", (), {"fingerprint": "f" * 64})()
+    folders = {_run_folder(Path("r"), "flow", tokenizer, lever_config("clip_position", 3000, s))
+               for s in (0, 1)}
+    assert len(folders) == 2

@@ -162,6 +162,23 @@ def test_held_context_and_kept_codes_stay(pipe, composed):
     assert not np.array_equal(other.codes, composed.codes)
 
 
+def test_a_clip_position_prior_composes_from_its_held_context(builtin_tiny, tiny_tokenizer,
+                                                            tmp_path):
+    # each window is a clip of its own to the prior: positions restart at every window
+    pipe = _tiny_pipe(builtin_tiny, tiny_tokenizer, tmp_path, clip_position=True)
+    timeline = TIMELINE[:2]
+    plain = pipe.compose(timeline, transition_seconds=0.0, steps=STEPS, seed=0)
+    alone, = pipe([timeline[0][0]], [160], steps=STEPS, seed=window_seed(0, 0))
+    np.testing.assert_array_equal(plain.codes[:40], alone.codes)
+    blended = pipe.compose(timeline, transition_seconds=1.0, steps=STEPS, seed=0)
+    (a, b), = blended.meta["compose"]["transitions"]
+    outside = np.ones(len(plain.codes), dtype=bool)
+    outside[a // 4:b // 4] = False
+    np.testing.assert_array_equal(blended.codes[outside], plain.codes[outside])
+    again = pipe.compose(timeline, transition_seconds=1.0, steps=STEPS, seed=0)
+    np.testing.assert_array_equal(again.features, blended.features)
+
+
 def test_transition_guidance_changes_only_the_transitions(pipe, composed):
     assert composed.meta["compose"]["transition_guidance"] == 1.0
     assert pipe.settings().guidance != 1.0  # else the comparison below shows nothing

@@ -47,6 +47,13 @@ def linear_pipe(builtin_tiny, tiny_tokenizer, tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
+def position_pipe(builtin_tiny, tiny_tokenizer, tmp_path_factory):
+    """The same whose frames also read how far into their clip they are."""
+    return _tiny_pipe(builtin_tiny, tiny_tokenizer, tmp_path_factory.mktemp("edit_position"),
+                      clip_position=True)
+
+
+@pytest.fixture(scope="module")
 def source(builtin_tiny):
     """A test clip of 120 frames or more."""
     sample = next(s for s in builtin_tiny.split("test") if s.length >= 120)
@@ -163,6 +170,20 @@ def test_edits_sample_the_field_as_trained_whatever_the_head_temperature(pipe, l
     assert edited.meta["head_temperature"] == 1.0 and generated.meta["head_temperature"] == 0.25
     with pytest.raises(ValueError, match="needs a prior with the codebook head"):
         linear_pipe(["someone claps"], [120], steps=STEPS, head_temperature=0.5)
+
+
+def test_a_clip_position_prior_edits_and_continues_as_it_generates(position_pipe, source):
+    # a held frame reads its position in the edited clip, as in generation
+    assert torch.count_nonzero(position_pipe.prior.field.clip_position.project.weight) > 0
+    n = len(source.features) // 4 * 4
+    out = position_pipe.edit(source, "a person runs", steps=STEPS, guidance=3.0, seed=5)
+    generated, = position_pipe(["a person runs"], [n], steps=STEPS, guidance=3.0, seed=5)
+    np.testing.assert_array_equal(out.codes, generated.codes)
+    src = source_codes(position_pipe, source)
+    longer = position_pipe.continue_motion(source, "then the person turns left", 1.1,
+                                           steps=STEPS, seed=0)
+    np.testing.assert_array_equal(longer.codes[:len(src)], src)
+    assert (longer.codes[len(src):] >= 0).all() and len(longer.codes) == len(src) + 6
 
 
 @pytest.mark.parametrize("at", ["end", "start"])

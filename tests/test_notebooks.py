@@ -130,6 +130,27 @@ def test_editing_notebook_builds_the_interactive_tabs(tiny_chain, tmp_path):
 
 
 @pytest.mark.notebooks
+def test_flow_notebook_trains_the_clip_position_field_when_asked(tiny_chain, tmp_path):
+    import papermill
+
+    from mogeflow.flow.prior import load_prior
+    from mogeflow.tokenizer.frozen import FrozenTokenizer
+
+    params = notebook_parameters(PRESETS["tiny"], Path(tiny_chain.run_dir))["03_flow_training"]
+    out = tmp_path / "03"
+    papermill.execute_notebook(str(NOTEBOOK_DIR / "03_flow_training.ipynb"),
+                               str(tmp_path / "03.ipynb"),
+                               parameters={**params, "out_dir": str(out), "steps": 4,
+                                           "clip_position": True},
+                               kernel_name="python3", progress_bar=False,
+                               cwd=str(NOTEBOOK_DIR.parent))
+    assert json.loads((out / "flow.json").read_text())["clip_position"] is True
+    tokenizer = FrozenTokenizer.load(params["tokenizer_dir"])
+    prior, _, _ = load_prior(out / "prior", tokenizer_fingerprint=tokenizer.fingerprint)
+    assert prior.field.config.clip_position and hasattr(prior.field, "clip_position")
+
+
+@pytest.mark.notebooks
 def test_ablation_priors_open_as_pipelines(tiny_chain):
     from mogeflow.pipeline import MoGeFlowPipeline
 
