@@ -11,8 +11,10 @@ folder), one frozen evaluator (`--evaluator-steps`, or the shipped one with
 `--default-evaluator`, as bench/quality.py uses), the small built-in corpus and `--steps`
 optimiser steps through the one training loop. Each lever names a whole set of
 `FlowTrainConfig` overrides of the cpu preset: the first group rebuilds the paper's recipe
-(t ~ U(0, 1), velocity MSE, no code loss) and changes one thing of it; `endpoint_code_ce` is
-the cpu preset itself, and the second group changes one thing of that. The masked categorical
+(t ~ U(0, 1), velocity MSE, no code loss, no clip positions) and changes one thing of it;
+`endpoint_code_ce` is the cpu preset itself, and the second group changes one thing of that.
+The cpu preset reads clip positions since 2026-12-24 (`no_clip_position` is the preset before):
+rows of the second group in results written before then ran without them. The masked categorical
 prior is trained with `MaskedTrainConfig.matching` of the cpu preset, and with `--masked-levers`
 also with `matching` of those levers (an optimiser lever such as lr2e-3 then changes both priors
 alike, and so does a lever of the shared transformer body, `BODY_FIELDS`, such as dropout0.1; a
@@ -40,8 +42,9 @@ os.environ.setdefault("TRANSFORMERS_OFFLINE", "1")
 
 from bench.common import RESULTS, shipped_evaluator, write_result  # noqa: E402
 
-# the paper's recipe, spelled out: the cpu preset departs from it (endpoint weighting + code CE)
-PAPER = {"loss_weighting": "velocity", "code_ce_weight": 0.0}
+# the paper's recipe, spelled out: the cpu preset departs from it (endpoint weighting + code CE,
+# and the frames' clip positions)
+PAPER = {"loss_weighting": "velocity", "code_ce_weight": 0.0, "field": {"clip_position": False}}
 LEVERS = {
     # one factor each relative to the paper's recipe
     "paper": PAPER,
@@ -69,8 +72,12 @@ LEVERS = {
     "dropout0": {"field": {"dropout": 0.0}},
     "dropout0.2": {"field": {"dropout": 0.2}},
     # each frame reads how far into its clip it is: the priors miss the captions' counts and
-    # distances (bench/results/attribute_breakdown.md), which spread over the clip's length
+    # distances (bench/results/attribute_breakdown.md), which spread over the clip's length.
+    # The cpu preset's default since 2026-12-24, so this lever is the preset itself (same
+    # config and cache key), kept under its name for the results measured as a lever
     "clip_position": {"field": {"clip_position": True}},
+    # the cpu preset as it was before: every cpu row measured before 2026-12-24
+    "no_clip_position": {"field": {"clip_position": False}},
 }
 
 

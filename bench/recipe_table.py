@@ -17,9 +17,12 @@ Reads, from bench/results:
 - training_steps.json   both priors at several optimiser step counts (`bench/training_steps.py`),
                         and `_temporal4` both at 6000 steps on the weight-4 PartVQ (the
                         shipped tokenizer, `--steps 6000 --tag temporal4`);
-- quality_cpu.json      the final recipe at 3000 steps against both baselines
-                        (`bench/quality.py --preset cpu --partvq ... --rvq ...`, the 6000-step
-                        weight-4 PartVQ and its matched ResidualVQ), `_masked_no_dropout` the
+- quality_cpu_clip_position.json  the final recipe at 3000 steps against both baselines
+                        (`bench/quality.py --preset cpu --partvq ... --rvq ... --tag
+                        clip_position`, the 6000-step weight-4 PartVQ and its matched
+                        ResidualVQ, every prior reading clip positions);
+- quality_cpu.json      the same before clip_position became the cpu preset's default,
+                        `_masked_no_dropout` the
                         same before the categorical prior took its tuned dropout, and
                         `_temporal0` the same on the 6000-step tokenizers of the reference's
                         loss, `_temporal4_10000` on the weight-4 tokenizers trained 10000
@@ -39,8 +42,9 @@ Reads, from bench/results:
                         the rows without it (`quality_cpu_masked_no_dropout`);
 - flow_recipe_3000_clip_position.json  both priors reading each frame's position in its clip
                         (`--levers clip_position --masked-levers clip_position`), gathered
-                        beside the headline rows without it (`quality_cpu`), and
-                        `_guidance` both at s = 1.5 and 3 (`--guidance 1.5 3 --repeats 5`);
+                        beside the headline rows without it (`quality_cpu`),
+                        `_guidance` both at s = 1.5 and 3 (`--guidance 1.5 3 --repeats 5`), and
+                        `_seed1` both trained from seed 1 (`--seed 1`);
 - guidance.json         guidance scale and interval on the shipped prior (`bench/guidance.py`),
                         `_temporal4_6000` the scale on the 6000-step MoGeFlow (`--tag`), and
                         `_shipped_low` s <= 1 on the shipped 3000-step one;
@@ -207,6 +211,17 @@ def clip_position_at_3000() -> list[dict]:
         "the shipped weight-4 PartVQ), beside the headline rows without it")
 
 
+def clip_position_across_seeds() -> list[dict]:
+    """Both clip_position priors trained from seed 1 (`flow_recipe_3000_clip_position_seed1`)
+    beside the same priors from seed 0 (the headline, `quality_cpu_clip_position`), on the same
+    draws: how far a retraining from another seed moves each prior."""
+    return beside_quality_rows(
+        "flow_recipe_3000_clip_position_seed1", "quality_cpu_clip_position",
+        {"MoGeFlow seed 0": "MoGeFlow nearest", "categorical seed 0": "categorical prior"},
+        "MoGeFlow seed 0", "both clip_position priors from training seed 1 (the rows named "
+        "clip_position) beside the headline's from seed 0, on the same draws")
+
+
 def temperature_runs() -> list[tuple[str, str, str]]:
     """(result name, section title, baseline) of every `bench/head_temperature.py` result."""
     runs = []
@@ -245,7 +260,10 @@ def sections() -> list[dict]:
             ("flow_recipe_3000_clip_position_guidance", "guidance scale of both priors with "
              "clip_position (3000 steps, the shipped weight-4 PartVQ; their s = 2 rows are in "
              "the clip_position section, whose first 5 repeats are these draws)",
-             "categorical_clip_position s=1.5")):
+             "categorical_clip_position s=1.5"),
+            ("flow_recipe_3000_clip_position_seed1", "both priors with clip_position from "
+             "training seed 1 (3000 steps, the shipped weight-4 PartVQ, the headline's draws)",
+             "categorical_clip_position s=2")):
         path = RESULTS / f"{name}.json"
         if not path.is_file():
             continue
@@ -261,6 +279,7 @@ def sections() -> list[dict]:
     out += dropout_at_3000()
     out += dropout_at_6000_on_the_10000_step_partvq()
     out += clip_position_at_3000()
+    out += clip_position_across_seeds()
     for name, title, baseline in (
             ("training_steps", "optimiser steps, both priors (one complete run per count)",
              "MoGeFlow 3000"),
@@ -278,9 +297,13 @@ def sections() -> list[dict]:
                                f"{record['evaluator_fingerprint'][:12]}, guidance "
                                f"{record['guidance']:g}, {record['repeats']} repeats",
                     "departs": []})
-    for name, title in (("quality_cpu", "the final recipe at the comparison's budget (the "
-                                        "6000-step weight-4 PartVQ and its matched ResidualVQ, "
-                                        "each prior at its tuned lr and dropout)"),
+    for name, title in (("quality_cpu_clip_position", "the final recipe at the comparison's "
+                         "budget: the cpu preset with clip_position (the 6000-step weight-4 "
+                         "PartVQ and its matched ResidualVQ, each prior at its tuned lr and "
+                         "dropout)"),
+                        ("quality_cpu", "the same before clip_position became the cpu preset's "
+                                        "default (the 6000-step weight-4 PartVQ and its "
+                                        "matched ResidualVQ)"),
                         ("quality_cpu_masked_no_dropout", "the same before the categorical "
                          "prior took its tuned dropout (neither prior with dropout)"),
                         ("quality_cpu_temporal4_10000", "the same comparison on the weight-4 "

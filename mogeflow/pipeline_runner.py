@@ -95,7 +95,8 @@ PRESETS: dict[str, Preset] = {
                    flow_preset="cpu", flow_steps=1600, evaluator_steps=800, repeats=3,
                    n_perm=200, sample_steps=25, guidance=2.0, n_min=20, n_replacements=100,
                    mm_prompts=4, ablation_preset="tiny",
-                   ablation_results="bench/results/quality_cpu.json", evaluator="builtin",
+                   ablation_results="bench/results/quality_cpu_clip_position.json",
+                   evaluator="builtin",
                    pretrained_tokenizer="builtin"),
     # Benchmark-quality numbers on CPU (hours).
     "bench": Preset("bench", dataset_size="small", tokenizer_preset="cpu", tokenizer_steps=6000,

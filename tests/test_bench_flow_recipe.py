@@ -53,3 +53,12 @@ def test_a_training_seed_reaches_both_priors_and_their_cache_keys():
     folders = {_run_folder(Path("r"), "flow", tokenizer, lever_config("clip_position", 3000, s))
                for s in (0, 1)}
     assert len(folders) == 2
+
+
+def test_the_cpu_preset_reads_clip_positions_and_the_paper_levers_do_not():
+    # clip_position is the cpu preset's default: its lever is the preset under another name
+    assert lever_config("clip_position", 3000) == lever_config("endpoint_code_ce", 3000)
+    assert masked_lever_config("endpoint_code_ce", 3000).model.clip_position
+    for name in ("paper", "logit_normal", "code_ce", "no_clip_position"):
+        assert not lever_config(name, 3000).field_config.clip_position, name
+    assert not masked_lever_config("no_clip_position", 3000).model.clip_position

@@ -5,6 +5,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -173,3 +174,44 @@ def test_the_clip_position_guidance_run_draws_the_first_repeats_of_the_10_repeat
     floors = (r["table"]["per_repeat"]["tokenizer reconstruction"]["FID"] for r in (short, full))
     ours, theirs = floors
     assert np.allclose(ours, theirs[:5], rtol=1e-6)
+
+
+def test_the_clip_position_headline_is_the_cpu_preset_on_the_old_headlines_draws():
+    """quality_cpu_clip_position trains every prior with the cpu preset that reads clip
+    positions, on the tokenizer, evaluator and draws of quality_cpu (the recipe without them):
+    the README pairs the two tables repeat by repeat."""
+    from mogeflow.baselines.masked import MaskedTrainConfig
+    from mogeflow.configs import config_to_dict
+    from mogeflow.flow.train import FlowTrainConfig
+
+    now = json.loads((RESULTS / "quality_cpu_clip_position.json").read_text())
+    before = json.loads((RESULTS / "quality_cpu.json").read_text())
+    def as_written(config):
+        return json.loads(json.dumps(config_to_dict(config)))
+
+    flow = FlowTrainConfig.for_preset("cpu")
+    assert now["budget"]["flow"] == as_written(flow)
+    assert now["budget"]["masked"] == as_written(MaskedTrainConfig.matching(flow))
+    assert "clip_position" not in before["budget"]["flow"]["field_config"]
+    ours, theirs = now["splits"]["test"], before["splits"]["test"]
+    assert ours["protocol"]["repeat_seeds"] == theirs["protocol"]["repeat_seeds"]
+    assert now["artifacts"]["partvq"] == before["artifacts"]["partvq"]
+    assert now["artifacts"]["evaluator"] == before["artifacts"]["evaluator"]
+    assert ours["per_repeat"]["PartVQ reconstruction"]["FID"] == pytest.approx(
+        theirs["per_repeat"]["PartVQ reconstruction"]["FID"], rel=1e-3)
+
+
+def test_the_seed1_clip_position_priors_score_on_the_headline_draws():
+    """flow_recipe_3000_clip_position_seed1 trains both priors from seed 1 and scores them on
+    the clip_position headline's draws, so the seeds pair repeat by repeat."""
+    from bench.recipe_table import clip_position_across_seeds
+
+    seed1 = json.loads((RESULTS / "flow_recipe_3000_clip_position_seed1.json").read_text())
+    headline = json.loads((RESULTS / "quality_cpu_clip_position.json").read_text())
+    assert seed1["seed"] == 1 and seed1["levers"] == {"clip_position": {"field": {
+        "clip_position": True}}}
+    test = assert_scored_on_the_same_draws(seed1, headline)
+    (section,) = clip_position_across_seeds()
+    base = np.array(test["per_repeat"]["MoGeFlow nearest"]["FID"])
+    ours = np.array(seed1["table"]["per_repeat"]["clip_position s=2"]["FID"])
+    assert np.isclose(section["paired_fid"]["clip_position s=2"][0], (ours - base).mean())

@@ -146,6 +146,13 @@ def test_small_presets_are_small():
     assert set(PRESETS) == {"tiny", "cpu", "S", "B", "M", "L"}
 
 
+def test_only_the_cpu_preset_departs_from_the_papers_field_with_clip_positions():
+    assert [name for name in PRESETS if preset_config(name).clip_position] == ["cpu"]
+    with torch.device("meta"):
+        field = FlowField(preset_config("cpu"))
+    assert field.clip_position.project.weight.shape == (144, 64)
+
+
 def _codebook_field(seed=2):
     cfg, x, t, cond = _inputs()
     cfg = preset_config("tiny", group_dim=D, text_dim=16, pooled_dim=16, num_codes=16,

@@ -174,6 +174,20 @@ def test_cli_takes_the_recipe_levers(builtin_tiny, tiny_tokenizer, tmp_path):
     assert config.field_config.self_condition and config.field_config.clip_position
 
 
+def test_cli_clip_positions_default_to_the_presets_and_turn_off_on_the_cpu_preset():
+    from mogeflow.flow.model import preset_config
+    from mogeflow.flow.train import _parse, config_from_args
+
+    def field(*flags):
+        args = _parse(["--tokenizer-dir", "tok", "--out", "run", *flags])
+        return config_from_args(args).field_config
+
+    assert field().clip_position and not field("--no-clip-position").clip_position
+    assert field("--no-clip-position") == preset_config("cpu", clip_position=False)
+    assert not field("--preset", "tiny").clip_position
+    assert field("--preset", "tiny", "--clip-position").clip_position
+
+
 def test_length_classes_follow_the_skeletons_shortest_clip():
     from mogeflow.checks import check_lengths
     from mogeflow.flow.length import LengthPredictor, min_frames_for

@@ -116,7 +116,7 @@ PRESETS: dict[str, dict] = {
     "tiny": dict(hidden=48, depth=2, heads=2, mlp_ratio=2.0, time_freq_dim=32,
                  velocity_head="codebook"),
     "cpu": dict(hidden=144, depth=4, heads=4, mlp_ratio=4.0, time_freq_dim=64,
-                velocity_head="codebook"),
+                velocity_head="codebook", clip_position=True),
     "S": dict(hidden=756, depth=12, heads=14),
     "B": dict(hidden=1008, depth=12, heads=12),
     "M": dict(hidden=1152, depth=14, heads=16),
@@ -126,7 +126,11 @@ PRESETS: dict[str, dict] = {
 with P=6, D=128 and the 384-d MiniLM text states) and keep its linear head; `cpu` trains on 2
 cores; `tiny` is for tests. The small presets use the codebook head: on the small corpus with
 the cpu PartVQ and the same 3000-step budget it reached R@3 0.93 against the linear head's 0.78
-(bench/results/flow_quality*.md). At D = K = 128 both heads have the same parameter count."""
+(bench/results/flow_quality*.md). At D = K = 128 both heads have the same parameter count.
+`cpu` also gives each frame its position in the clip (`clip_position`, not in the paper's
+field): at 3000 steps on the shipped PartVQ, guidance 2, FID 0.302 against 0.382 without it
+(paired -0.081 +- 0.012 over 10 repeats, bench/results/flow_recipe_3000_clip_position.md); the
+paper's S/B/M/L keep the paper's field."""
 
 
 def preset_config(name: str, **overrides) -> FlowFieldConfig:

@@ -397,9 +397,9 @@ def _parse(argv=None) -> argparse.Namespace:
                    help="the field's output head (default: the preset's)")
     p.add_argument("--self-condition", action="store_true",
                    help="feed the field its own endpoint estimate (self-conditioning)")
-    p.add_argument("--clip-position", action="store_true",
+    p.add_argument("--clip-position", action=argparse.BooleanOptionalAction, default=None,
                    help="each frame also reads how far into its clip it is "
-                        "(FlowFieldConfig.clip_position)")
+                        "(FlowFieldConfig.clip_position; default: the preset's, on for cpu)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--text", default="minilm", choices=("minilm", "clip"))
     p.add_argument("--clip-path", default="", help="local CLIP weights for --text clip")
@@ -410,13 +410,8 @@ def _parse(argv=None) -> argparse.Namespace:
     return p.parse_args(argv)
 
 
-def main(argv=None) -> None:
-    from mogeflow.data import load_dataset
-    from mogeflow.tokenizer.frozen import FrozenTokenizer
-    from mogeflow.training import shutdown_distributed
-
-    args = _parse(argv)
-    init_distributed(args.device)  # before rank 0 exports the codes the others wait for
+def config_from_args(args: argparse.Namespace) -> FlowTrainConfig:
+    """The `FlowTrainConfig` the command line asks for: the preset's, with each given flag."""
     overrides = {k: v for k, v in {"steps": args.steps, "batch_size": args.batch_size,
                                    "lr": args.lr, "time_sampling": args.time_sampling,
                                    "loss_weighting": args.loss_weighting,
@@ -424,13 +419,23 @@ def main(argv=None) -> None:
                  if v is not None}
     field = {k: v for k, v in {"velocity_head": args.velocity_head,
                                "self_condition": args.self_condition or None,
-                               "clip_position": args.clip_position or None}.items()
+                               "clip_position": args.clip_position}.items()
              if v is not None}
     if field:
         overrides["field_config"] = preset_config(args.preset, **field)
-    config = FlowTrainConfig.for_preset(
+    return FlowTrainConfig.for_preset(
         args.preset, seed=args.seed,
         text=TextEncoderConfig(kind=args.text, clip_path=args.clip_path), **overrides)
+
+
+def main(argv=None) -> None:
+    from mogeflow.data import load_dataset
+    from mogeflow.tokenizer.frozen import FrozenTokenizer
+    from mogeflow.training import shutdown_distributed
+
+    args = _parse(argv)
+    config = config_from_args(args)
+    init_distributed(args.device)  # before rank 0 exports the codes the others wait for
     dataset = load_dataset(args.dataset, size=args.size, progress=is_main())
     tokenizer = FrozenTokenizer.load(args.tokenizer_dir)
     codes = Path(args.codes_dir) if args.codes_dir else Path(args.out) / "codes"
