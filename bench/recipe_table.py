@@ -17,11 +17,11 @@ Reads, from bench/results:
 - training_steps.json   both priors at several optimiser step counts (`bench/training_steps.py`),
                         and `_temporal4` both at 6000 steps on the weight-4 PartVQ (the
                         shipped tokenizer, `--steps 6000 --tag temporal4`);
-- quality_cpu_clip_position.json  the final recipe at 3000 steps against both baselines
-                        (`bench/quality.py --preset cpu --partvq ... --rvq ... --tag
-                        clip_position`, the 6000-step weight-4 PartVQ and its matched
-                        ResidualVQ, every prior reading clip positions);
-- quality_cpu.json      the same before clip_position became the cpu preset's default,
+- quality_cpu.json      the final recipe at 3000 steps against both baselines
+                        (`bench/quality.py --preset cpu --partvq ... --rvq ...`, the 6000-step
+                        weight-4 PartVQ and its matched ResidualVQ, every prior reading clip
+                        positions), `_no_clip_position` the same before clip_position became
+                        the cpu preset's default (quality_cpu.json until then),
                         `_masked_no_dropout` the
                         same before the categorical prior took its tuned dropout, and
                         `_temporal0` the same on the 6000-step tokenizers of the reference's
@@ -42,7 +42,8 @@ Reads, from bench/results:
                         the rows without it (`quality_cpu_masked_no_dropout`);
 - flow_recipe_3000_clip_position.json  both priors reading each frame's position in its clip
                         (`--levers clip_position --masked-levers clip_position`), gathered
-                        beside the headline rows without it (`quality_cpu`),
+                        beside the headline rows without it
+                        (`quality_cpu_no_clip_position`),
                         `_guidance` both at s = 1.5 and 3 (`--guidance 1.5 3 --repeats 5`), and
                         `_seed1` both trained from seed 1 (`--seed 1`);
 - guidance.json         guidance scale and interval on the shipped prior (`bench/guidance.py`),
@@ -202,10 +203,11 @@ def dropout_at_6000_on_the_10000_step_partvq() -> list[dict]:
 
 def clip_position_at_3000() -> list[dict]:
     """Both priors reading each frame's position in its clip (`clip_position`, one scoring
-    run, `flow_recipe_3000_clip_position`) beside both without it (`quality_cpu`, the headline
-    comparison, same tokenizer, evaluator and draws)."""
+    run, `flow_recipe_3000_clip_position`) beside both without it
+    (`quality_cpu_no_clip_position`, the headline comparison before clip positions, same
+    tokenizer, evaluator and draws)."""
     return beside_quality_rows(
-        "flow_recipe_3000_clip_position", "quality_cpu",
+        "flow_recipe_3000_clip_position", "quality_cpu_no_clip_position",
         {"MoGeFlow": "MoGeFlow nearest", "categorical": "categorical prior"}, "MoGeFlow",
         "both priors reading how far into its clip each frame is (clip_position, 3000 steps, "
         "the shipped weight-4 PartVQ), beside the headline rows without it")
@@ -213,10 +215,10 @@ def clip_position_at_3000() -> list[dict]:
 
 def clip_position_across_seeds() -> list[dict]:
     """Both clip_position priors trained from seed 1 (`flow_recipe_3000_clip_position_seed1`)
-    beside the same priors from seed 0 (the headline, `quality_cpu_clip_position`), on the same
+    beside the same priors from seed 0 (the headline, `quality_cpu`), on the same
     draws: how far a retraining from another seed moves each prior."""
     return beside_quality_rows(
-        "flow_recipe_3000_clip_position_seed1", "quality_cpu_clip_position",
+        "flow_recipe_3000_clip_position_seed1", "quality_cpu",
         {"MoGeFlow seed 0": "MoGeFlow nearest", "categorical seed 0": "categorical prior"},
         "MoGeFlow seed 0", "both clip_position priors from training seed 1 (the rows named "
         "clip_position) beside the headline's from seed 0, on the same draws")
@@ -297,13 +299,13 @@ def sections() -> list[dict]:
                                f"{record['evaluator_fingerprint'][:12]}, guidance "
                                f"{record['guidance']:g}, {record['repeats']} repeats",
                     "departs": []})
-    for name, title in (("quality_cpu_clip_position", "the final recipe at the comparison's "
+    for name, title in (("quality_cpu", "the final recipe at the comparison's "
                          "budget: the cpu preset with clip_position (the 6000-step weight-4 "
                          "PartVQ and its matched ResidualVQ, each prior at its tuned lr and "
                          "dropout)"),
-                        ("quality_cpu", "the same before clip_position became the cpu preset's "
-                                        "default (the 6000-step weight-4 PartVQ and its "
-                                        "matched ResidualVQ)"),
+                        ("quality_cpu_no_clip_position", "the same before clip_position "
+                         "became the cpu preset's default (the 6000-step weight-4 PartVQ and "
+                         "its matched ResidualVQ)"),
                         ("quality_cpu_masked_no_dropout", "the same before the categorical "
                          "prior took its tuned dropout (neither prior with dropout)"),
                         ("quality_cpu_temporal4_10000", "the same comparison on the weight-4 "

@@ -89,14 +89,15 @@ PRESETS: dict[str, Preset] = {
     # 1600 steps 0.897 / 1.23 in 15 min 58 s; 2000 steps 0.952 / 0.710 in 20 min 42 s. With
     # the shipped tokenizer and evaluator (no training in 01 and 06; other corpora train
     # their own) and the cpu preset's lr 2e-3, 1600 steps: R@3 0.968 / FID 0.682 (its floor
-    # 0.174) in 16 min 35 s and 17 min 10 s (bench/demo_run.py). Guidance 2: with the cpu
-    # recipe at 800 steps FID 2.66 at s = 2 against 4.34 at s = 4 (flow_recipe_800.md).
+    # 0.174) in 16 min 35 s and 17 min 10 s (bench/demo_run.py). With the cpu preset's clip
+    # positions (2026-12-24): R@3 0.981 / FID 0.375 in 9 min 40 s on a faster 2-core machine.
+    # Guidance 2: with the cpu recipe at 800 steps FID 2.66 at s = 2 against 4.34 at s = 4
+    # (flow_recipe_800.md).
     "demo": Preset("demo", dataset_size="small", tokenizer_preset="cpu", tokenizer_steps=1000,
                    flow_preset="cpu", flow_steps=1600, evaluator_steps=800, repeats=3,
                    n_perm=200, sample_steps=25, guidance=2.0, n_min=20, n_replacements=100,
                    mm_prompts=4, ablation_preset="tiny",
-                   ablation_results="bench/results/quality_cpu_clip_position.json",
-                   evaluator="builtin",
+                   ablation_results="bench/results/quality_cpu.json", evaluator="builtin",
                    pretrained_tokenizer="builtin"),
     # Benchmark-quality numbers on CPU (hours).
     "bench": Preset("bench", dataset_size="small", tokenizer_preset="cpu", tokenizer_steps=6000,

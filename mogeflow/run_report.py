@@ -41,7 +41,7 @@ PAPER = {"R@3": 0.835, "real R@3": 0.797, "rho": 0.821, "shuffled rho": -0.026,
          "RVQ R@3": 0.838, "RVQ FID": 0.169}
 # README.md, "make demo's own protocol row": MoGeFlow under the demo preset (a test keeps
 # these equal to the README's sentence).
-README_DEMO = {"R@3": 0.968, "FID": 0.682, "attribute accuracy": 0.749}
+README_DEMO = {"R@3": 0.981, "FID": 0.375, "attribute accuracy": 0.823}
 WITHIN_HALF_WIDTHS = 2.0  # a README number reproduces within this many 95% half-widths
 STAMP = ".chain_stamp.json"
 APPENDIX_ROWS = 40  # values per JSON file in the appendix (the file has them all)

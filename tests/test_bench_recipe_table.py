@@ -58,7 +58,7 @@ def test_the_headline_categorical_prior_is_the_one_with_its_tuned_dropout():
     same cached prior on the same draws), and not the row it had without dropout."""
     from mogeflow.baselines.masked import TUNED_DROPOUT
 
-    quality = json.loads((RESULTS / "quality_cpu.json").read_text())
+    quality = json.loads((RESULTS / "quality_cpu_no_clip_position.json").read_text())
     assert quality["budget"]["masked"]["model"]["dropout"] == TUNED_DROPOUT["cpu"]
     assert quality["budget"]["flow"]["field_config"]["dropout"] == 0.0
     both = json.loads((RESULTS / "flow_recipe_3000_temporal4_dropout_both.json").read_text())
@@ -152,7 +152,7 @@ def test_the_clip_position_priors_pair_with_the_headline_rows_without_it():
 
     (section,) = clip_position_at_3000()
     recipe = json.loads((RESULTS / "flow_recipe_3000_clip_position.json").read_text())
-    quality = json.loads((RESULTS / "quality_cpu.json").read_text())
+    quality = json.loads((RESULTS / "quality_cpu_no_clip_position.json").read_text())
     test = assert_scored_on_the_same_draws(recipe, quality)
     assert recipe["levers"] == {"clip_position": {"field": {"clip_position": True}}}
     base = np.array(test["per_repeat"]["MoGeFlow nearest"]["FID"])
@@ -177,15 +177,15 @@ def test_the_clip_position_guidance_run_draws_the_first_repeats_of_the_10_repeat
 
 
 def test_the_clip_position_headline_is_the_cpu_preset_on_the_old_headlines_draws():
-    """quality_cpu_clip_position trains every prior with the cpu preset that reads clip
-    positions, on the tokenizer, evaluator and draws of quality_cpu (the recipe without them):
+    """quality_cpu trains every prior with the cpu preset that reads clip positions, on the
+    tokenizer, evaluator and draws of quality_cpu_no_clip_position (the recipe without them):
     the README pairs the two tables repeat by repeat."""
     from mogeflow.baselines.masked import MaskedTrainConfig
     from mogeflow.configs import config_to_dict
     from mogeflow.flow.train import FlowTrainConfig
 
-    now = json.loads((RESULTS / "quality_cpu_clip_position.json").read_text())
-    before = json.loads((RESULTS / "quality_cpu.json").read_text())
+    now = json.loads((RESULTS / "quality_cpu.json").read_text())
+    before = json.loads((RESULTS / "quality_cpu_no_clip_position.json").read_text())
     def as_written(config):
         return json.loads(json.dumps(config_to_dict(config)))
 
@@ -203,11 +203,11 @@ def test_the_clip_position_headline_is_the_cpu_preset_on_the_old_headlines_draws
 
 def test_the_seed1_clip_position_priors_score_on_the_headline_draws():
     """flow_recipe_3000_clip_position_seed1 trains both priors from seed 1 and scores them on
-    the clip_position headline's draws, so the seeds pair repeat by repeat."""
+    the headline's draws (quality_cpu), so the seeds pair repeat by repeat."""
     from bench.recipe_table import clip_position_across_seeds
 
     seed1 = json.loads((RESULTS / "flow_recipe_3000_clip_position_seed1.json").read_text())
-    headline = json.loads((RESULTS / "quality_cpu_clip_position.json").read_text())
+    headline = json.loads((RESULTS / "quality_cpu.json").read_text())
     assert seed1["seed"] == 1 and seed1["levers"] == {"clip_position": {"field": {
         "clip_position": True}}}
     test = assert_scored_on_the_same_draws(seed1, headline)

@@ -19,8 +19,7 @@ def test_presets_prints_a_table(capsys):
     assert list(rows) == [f.name for f in dataclasses.fields(Preset)
                           if f.name not in ("name", "prompts", "notebooks")]
     assert rows["tokenizer_steps"] == [str(p.tokenizer_steps) for p in PRESETS.values()]
-    demo_results = "bench/results/quality_cpu_clip_position.json"
-    assert rows["ablation_results"] == ["-", demo_results, "-", "-"]
+    assert rows["ablation_results"] == ["-", "bench/results/quality_cpu.json", "-", "-"]
     start = lines[0].index("paper")  # the columns line up under their headers
     assert all(line[start:] == line.split()[-1] for line in table)
     assert "{" not in out and "'" not in out and "notebooks" not in out

@@ -188,8 +188,10 @@ def test_the_run_line_and_dataset_line_come_from_the_folder(tmp_path):
 
 def test_readme_quotes_the_demo_row_the_report_checks():
     readme = " ".join((ROOT / "README.md").read_text().split())
-    row = (f"MoGeFlow R@3 {README_DEMO['R@3']} ± 0.004, FID {README_DEMO['FID']} ± 0.037, "
-           f"attribute accuracy {README_DEMO['attribute accuracy']}")
+    measured = json.loads((ROOT / "bench" / "results" / "demo_run.json").read_text())
+    r3, fid = (measured["rows"]["MoGeFlow"][m][1] for m in ("R@3", "FID"))
+    row = (f"MoGeFlow R@3 {README_DEMO['R@3']} ± {r3:.3f}, FID {README_DEMO['FID']} ± "
+           f"{fid:.3f}, attribute accuracy {README_DEMO['attribute accuracy']}")
     assert row in readme
 
 
