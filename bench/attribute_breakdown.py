@@ -279,7 +279,11 @@ def main(argv: list[str] | None = None) -> None:
     overall = {name: float(np.mean(list(c.values()))) for name, c in rows.items()}
     check_against_quality(overall, quality["splits"]["test"]["attributes"])
 
-    result = {"quality": str(quality_path), "seed": seed,
+    # recorded relative to the checkout when inside it, so the result reads the same anywhere
+    shown = quality_path.resolve()
+    if shown.is_relative_to(RESULTS.parents[1]):
+        shown = shown.relative_to(RESULTS.parents[1])
+    result = {"quality": str(shown), "seed": seed,
               "sampling": ", ".join(f"{k} {v}" for k, v in quality["sampling"].items()),
               "extra_priors": {k: str(v) for k, v in {**extra, **extra_categorical}.items()},
               "attributes": sorted({k[2] for c in rows.values() for k in c}),
