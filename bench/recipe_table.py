@@ -45,7 +45,7 @@ Reads, from bench/results:
                         beside the headline rows without it
                         (`quality_cpu_no_clip_position`),
                         `_guidance` both at s = 1.5 and 3 (`--guidance 1.5 3 --repeats 5`), and
-                        `_seed1` both trained from seed 1 (`--seed 1`);
+                        `_seed1` / `_seed2` both trained from seed 1 / 2 (`--seed N`);
 - guidance.json         guidance scale and interval on the shipped prior (`bench/guidance.py`),
                         `_temporal4_6000` the scale on the 6000-step MoGeFlow (`--tag`), and
                         `_shipped_low` s <= 1 on the shipped 3000-step one;
@@ -265,6 +265,9 @@ def sections() -> list[dict]:
              "categorical_clip_position s=1.5"),
             ("flow_recipe_3000_clip_position_seed1", "both priors with clip_position from "
              "training seed 1 (3000 steps, the shipped weight-4 PartVQ, the headline's draws)",
+             "categorical_clip_position s=2"),
+            ("flow_recipe_3000_clip_position_seed2", "both priors with clip_position from "
+             "training seed 2 (3000 steps, the shipped weight-4 PartVQ, the headline's draws)",
              "categorical_clip_position s=2")):
         path = RESULTS / f"{name}.json"
         if not path.is_file():

@@ -201,16 +201,22 @@ def test_the_clip_position_headline_is_the_cpu_preset_on_the_old_headlines_draws
         theirs["per_repeat"]["PartVQ reconstruction"]["FID"], rel=1e-3)
 
 
-def test_the_seed1_clip_position_priors_score_on_the_headline_draws():
-    """flow_recipe_3000_clip_position_seed1 trains both priors from seed 1 and scores them on
+@pytest.mark.parametrize("seed", [1, 2])
+def test_the_clip_position_priors_of_other_seeds_score_on_the_headline_draws(seed):
+    """flow_recipe_3000_clip_position_seed<N> trains both priors from seed N and scores them on
     the headline's draws (quality_cpu), so the seeds pair repeat by repeat."""
+    other = json.loads((RESULTS / f"flow_recipe_3000_clip_position_seed{seed}.json").read_text())
+    headline = json.loads((RESULTS / "quality_cpu.json").read_text())
+    assert other["seed"] == seed and other["levers"] == {"clip_position": {"field": {
+        "clip_position": True}}}
+    assert_scored_on_the_same_draws(other, headline)
+
+
+def test_the_seed1_priors_pair_with_the_headlines_repeat_by_repeat():
     from bench.recipe_table import clip_position_across_seeds
 
     seed1 = json.loads((RESULTS / "flow_recipe_3000_clip_position_seed1.json").read_text())
-    headline = json.loads((RESULTS / "quality_cpu.json").read_text())
-    assert seed1["seed"] == 1 and seed1["levers"] == {"clip_position": {"field": {
-        "clip_position": True}}}
-    test = assert_scored_on_the_same_draws(seed1, headline)
+    test = json.loads((RESULTS / "quality_cpu.json").read_text())["splits"]["test"]
     (section,) = clip_position_across_seeds()
     base = np.array(test["per_repeat"]["MoGeFlow nearest"]["FID"])
     ours = np.array(seed1["table"]["per_repeat"]["clip_position s=2"]["FID"])
