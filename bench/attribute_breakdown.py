@@ -34,7 +34,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
-from bench.common import RESULTS, write_result  # noqa: E402
+from bench.common import RESULTS, repo_path, write_result  # noqa: E402
 
 REAL, PARTVQ, RVQ = "real motion", "PartVQ reconstruction", "RVQ reconstruction"
 MOGEFLOW, CATEGORICAL, RVQ_FLOW = "MoGeFlow nearest", "categorical prior", "RVQ + flow"
@@ -279,11 +279,7 @@ def main(argv: list[str] | None = None) -> None:
     overall = {name: float(np.mean(list(c.values()))) for name, c in rows.items()}
     check_against_quality(overall, quality["splits"]["test"]["attributes"])
 
-    # recorded relative to the checkout when inside it, so the result reads the same anywhere
-    shown = quality_path.resolve()
-    if shown.is_relative_to(RESULTS.parents[1]):
-        shown = shown.relative_to(RESULTS.parents[1])
-    result = {"quality": str(shown), "seed": seed,
+    result = {"quality": repo_path(quality_path), "seed": seed,
               "sampling": ", ".join(f"{k} {v}" for k, v in quality["sampling"].items()),
               "extra_priors": {k: str(v) for k, v in {**extra, **extra_categorical}.items()},
               "attributes": sorted({k[2] for c in rows.values() for k in c}),

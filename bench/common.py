@@ -13,6 +13,13 @@ import torch
 RESULTS = Path(__file__).resolve().parent / "results"
 
 
+def repo_path(path: str | Path) -> str:
+    """`path` relative to the repository when it lies inside it, so that a result names its
+    input files the same in every checkout; otherwise as given."""
+    root, resolved = RESULTS.parents[1], Path(path).resolve()
+    return str(resolved.relative_to(root)) if resolved.is_relative_to(root) else str(path)
+
+
 def best_of(fn, repeats: int = 5, warmup: int = 1) -> float:
     """Best wall time of `fn()` in seconds over `repeats` runs, after `warmup` runs."""
     for _ in range(warmup):

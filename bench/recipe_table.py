@@ -263,12 +263,9 @@ def sections() -> list[dict]:
              "clip_position (3000 steps, the shipped weight-4 PartVQ; their s = 2 rows are in "
              "the clip_position section, whose first 5 repeats are these draws)",
              "categorical_clip_position s=1.5"),
-            ("flow_recipe_3000_clip_position_seed1", "both priors with clip_position from "
-             "training seed 1 (3000 steps, the shipped weight-4 PartVQ, the headline's draws)",
-             "categorical_clip_position s=2"),
-            ("flow_recipe_3000_clip_position_seed2", "both priors with clip_position from "
-             "training seed 2 (3000 steps, the shipped weight-4 PartVQ, the headline's draws)",
-             "categorical_clip_position s=2")):
+            *((f"flow_recipe_3000_clip_position_seed{seed}", "both priors with clip_position "
+               f"from training seed {seed} (3000 steps, the shipped weight-4 PartVQ, the "
+               "headline's draws)", "categorical_clip_position s=2") for seed in (1, 2))):
         path = RESULTS / f"{name}.json"
         if not path.is_file():
             continue

@@ -32,7 +32,7 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
-from bench.common import RESULTS, write_result  # noqa: E402
+from bench.common import RESULTS, repo_path, write_result  # noqa: E402
 
 ROWS = {"partvq": ("PartVQ reconstruction", "MoGeFlow nearest"),
         "rvq": ("RVQ reconstruction", "RVQ + flow")}
@@ -128,9 +128,7 @@ def main(argv: list[str] | None = None) -> None:
     dataset = load_dataset("builtin", size=args.size, seed=0)
     rows = {key: measure(FrozenTokenizer.load(path), dataset, args.replacements, args.seed)
             for key, path in (("partvq", args.partvq), ("rvq", args.rvq))}
-    root = RESULTS.parents[1]  # the repository: the result names a file in it by its path there
-    shown = quality.relative_to(root) if quality.is_relative_to(root) else quality
-    result = {"corpus": f"{args.size}-0", "quality": str(shown),
+    result = {"corpus": f"{args.size}-0", "quality": repo_path(quality),
               "tokenizers": with_quality(rows, quality)}
     name = "tokenizer_gap" + (f"_{args.tag}" if args.tag else "")
     write_result(name, result)
