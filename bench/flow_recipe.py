@@ -78,6 +78,10 @@ LEVERS = {
     "clip_position": {"field": {"clip_position": True}},
     # the cpu preset as it was before: every cpu row measured before 2026-12-24
     "no_clip_position": {"field": {"clip_position": False}},
+    # on top of the positions, the conditioning vector reads the clip's number of latent frames:
+    # a fraction i / (n - 1) says where a frame is but not how long the clip is, which the
+    # captions' counts (punch repetitions, jumps) and distances depend on
+    "clip_length": {"field": {"clip_length": True}},
 }
 
 

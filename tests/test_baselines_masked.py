@@ -255,6 +255,34 @@ def test_the_body_reads_the_same_clip_positions_as_the_flow_field():
     assert not torch.allclose(masked(codes, frame_mask=frame_mask, **cond), logits, atol=1e-4)
 
 
+def test_the_body_reads_the_same_clip_length_as_the_flow_field():
+    flow = FlowTrainConfig.for_preset("cpu")
+    field = replace(flow.field_config, clip_length=True)
+    config = MaskedTrainConfig.matching(replace(flow, field_config=field)).model
+    assert config.clip_length and config.body().clip_length
+    assert not MaskedTrainConfig.matching(flow).model.clip_length
+    masked = MaskedCodeTransformer(replace(config, num_codes=32, text_dim=16, pooled_dim=16))
+    g = torch.Generator().manual_seed(0)
+    codes = torch.randint(0, 33, (2, 9, 6), generator=g)
+    cond = dict(text_tokens=torch.randn(2, 4, 16, generator=g),
+                text_mask=torch.ones(2, 4, dtype=torch.bool),
+                text_pooled=torch.randn(2, 16, generator=g))
+    frame_mask = torch.ones(2, 9, dtype=torch.bool)
+    frame_mask[1, 5:] = False
+    masked.eval()
+    assert torch.count_nonzero(masked.clip_length.project.weight) == 0
+    with torch.no_grad():
+        for p in masked.parameters():
+            p.copy_(0.2 * torch.randn(p.shape, generator=g))
+    logits = masked(codes, frame_mask=frame_mask, **cond)
+    # a padded clip reads its own length, as the same clip alone does
+    alone = masked(codes[1:, :5], **{k: v[1:] for k, v in cond.items()})
+    torch.testing.assert_close(alone[0], logits[1, :5], atol=1e-4, rtol=1e-4)
+    with torch.no_grad():
+        masked.clip_length.project.weight.zero_()
+    assert not torch.allclose(masked(codes, frame_mask=frame_mask, **cond), logits, atol=1e-4)
+
+
 def test_budget_matches_the_flow_run():
     flow = FlowTrainConfig.for_preset("cpu", steps=123)
     masked = MaskedTrainConfig.matching(flow)

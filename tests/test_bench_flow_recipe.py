@@ -62,3 +62,15 @@ def test_the_cpu_preset_reads_clip_positions_and_the_paper_levers_do_not():
     for name in ("paper", "logit_normal", "code_ce", "no_clip_position"):
         assert not lever_config(name, 3000).field_config.clip_position, name
     assert not masked_lever_config("no_clip_position", 3000).model.clip_position
+
+
+def test_the_clip_length_lever_adds_the_length_to_both_priors_and_keeps_the_positions():
+    from dataclasses import replace
+
+    flow, masked = lever_config("clip_length", 3000), masked_lever_config("clip_length", 3000)
+    preset = lever_config("endpoint_code_ce", 3000)
+    assert flow.field_config == replace(preset.field_config, clip_length=True)
+    assert replace(flow, field_config=preset.field_config) == preset
+    assert masked.model.clip_length and masked.model.clip_position
+    base = masked_lever_config("endpoint_code_ce", 3000)
+    assert masked == replace(base, model=replace(base.model, clip_length=True))

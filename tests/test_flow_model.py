@@ -228,6 +228,43 @@ def test_codebook_head_config_and_shape_errors():
         FlowField(cfg, torch.zeros(P, 8, D))
 
 
+@pytest.mark.parametrize("name", ["self_condition", "clip_position", "clip_length"])
+@pytest.mark.parametrize("value", ["no", 1, None])
+def test_field_switches_refuse_anything_but_a_bool(name, value):
+    with pytest.raises(ValueError, match=f"{name} must be True or False, got {value!r}"):
+        preset_config("cpu", **{name: value})
+
+
+def test_clip_length_conditions_every_frame_on_its_own_clip_s_valid_frame_count():
+    cfg, x, t, cond = _inputs()
+    with_length = preset_config("tiny", group_dim=D, text_dim=16, pooled_dim=16,
+                                velocity_head="linear", clip_length=True)
+    torch.manual_seed(0)
+    plain = _randomise(FlowField(cfg)).eval()
+    model = FlowField(with_length).eval()
+    missing, unexpected = model.load_state_dict(plain.state_dict(), strict=False)
+    assert missing == ["clip_length.project.weight"] and unexpected == []
+    torch.testing.assert_close(model(x, t, **cond), plain(x, t, **cond), rtol=0, atol=0)
+
+    with torch.no_grad():
+        model.clip_length.project.weight.normal_(
+            0, 0.2, generator=torch.Generator().manual_seed(2))
+    frame_mask = torch.ones(3, 12, dtype=torch.bool)
+    frame_mask[0, 7:] = False
+    frame_mask[2, 3:] = False
+    v = model(x, t, frame_mask=frame_mask, **cond)
+    # the length is the clip's valid frames, not the padded batch's
+    alone = model(x[:1, :7], t[:1], **{k: val[:1] for k, val in cond.items()})
+    torch.testing.assert_close(alone[0], v[0, :7], atol=1e-5, rtol=1e-5)
+    assert torch.count_nonzero(v[0, 7:]) == 0
+    from mogeflow.flow.model import clip_length_features, timestep_features
+    features = clip_length_features(frame_mask, 32)
+    torch.testing.assert_close(features, timestep_features(torch.tensor([7., 12., 3.]) / 1000, 32))
+    # integer lengths read as position indices: the highest frequency turns one radian a frame
+    torch.testing.assert_close(features[:, 0], torch.cos(torch.tensor([7., 12., 3.])))
+    assert not torch.allclose(v, plain(x, t, frame_mask=frame_mask, **cond), atol=1e-4)
+
+
 def test_clip_position_reads_each_frame_s_fraction_of_its_own_clip():
     cfg, x, t, cond = _inputs()
     with_position = preset_config("tiny", group_dim=D, text_dim=16, pooled_dim=16,

@@ -166,12 +166,13 @@ def test_cli_takes_the_recipe_levers(builtin_tiny, tiny_tokenizer, tmp_path):
                      str(builtin_tiny.path), "--preset", "tiny", "--steps", "2",
                      "--batch-size", "4", "--loss-weighting", "endpoint", "--code-ce-weight",
                      "0.5", "--time-sampling", "logit_normal", "--self-condition",
-                     "--clip-position", "--out", str(tmp_path / "run")])
+                     "--clip-position", "--clip-length", "--out", str(tmp_path / "run")])
     stored = torch.load(tmp_path / "run" / CHECKPOINT, weights_only=True)["config"]
     config = config_from_dict(FlowTrainConfig, stored)
     assert (config.loss_weighting, config.code_ce_weight, config.time_sampling) == (
         "endpoint", 0.5, "logit_normal")
     assert config.field_config.self_condition and config.field_config.clip_position
+    assert config.field_config.clip_length
 
 
 def test_cli_clip_positions_default_to_the_presets_and_turn_off_on_the_cpu_preset():
@@ -186,6 +187,8 @@ def test_cli_clip_positions_default_to_the_presets_and_turn_off_on_the_cpu_prese
     assert field("--no-clip-position") == preset_config("cpu", clip_position=False)
     assert not field("--preset", "tiny").clip_position
     assert field("--preset", "tiny", "--clip-position").clip_position
+    assert not field().clip_length and field("--clip-length").clip_length
+    assert field("--clip-length") == preset_config("cpu", clip_length=True)
 
 
 def test_length_classes_follow_the_skeletons_shortest_clip():

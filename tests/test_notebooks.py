@@ -130,7 +130,7 @@ def test_editing_notebook_builds_the_interactive_tabs(tiny_chain, tmp_path):
 
 
 @pytest.mark.notebooks
-def test_flow_notebook_trains_the_clip_position_field_when_asked(tiny_chain, tmp_path):
+def test_flow_notebook_trains_the_clip_position_and_length_field_when_asked(tiny_chain, tmp_path):
     import papermill
 
     from mogeflow.flow.prior import load_prior
@@ -141,13 +141,15 @@ def test_flow_notebook_trains_the_clip_position_field_when_asked(tiny_chain, tmp
     papermill.execute_notebook(str(NOTEBOOK_DIR / "03_flow_training.ipynb"),
                                str(tmp_path / "03.ipynb"),
                                parameters={**params, "out_dir": str(out), "steps": 4,
-                                           "clip_position": True},
+                                           "clip_position": True, "clip_length": True},
                                kernel_name="python3", progress_bar=False,
                                cwd=str(NOTEBOOK_DIR.parent))
-    assert json.loads((out / "flow.json").read_text())["clip_position"] is True
+    summary = json.loads((out / "flow.json").read_text())
+    assert summary["clip_position"] is True and summary["clip_length"] is True
     tokenizer = FrozenTokenizer.load(params["tokenizer_dir"])
     prior, _, _ = load_prior(out / "prior", tokenizer_fingerprint=tokenizer.fingerprint)
     assert prior.field.config.clip_position and hasattr(prior.field, "clip_position")
+    assert prior.field.config.clip_length and hasattr(prior.field, "clip_length")
 
 
 @pytest.mark.notebooks

@@ -7,8 +7,8 @@ One token per latent frame, as in the flow prior; the token is the SUM of P per-
 embeddings (each group has K + 1 ids: its K codes and [MASK] = K). The transformer body is the
 flow prior's own `FlowBlock` (rotary self-attention over frames, cross-attention to the text
 tokens, MLP, each AdaLN-Zero) at the flow preset's size; the AdaLN conditioning vector is a
-projection of the pooled text alone (there is no flow time). P classification heads give
-logits over each group's K codes.
+projection of the pooled text (there is no flow time), plus the clip's length with
+`clip_length`. P classification heads give logits over each group's K codes.
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ from torch import nn
 
 from mogeflow.flow.model import (
     PRESETS,
+    ClipLength,
     ClipPosition,
     FlowBlock,
     FlowFieldConfig,
@@ -28,7 +29,8 @@ from mogeflow.flow.model import (
 )
 
 # the flow field's settings this transformer's body shares with it
-BODY_FIELDS = ("hidden", "depth", "heads", "mlp_ratio", "dropout", "clip_position")
+BODY_FIELDS = ("hidden", "depth", "heads", "mlp_ratio", "dropout", "clip_position",
+               "clip_length")
 
 
 @dataclass
@@ -43,6 +45,8 @@ class MaskedTransformerConfig:
         dropout: the body's residual-branch dropout in training (`FlowFieldConfig.dropout`).
         clip_position: each frame token also reads how far into its clip it is
             (`FlowFieldConfig.clip_position`, the same `ClipPosition`).
+        clip_length: the conditioning vector also reads the clip's number of valid latent
+            frames (`FlowFieldConfig.clip_length`, the same `ClipLength`).
     """
 
     num_groups: int = 6
@@ -55,6 +59,7 @@ class MaskedTransformerConfig:
     pooled_dim: int = 384
     dropout: float = 0.0
     clip_position: bool = False
+    clip_length: bool = False
 
     def __post_init__(self) -> None:
         self.body()  # the flow config validates hidden / heads
@@ -68,7 +73,8 @@ class MaskedTransformerConfig:
         return FlowFieldConfig(num_groups=self.num_groups, hidden=self.hidden, depth=self.depth,
                                heads=self.heads, mlp_ratio=self.mlp_ratio,
                                text_dim=self.text_dim, pooled_dim=self.pooled_dim,
-                               dropout=self.dropout, clip_position=self.clip_position)
+                               dropout=self.dropout, clip_position=self.clip_position,
+                               clip_length=self.clip_length)
 
     @classmethod
     def for_flow_preset(cls, preset: str, *, num_groups: int, num_codes: int, text_dim: int,
@@ -100,6 +106,8 @@ class MaskedCodeTransformer(nn.Module):
                                      for _ in range(c.num_groups))
         if c.clip_position:
             self.clip_position = ClipPosition(h)
+        if c.clip_length:
+            self.clip_length = ClipLength(h)
         self.pooled_in = nn.Sequential(nn.Linear(c.pooled_dim, h), nn.SiLU(), nn.Linear(h, h))
         self.text_in = nn.Sequential(nn.LayerNorm(c.text_dim), nn.Linear(c.text_dim, h))
         self.blocks = nn.ModuleList(FlowBlock(body) for _ in range(c.depth))
@@ -110,7 +118,8 @@ class MaskedCodeTransformer(nn.Module):
 
     def reset_parameters(self) -> None:
         """Xavier linears, small embeddings; AdaLN-Zero gates and output heads start at zero
-        (every block the identity, uniform logits), and so does the clip-position projection."""
+        (every block the identity, uniform logits), and so do the clip-position and clip-length
+        projections."""
         for m in self.modules():
             if isinstance(m, nn.Linear):
                 nn.init.xavier_uniform_(m.weight)
@@ -121,6 +130,7 @@ class MaskedCodeTransformer(nn.Module):
         zeroed = [b.modulation[-1] for b in self.blocks] + [self.modulation_out[-1],
                                                            *self.group_out]
         zeroed += [self.clip_position.project] if self.config.clip_position else []
+        zeroed += [self.clip_length.project] if self.config.clip_length else []
         for m in zeroed:
             nn.init.zeros_(m.weight)
             if m.bias is not None:
@@ -158,6 +168,8 @@ class MaskedCodeTransformer(nn.Module):
             h = h + self.clip_position(frame_mask)
         h = h * frame_mask[..., None]
         cond = self.pooled_in(text_pooled)
+        if c.clip_length:
+            cond = cond + self.clip_length(frame_mask)
         text = self.text_in(text_tokens)
         rope = rotary_angles(n, c.hidden // c.heads, codes.device)
         frame_keys = frame_mask[:, None, None, :]

@@ -8,8 +8,9 @@ projection to H/P, and the P projections are concatenated to the hidden size. A 
 flow-time embedding through an MLP, plus a projection of the pooled text vector, is the
 conditioning vector that drives AdaLN-Zero modulation in every block. Rotary position
 embeddings on the frame index enter self-attention; with `clip_position` each frame token also
-reads where in its clip it is (its index as a fraction of the clip's valid frames). Per-group
-output heads map back to D.
+reads where in its clip it is (its index as a fraction of the clip's valid frames), and with
+`clip_length` the conditioning vector also carries how many latent frames the clip has.
+Per-group output heads map back to D.
 
 Text tokens enter through CROSS-attention (frames query, text tokens are keys/values), not the
 reference's joint attention. Why: the text states come from a frozen encoder that already
@@ -77,6 +78,11 @@ class FlowFieldConfig:
             embeddings give only the offsets between frames, so without it no frame knows how
             far into its clip it is, which a caption's counts and distances ("jumps three
             times", "walks forward a few steps") spread over. Not in the paper's field.
+        clip_length: the conditioning vector also reads the clip's number of valid latent
+            frames n (`ClipLength`, added to the flow-time and pooled-text conditioning).
+            Neither rotary offsets nor the fraction i / (n - 1) say how long the clip is, so
+            without it a frame cannot tell three punches in 2 s from three in 9 s. Not in the
+            paper's field.
     """
 
     num_groups: int = 6
@@ -94,8 +100,13 @@ class FlowFieldConfig:
     self_condition: bool = False
     dropout: float = 0.0
     clip_position: bool = False
+    clip_length: bool = False
 
     def __post_init__(self) -> None:
+        for name in ("self_condition", "clip_position", "clip_length"):
+            # a notebook parameter or JSON string such as "no" would otherwise read as True
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name} must be True or False, got {getattr(self, name)!r}")
         if not 0 <= self.dropout < 1:
             raise ValueError(f"dropout must be in [0, 1), got {self.dropout}")
         if self.velocity_head not in VELOCITY_HEADS:
@@ -174,6 +185,30 @@ class ClipPosition(nn.Module):
     def forward(self, frame_mask: torch.Tensor) -> torch.Tensor:
         """frame_mask (B, T) bool, True = valid -> (B, T, H)."""
         features = clip_position_features(frame_mask, self.features)
+        return self.project(features.to(self.project.weight.dtype))
+
+
+def clip_length_features(frame_mask: torch.Tensor, dim: int) -> torch.Tensor:
+    """Sinusoidal features (B, dim) of each clip's number of valid latent frames n, from
+    frame_mask (B, T) (True = valid): n read as a position index, frequencies 1 to 1e-4."""
+    return timestep_features(frame_mask.sum(1).float() / 1000.0, dim)
+
+
+class ClipLength(nn.Module):
+    """Each clip's number of valid latent frames, as an addition (B, H) to the conditioning
+    vector: `clip_length_features` through a linear that starts at zero, so a model starts as
+    the one without it. Shared by the flow field and the categorical prior's transformer."""
+
+    features = 64
+
+    def __init__(self, hidden: int) -> None:
+        super().__init__()
+        self.project = nn.Linear(self.features, hidden, bias=False)
+        nn.init.zeros_(self.project.weight)
+
+    def forward(self, frame_mask: torch.Tensor) -> torch.Tensor:
+        """frame_mask (B, T) bool, True = valid -> (B, H)."""
+        features = clip_length_features(frame_mask, self.features)
         return self.project(features.to(self.project.weight.dtype))
 
 
@@ -270,6 +305,8 @@ class FlowField(nn.Module):
                 for _ in range(c.num_groups))
         if c.clip_position:
             self.clip_position = ClipPosition(h)
+        if c.clip_length:
+            self.clip_length = ClipLength(h)
         self.time_mlp = nn.Sequential(nn.Linear(c.time_freq_dim, h), nn.SiLU(), nn.Linear(h, h))
         self.pooled_in = nn.Linear(c.pooled_dim, h)
         self.text_in = nn.Sequential(nn.LayerNorm(c.text_dim), nn.Linear(c.text_dim, h))
@@ -289,8 +326,8 @@ class FlowField(nn.Module):
 
     def reset_parameters(self) -> None:
         """Xavier linears; AdaLN-Zero: modulations and output heads start at zero, and so do
-        the self-conditioning and clip-position projections (the field starts as one without
-        them)."""
+        the self-conditioning, clip-position and clip-length projections (the field starts as
+        one without them)."""
         for m in self.modules():
             if isinstance(m, nn.Linear):
                 nn.init.xavier_uniform_(m.weight)
@@ -300,6 +337,7 @@ class FlowField(nn.Module):
         zeroed += [self.modulation_out[-1], *self.group_out]
         zeroed += list(self.self_cond_in) if self.config.self_condition else []
         zeroed += [self.clip_position.project] if self.config.clip_position else []
+        zeroed += [self.clip_length.project] if self.config.clip_length else []
         for m in zeroed:
             nn.init.zeros_(m.weight)
             if m.bias is not None:
@@ -374,6 +412,8 @@ class FlowField(nn.Module):
         h = h * frame_mask[..., None]
         cond = self.time_mlp(timestep_features(t, self.config.time_freq_dim).to(x.dtype))
         cond = cond + self.pooled_in(text_pooled)
+        if self.config.clip_length:
+            cond = cond + self.clip_length(frame_mask).to(x.dtype)
         text = self.text_in(text_tokens)
         rope = rotary_angles(n, self.config.hidden // self.config.heads, x.device)
         frame_keys = frame_mask[:, None, None, :]

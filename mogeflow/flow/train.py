@@ -400,6 +400,9 @@ def _parse(argv=None) -> argparse.Namespace:
     p.add_argument("--clip-position", action=argparse.BooleanOptionalAction, default=None,
                    help="each frame also reads how far into its clip it is "
                         "(FlowFieldConfig.clip_position; default: the preset's, on for cpu)")
+    p.add_argument("--clip-length", action=argparse.BooleanOptionalAction, default=None,
+                   help="the conditioning also reads the clip's number of latent frames "
+                        "(FlowFieldConfig.clip_length; default: the preset's, off for all)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--text", default="minilm", choices=("minilm", "clip"))
     p.add_argument("--clip-path", default="", help="local CLIP weights for --text clip")
@@ -419,7 +422,8 @@ def config_from_args(args: argparse.Namespace) -> FlowTrainConfig:
                  if v is not None}
     field = {k: v for k, v in {"velocity_head": args.velocity_head,
                                "self_condition": args.self_condition or None,
-                               "clip_position": args.clip_position}.items()
+                               "clip_position": args.clip_position,
+                               "clip_length": args.clip_length}.items()
              if v is not None}
     if field:
         overrides["field_config"] = preset_config(args.preset, **field)
