@@ -61,6 +61,7 @@ LEVERS = {
     "lr2e-3": {"lr": 2e-3},
     "lr4e-3": {"lr": 4e-3},
     "cpu_logit_normal": {"time_sampling": "logit_normal"},
+    "code_ce3": {"code_ce_weight": 3.0},
     "self_cond": {"field": {"self_condition": True}},
     # depth against width at the cpu preset's parameter count (within 10%: +1% and +7%)
     "deep6": {"field": {"depth": 6, "hidden": 120}},

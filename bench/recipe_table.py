@@ -46,6 +46,9 @@ Reads, from bench/results:
                         (`quality_cpu_no_clip_position`),
                         `_guidance` both at s = 1.5 and 3 (`--guidance 1.5 3 --repeats 5`), and
                         `_seed1` / `_seed2` both trained from seed 1 / 2 (`--seed N`);
+- flow_recipe_3000_clip_length.json  both priors also reading their clip's length
+                        (`--levers clip_length --masked-levers clip_length --tag clip_length`),
+                        gathered beside the headline's rows (`quality_cpu`, same draws);
 - guidance.json         guidance scale and interval on the shipped prior (`bench/guidance.py`),
                         `_temporal4_6000` the scale on the 6000-step MoGeFlow (`--tag`), and
                         `_shipped_low` s <= 1 on the shipped 3000-step one;
@@ -224,6 +227,19 @@ def clip_position_across_seeds() -> list[dict]:
         "clip_position) beside the headline's from seed 0, on the same draws")
 
 
+def clip_length_at_3000() -> list[dict]:
+    """Both priors reading their clip's length on top of the positions (`clip_length`, one
+    scoring run, `flow_recipe_3000_clip_length`) beside the headline's priors with positions
+    only (`quality_cpu`, same tokenizer, evaluator, seed and draws)."""
+    return beside_quality_rows(
+        "flow_recipe_3000_clip_length", "quality_cpu",
+        {"MoGeFlow (positions only)": "MoGeFlow nearest",
+         "categorical (positions only)": "categorical prior"}, "categorical_clip_length s=2",
+        "both priors reading their clip's length on top of each frame's position (clip_length, "
+        "3000 steps, the shipped weight-4 PartVQ), beside the headline's positions-only rows "
+        "on the same draws")
+
+
 def temperature_runs() -> list[tuple[str, str, str]]:
     """(result name, section title, baseline) of every `bench/head_temperature.py` result."""
     runs = []
@@ -282,6 +298,7 @@ def sections() -> list[dict]:
     out += dropout_at_6000_on_the_10000_step_partvq()
     out += clip_position_at_3000()
     out += clip_position_across_seeds()
+    out += clip_length_at_3000()
     for name, title, baseline in (
             ("training_steps", "optimiser steps, both priors (one complete run per count)",
              "MoGeFlow 3000"),

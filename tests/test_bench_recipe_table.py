@@ -181,17 +181,16 @@ def test_the_clip_position_headline_is_the_cpu_preset_on_the_old_headlines_draws
     tokenizer, evaluator and draws of quality_cpu_no_clip_position (the recipe without them):
     the README pairs the two tables repeat by repeat."""
     from mogeflow.baselines.masked import MaskedTrainConfig
-    from mogeflow.configs import config_to_dict
+    from mogeflow.configs import config_from_dict
     from mogeflow.flow.train import FlowTrainConfig
 
     now = json.loads((RESULTS / "quality_cpu.json").read_text())
     before = json.loads((RESULTS / "quality_cpu_no_clip_position.json").read_text())
-    def as_written(config):
-        return json.loads(json.dumps(config_to_dict(config)))
-
+    # read as a loader reads them: settings added since (clip_length) take their defaults
     flow = FlowTrainConfig.for_preset("cpu")
-    assert now["budget"]["flow"] == as_written(flow)
-    assert now["budget"]["masked"] == as_written(MaskedTrainConfig.matching(flow))
+    assert config_from_dict(FlowTrainConfig, now["budget"]["flow"]) == flow
+    assert config_from_dict(MaskedTrainConfig, now["budget"]["masked"]) == \
+        MaskedTrainConfig.matching(flow)
     assert "clip_position" not in before["budget"]["flow"]["field_config"]
     ours, theirs = now["splits"]["test"], before["splits"]["test"]
     assert ours["protocol"]["repeat_seeds"] == theirs["protocol"]["repeat_seeds"]
@@ -221,3 +220,22 @@ def test_the_seed1_priors_pair_with_the_headlines_repeat_by_repeat():
     base = np.array(test["per_repeat"]["MoGeFlow nearest"]["FID"])
     ours = np.array(seed1["table"]["per_repeat"]["clip_position s=2"]["FID"])
     assert np.isclose(section["paired_fid"]["clip_position s=2"][0], (ours - base).mean())
+
+
+def test_the_clip_length_priors_pair_with_the_headline_s_positions_only_rows():
+    """flow_recipe_3000_clip_length trains both priors with the clip's length on top of the
+    cpu preset (seed 0) and scores them on the headline's draws; its section pairs each row
+    against the categorical prior with the length."""
+    from bench.recipe_table import clip_length_at_3000
+
+    record = json.loads((RESULTS / "flow_recipe_3000_clip_length.json").read_text())
+    headline = json.loads((RESULTS / "quality_cpu.json").read_text())
+    assert record["seed"] == 0 and record["levers"] == {"clip_length": {"field": {
+        "clip_length": True}}}
+    assert_scored_on_the_same_draws(record, headline)
+    (section,) = clip_length_at_3000()
+    base = np.array(record["table"]["per_repeat"]["categorical_clip_length s=2"]["FID"])
+    test = headline["splits"]["test"]
+    positions_only = np.array(test["per_repeat"]["categorical prior"]["FID"])
+    assert np.isclose(section["paired_fid"]["categorical (positions only)"][0],
+                      (positions_only - base).mean())
