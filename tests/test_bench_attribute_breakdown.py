@@ -110,7 +110,8 @@ def test_bad_arguments_are_refused_before_anything_is_loaded(tmp_path, capsys):
     ("attribute_breakdown", "quality_cpu_no_clip_position"),
     ("attribute_breakdown_temporal4_10000", "quality_cpu_temporal4_10000"),
     ("attribute_breakdown_clip_position", "quality_cpu_no_clip_position"),
-    ("attribute_breakdown_headline", "quality_cpu")])
+    ("attribute_breakdown_headline", "quality_cpu"),
+    ("attribute_breakdown_clip_length", "quality_cpu")])
 def test_the_committed_breakdown_adds_up_to_its_quality_result(name, quality):
     import json
 
