@@ -62,6 +62,11 @@ LEVERS = {
     "lr4e-3": {"lr": 4e-3},
     "cpu_logit_normal": {"time_sampling": "logit_normal"},
     "code_ce3": {"code_ce_weight": 3.0},
+    # the code cross-entropy's target spread over near codes by codebook geometry (tau 0.03:
+    # on the shipped PartVQ the true code keeps 65% of the target on average; nearest
+    # neighbours lie at d^2 ~0.05, code pairs at a median 1.3): a near miss decodes alike, so
+    # it costs less
+    "code_ce_geometric": {"code_ce_smoothing": 0.03},
     "self_cond": {"field": {"self_condition": True}},
     # depth against width at the cpu preset's parameter count (within 10%: +1% and +7%)
     "deep6": {"field": {"depth": 6, "hidden": 120}},

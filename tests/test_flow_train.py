@@ -157,6 +157,66 @@ def test_endpoint_weighting_is_the_endpoint_mse_and_code_ce_the_code_cross_entro
     assert float(terms.velocity) > float(terms.flow)  # 1 / (1 - t)^2 > 1 weights the velocity
 
 
+def test_geometric_code_targets_spread_by_codebook_distance():
+    from mogeflow.flow.train import code_targets
+
+    g = torch.Generator().manual_seed(0)
+    books = torch.randn(2, 16, 8, generator=g)
+    books[0, 1] = books[0, 0] + 0.05  # code 1 is code 0's near twin in group 0
+    targets = code_targets(books, 0.05)
+    assert targets.shape == (2, 16, 16)
+    torch.testing.assert_close(targets.sum(-1), torch.ones(2, 16))
+    # the true code keeps the most mass, its near twin the next, far codes next to none
+    assert bool((targets.argmax(-1) == torch.arange(16)).all())
+    assert targets[0, 0, 1] > 0.3 and targets[0, 0, 2:].max() < 1e-6
+    d2 = (books[0, 0] - books[0]).pow(2).mean(-1)
+    torch.testing.assert_close(targets[0, 0], torch.softmax(-d2 / 0.05, -1))
+    # a small tau gives the one-hot target back
+    torch.testing.assert_close(code_targets(books, 1e-4)[1], torch.eye(16))
+    with pytest.raises(ValueError, match="tau must be > 0"):
+        code_targets(books, 0.0)
+
+
+def test_geometric_code_ce_is_the_cross_entropy_against_the_soft_targets(
+        tmp_path, encoder, data):
+    from mogeflow.flow.model import preset_config
+    from mogeflow.flow.path import RectifiedPath
+    from mogeflow.flow.prior import FlowPrior
+    from mogeflow.flow.train import code_targets, losses
+
+    batch = _lever_batch(encoder, data, tmp_path)
+    config = preset_config("tiny", num_groups=6, group_dim=32, num_codes=128,
+                           text_dim=encoder.dim, pooled_dim=encoder.pooled_dim)
+    torch.manual_seed(0)
+    books = torch.randn(6, 128, 32)
+    books[:, 1::2] = books[:, 0::2] + 0.05  # every even code has a near twin
+    model = FlowPrior(config, books)
+    for p in model.field.group_out:
+        torch.nn.init.normal_(p.weight, std=0.1)
+    hard = losses(model, batch, code_ce=True)
+    one_hot = torch.eye(128).expand(6, 128, 128)
+    torch.testing.assert_close(losses(model, batch, code_ce=True, targets=one_hot).code_ce,
+                               hard.code_ce)
+    soft = code_targets(books, 0.05)
+    terms = losses(model, batch, code_ce=True, targets=soft)
+    s = RectifiedPath().sample(batch.x_0, batch.x_1, batch.t)
+    _, _, logits = model(s.x_t, s.t, **batch.text, frame_mask=batch.frame_mask,
+                         length_pooled=batch.length_pooled)
+    target = soft[torch.arange(6), batch.codes]  # (B, T, P, K)
+    per = -(target * logits.log_softmax(-1)).sum(-1).mean(-1)
+    mask = batch.frame_mask
+    torch.testing.assert_close(terms.code_ce, (per * mask).sum() / mask.sum(), rtol=1e-4,
+                               atol=1e-6)
+    assert torch.equal(terms.flow, hard.flow)
+
+
+def test_code_ce_smoothing_is_checked():
+    with pytest.raises(ValueError, match="code_ce_smoothing must be >= 0"):
+        _config(code_ce_weight=1.0, code_ce_smoothing=-0.1)
+    with pytest.raises(ValueError, match="needs code_ce_weight > 0"):
+        _config(code_ce_weight=0.0, code_ce_smoothing=0.05)
+
+
 def test_cli_takes_the_recipe_levers(builtin_tiny, tiny_tokenizer, tmp_path):
     from mogeflow.configs import config_from_dict
     from mogeflow.flow import train as flow_train
@@ -165,14 +225,15 @@ def test_cli_takes_the_recipe_levers(builtin_tiny, tiny_tokenizer, tmp_path):
     flow_train.main(["--tokenizer-dir", str(tmp_path / "tok"), "--dataset",
                      str(builtin_tiny.path), "--preset", "tiny", "--steps", "2",
                      "--batch-size", "4", "--loss-weighting", "endpoint", "--code-ce-weight",
-                     "0.5", "--time-sampling", "logit_normal", "--self-condition",
+                     "0.5", "--code-ce-smoothing", "0.05", "--time-sampling", "logit_normal",
+                     "--self-condition",
                      "--clip-position", "--clip-length", "--out", str(tmp_path / "run")])
     stored = torch.load(tmp_path / "run" / CHECKPOINT, weights_only=True)["config"]
     config = config_from_dict(FlowTrainConfig, stored)
     assert (config.loss_weighting, config.code_ce_weight, config.time_sampling) == (
         "endpoint", 0.5, "logit_normal")
     assert config.field_config.self_condition and config.field_config.clip_position
-    assert config.field_config.clip_length
+    assert config.field_config.clip_length and config.code_ce_smoothing == 0.05
 
 
 def test_cli_clip_positions_default_to_the_presets_and_turn_off_on_the_cpu_preset():

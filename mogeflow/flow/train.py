@@ -71,6 +71,10 @@ class FlowTrainConfig:
             which does not let the t -> 1 end dominate the loss.
         code_ce_weight: weight of a cross-entropy of the codebook head's logits against the
             true code of each (frame, group): a departure from the paper's flow-only loss.
+        code_ce_smoothing: tau > 0 spreads that cross-entropy's target over the group's codes
+            by codebook geometry, softmax(-d^2 / tau) with d^2 the mean squared per-dim
+            distance to the true code in the flow's normalised space (`code_targets`), so a
+            near miss that decodes alike costs less than a far one; 0 = the one-hot target.
     """
 
     def __post_init__(self) -> None:
@@ -84,6 +88,11 @@ class FlowTrainConfig:
             raise ValueError(f"time_scale must be > 0, got {self.time_scale}")
         if self.code_ce_weight < 0:
             raise ValueError(f"code_ce_weight must be >= 0, got {self.code_ce_weight}")
+        if self.code_ce_smoothing < 0:
+            raise ValueError(f"code_ce_smoothing must be >= 0, got {self.code_ce_smoothing}")
+        if self.code_ce_smoothing > 0 and self.code_ce_weight == 0:
+            raise ValueError("code_ce_smoothing shapes the code cross-entropy's target; it needs "
+                             "code_ce_weight > 0")
         head = self.field_config.velocity_head if self.field_config is not None else None
         if self.code_ce_weight > 0 and head == "linear":
             raise ValueError("code_ce_weight needs the codebook velocity head (the linear head "
@@ -108,6 +117,7 @@ class FlowTrainConfig:
     time_scale: float = 1.0
     loss_weighting: str = "velocity"
     code_ce_weight: float = 0.0
+    code_ce_smoothing: float = 0.0
     val_every: int = 250
     val_batches: int = 4
     checkpoint_every: int = 500
@@ -217,13 +227,26 @@ class FlowLosses:
     length: torch.Tensor
 
 
+def code_targets(codebooks: torch.Tensor, tau: float) -> torch.Tensor:
+    """(P, K, K) soft code targets: row [p, k] is group p's target when its true code is k,
+    softmax over codes j of -d^2(k, j) / tau, d^2 the mean squared per-dim distance between
+    the entries of codebooks (P, K, D)."""
+    if not tau > 0:
+        raise ValueError(f"tau must be > 0, got {tau}")
+    books = codebooks.float()
+    d2 = torch.cdist(books, books).pow(2) / books.shape[-1]
+    return torch.softmax(-d2 / tau, dim=-1)
+
+
 def losses(model: torch.nn.Module, batch: Batch, world: int = 1, *,
            weighting: str = "velocity", code_ce: bool = False,
-           min_remaining_time: float = 0.05) -> FlowLosses:
+           min_remaining_time: float = 0.05,
+           targets: torch.Tensor | None = None) -> FlowLosses:
     """The loss terms of one batch shard.
 
     Frame terms are normalised by the GLOBAL number of valid frames (times the world size,
     since DDP averages gradients), so a sharded step equals the single-process step.
+    `targets` (P, K, K, from `code_targets`) replaces the code cross-entropy's one-hot target.
     With `batch.self_condition`, a first pass without gradient estimates the endpoint and the
     loss is that of the second pass, which reads the estimate (self-conditioning).
     """
@@ -245,7 +268,12 @@ def losses(model: torch.nn.Module, batch: Batch, world: int = 1, *,
         flow = (err * remaining[:, None].pow(2) * batch.frame_mask).sum() * scale
     ce = velocity.new_zeros(())
     if code_ce:
-        per = F.cross_entropy(code_logits.flatten(0, 2).float(), batch.codes.flatten(),
+        if targets is None:
+            truth = batch.codes.flatten()
+        else:
+            groups = torch.arange(batch.codes.shape[-1], device=batch.codes.device)
+            truth = targets.to(code_logits.device)[groups, batch.codes].flatten(0, 2)
+        per = F.cross_entropy(code_logits.flatten(0, 2).float(), truth,
                               reduction="none").view(batch.codes.shape).mean(-1)
         ce = (per * batch.frame_mask).sum() * scale
     return FlowLosses(flow, velocity, ce, F.cross_entropy(length_logits, batch.length_class))
@@ -283,6 +311,8 @@ class FlowTask(TrainTask):
         self.model, self.config, self.num_samples = model, config, len(maker.data)
         self.maker, self.val_maker, self._partners = maker, val_maker, partners
         self.evaluate = evaluate
+        self.targets = (code_targets(model.field.codebooks, config.code_ce_smoothing)
+                        if config.code_ce_smoothing > 0 else None)
 
     def loss(self, model, step, sampler) -> StepOutput:
         batch = self.maker.make(sampler.global_indices(step), sampler.step_generator(step),
@@ -290,7 +320,8 @@ class FlowTask(TrainTask):
         c = self.config
         terms = losses(model, batch, sampler.world_size, weighting=c.loss_weighting,
                        code_ce=c.code_ce_weight > 0,
-                       min_remaining_time=c.field_config.min_remaining_time)
+                       min_remaining_time=c.field_config.min_remaining_time,
+                       targets=self.targets)
         logs = {"flow": terms.velocity.detach(), "length": terms.length.detach()}
         if c.loss_weighting != "velocity":
             logs["weighted_flow"] = terms.flow.detach()
@@ -393,6 +424,9 @@ def _parse(argv=None) -> argparse.Namespace:
     p.add_argument("--code-ce-weight", type=float,
                    help="code cross-entropy weight, codebook head only; 0 = the paper's "
                         "flow-only loss (default: the preset's)")
+    p.add_argument("--code-ce-smoothing", type=float,
+                   help="spread the code cross-entropy's target by codebook distance, "
+                        "softmax(-d^2 / tau); 0 = one-hot (default: the preset's)")
     p.add_argument("--velocity-head", choices=VELOCITY_HEADS,
                    help="the field's output head (default: the preset's)")
     p.add_argument("--self-condition", action="store_true",
@@ -418,7 +452,8 @@ def config_from_args(args: argparse.Namespace) -> FlowTrainConfig:
     overrides = {k: v for k, v in {"steps": args.steps, "batch_size": args.batch_size,
                                    "lr": args.lr, "time_sampling": args.time_sampling,
                                    "loss_weighting": args.loss_weighting,
-                                   "code_ce_weight": args.code_ce_weight}.items()
+                                   "code_ce_weight": args.code_ce_weight,
+                                   "code_ce_smoothing": args.code_ce_smoothing}.items()
                  if v is not None}
     field = {k: v for k, v in {"velocity_head": args.velocity_head,
                                "self_condition": args.self_condition or None,
