@@ -74,3 +74,14 @@ def test_the_clip_length_lever_adds_the_length_to_both_priors_and_keeps_the_posi
     assert masked.model.clip_length and masked.model.clip_position
     base = masked_lever_config("endpoint_code_ce", 3000)
     assert masked == replace(base, model=replace(base.model, clip_length=True))
+
+
+@pytest.mark.parametrize("name, setting, value", [("code_ce_geometric", "code_ce_smoothing", 0.03),
+                                                  ("code_ce3", "code_ce_weight", 3.0)])
+def test_a_code_loss_lever_changes_the_flow_alone(name, setting, value):
+    from dataclasses import replace
+
+    preset = lever_config("endpoint_code_ce", 3000)
+    assert lever_config(name, 3000) == replace(preset, **{setting: value})
+    with pytest.raises(SystemExit, match=setting):
+        masked_lever_config(name, 3000)
