@@ -38,6 +38,7 @@ zero (the codebook head's starts as the pull towards the codebook mean).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import torch
@@ -169,13 +170,14 @@ def clip_position_features(frame_mask: torch.Tensor, dim: int) -> torch.Tensor:
     return timestep_features(fraction.flatten(), dim).view(b, n, dim)
 
 
-class ClipPosition(nn.Module):
-    """Each frame's index as a fraction of its clip's valid frames, as an addition (B, T, H)
-    to the frame tokens: `clip_position_features` through a linear that starts at zero, so a
-    model starts as the one without it. Shared by the flow field and the categorical prior's
-    transformer, so the two read the same positions."""
+class ClipFeatures(nn.Module):
+    """A sinusoidal description of each clip (`describe`, from the frame mask) as an addition
+    to the hidden states, through a linear that starts at zero, so a model starts as the one
+    without it. The flow field and the categorical prior's transformer share the subclasses,
+    so the two read the same features."""
 
     features = 64
+    describe: Callable[[torch.Tensor, int], torch.Tensor]  # (frame_mask, dim), per subclass
 
     def __init__(self, hidden: int) -> None:
         super().__init__()
@@ -183,9 +185,16 @@ class ClipPosition(nn.Module):
         nn.init.zeros_(self.project.weight)
 
     def forward(self, frame_mask: torch.Tensor) -> torch.Tensor:
-        """frame_mask (B, T) bool, True = valid -> (B, T, H)."""
-        features = clip_position_features(frame_mask, self.features)
+        """frame_mask (B, T) bool, True = valid -> the description projected to H."""
+        features = self.describe(frame_mask, self.features)
         return self.project(features.to(self.project.weight.dtype))
+
+
+class ClipPosition(ClipFeatures):
+    """Each frame's index as a fraction of its clip's valid frames, (B, T, H), added to the
+    frame tokens."""
+
+    describe = staticmethod(clip_position_features)
 
 
 def clip_length_features(frame_mask: torch.Tensor, dim: int) -> torch.Tensor:
@@ -194,22 +203,10 @@ def clip_length_features(frame_mask: torch.Tensor, dim: int) -> torch.Tensor:
     return timestep_features(frame_mask.sum(1).float() / 1000.0, dim)
 
 
-class ClipLength(nn.Module):
-    """Each clip's number of valid latent frames, as an addition (B, H) to the conditioning
-    vector: `clip_length_features` through a linear that starts at zero, so a model starts as
-    the one without it. Shared by the flow field and the categorical prior's transformer."""
+class ClipLength(ClipFeatures):
+    """Each clip's number of valid latent frames, (B, H), added to the conditioning vector."""
 
-    features = 64
-
-    def __init__(self, hidden: int) -> None:
-        super().__init__()
-        self.project = nn.Linear(self.features, hidden, bias=False)
-        nn.init.zeros_(self.project.weight)
-
-    def forward(self, frame_mask: torch.Tensor) -> torch.Tensor:
-        """frame_mask (B, T) bool, True = valid -> (B, H)."""
-        features = clip_length_features(frame_mask, self.features)
-        return self.project(features.to(self.project.weight.dtype))
+    describe = staticmethod(clip_length_features)
 
 
 def rotary_angles(num_frames: int, head_dim: int, device: torch.device,
