@@ -49,6 +49,9 @@ Reads, from bench/results:
 - flow_recipe_3000_clip_length.json  both priors also reading their clip's length
                         (`--levers clip_length --masked-levers clip_length --tag clip_length`),
                         gathered beside the headline's rows (`quality_cpu`, same draws);
+- flow_recipe_3000_flow_levers.json  the flow's own levers on the cpu preset (`--levers
+                        cpu_logit_normal code_ce3 code_ce_geometric --no-masked --tag
+                        flow_levers`), gathered beside the headline's rows;
 - guidance.json         guidance scale and interval on the shipped prior (`bench/guidance.py`),
                         `_temporal4_6000` the scale on the 6000-step MoGeFlow (`--tag`), and
                         `_shipped_low` s <= 1 on the shipped 3000-step one;
@@ -240,6 +243,18 @@ def clip_length_at_3000() -> list[dict]:
         "on the same draws")
 
 
+def flow_levers_at_3000() -> list[dict]:
+    """Levers of the flow's own training on the cpu preset (`flow_recipe_3000_flow_levers`:
+    logit-normal time sampling, the code cross-entropy at weight 3, its geometric target),
+    beside the headline's MoGeFlow and categorical rows (`quality_cpu`, same draws)."""
+    return beside_quality_rows(
+        "flow_recipe_3000_flow_levers", "quality_cpu",
+        {"MoGeFlow (cpu preset)": "MoGeFlow nearest", "categorical": "categorical prior"},
+        "MoGeFlow (cpu preset)", "the flow's own training levers on the cpu preset (3000 "
+        "steps, seed 0, the shipped weight-4 PartVQ), beside the headline's rows on the same "
+        "draws")
+
+
 def temperature_runs() -> list[tuple[str, str, str]]:
     """(result name, section title, baseline) of every `bench/head_temperature.py` result."""
     runs = []
@@ -299,6 +314,7 @@ def sections() -> list[dict]:
     out += clip_position_at_3000()
     out += clip_position_across_seeds()
     out += clip_length_at_3000()
+    out += flow_levers_at_3000()
     for name, title, baseline in (
             ("training_steps", "optimiser steps, both priors (one complete run per count)",
              "MoGeFlow 3000"),

@@ -227,12 +227,14 @@ def test_the_body_takes_the_dropout_in_training_only():
     assert not torch.allclose(masked(codes, **cond), masked(codes, **cond))
 
 
-def test_the_body_reads_the_same_clip_positions_as_the_flow_field():
+@pytest.mark.parametrize("option", ["clip_position", "clip_length"])
+def test_the_body_reads_the_same_clip_features_as_the_flow_field(option):
     flow = FlowTrainConfig.for_preset("cpu")
-    field = replace(flow.field_config, clip_position=True)
+    field = replace(flow.field_config, **{option: True})
     config = MaskedTrainConfig.matching(replace(flow, field_config=field)).model
-    assert config.clip_position and config.body().clip_position
+    assert getattr(config, option) and getattr(config.body(), option)
     masked = MaskedCodeTransformer(replace(config, num_codes=32, text_dim=16, pooled_dim=16))
+    projection = getattr(masked, option).project
     g = torch.Generator().manual_seed(0)
     codes = torch.randint(0, 33, (2, 9, 6), generator=g)
     cond = dict(text_tokens=torch.randn(2, 4, 16, generator=g),
@@ -241,45 +243,17 @@ def test_the_body_reads_the_same_clip_positions_as_the_flow_field():
     frame_mask = torch.ones(2, 9, dtype=torch.bool)
     frame_mask[1, 5:] = False
     masked.eval()
-    # the projection starts at zero: the model starts as the one without positions
-    assert torch.count_nonzero(masked.clip_position.project.weight) == 0
+    # the projection starts at zero: the model starts as the one without the option
+    assert torch.count_nonzero(projection.weight) == 0
     with torch.no_grad():
         for p in masked.parameters():
             p.copy_(0.2 * torch.randn(p.shape, generator=g))
     logits = masked(codes, frame_mask=frame_mask, **cond)
-    # a padded clip reads its positions as the same clip alone does
+    # a padded clip reads its positions / length as the same clip alone does
     alone = masked(codes[1:, :5], **{k: v[1:] for k, v in cond.items()})
     torch.testing.assert_close(alone[0], logits[1, :5], atol=1e-4, rtol=1e-4)
     with torch.no_grad():
-        masked.clip_position.project.weight.zero_()
-    assert not torch.allclose(masked(codes, frame_mask=frame_mask, **cond), logits, atol=1e-4)
-
-
-def test_the_body_reads_the_same_clip_length_as_the_flow_field():
-    flow = FlowTrainConfig.for_preset("cpu")
-    field = replace(flow.field_config, clip_length=True)
-    config = MaskedTrainConfig.matching(replace(flow, field_config=field)).model
-    assert config.clip_length and config.body().clip_length
-    assert not MaskedTrainConfig.matching(flow).model.clip_length
-    masked = MaskedCodeTransformer(replace(config, num_codes=32, text_dim=16, pooled_dim=16))
-    g = torch.Generator().manual_seed(0)
-    codes = torch.randint(0, 33, (2, 9, 6), generator=g)
-    cond = dict(text_tokens=torch.randn(2, 4, 16, generator=g),
-                text_mask=torch.ones(2, 4, dtype=torch.bool),
-                text_pooled=torch.randn(2, 16, generator=g))
-    frame_mask = torch.ones(2, 9, dtype=torch.bool)
-    frame_mask[1, 5:] = False
-    masked.eval()
-    assert torch.count_nonzero(masked.clip_length.project.weight) == 0
-    with torch.no_grad():
-        for p in masked.parameters():
-            p.copy_(0.2 * torch.randn(p.shape, generator=g))
-    logits = masked(codes, frame_mask=frame_mask, **cond)
-    # a padded clip reads its own length, as the same clip alone does
-    alone = masked(codes[1:, :5], **{k: v[1:] for k, v in cond.items()})
-    torch.testing.assert_close(alone[0], logits[1, :5], atol=1e-4, rtol=1e-4)
-    with torch.no_grad():
-        masked.clip_length.project.weight.zero_()
+        projection.weight.zero_()
     assert not torch.allclose(masked(codes, frame_mask=frame_mask, **cond), logits, atol=1e-4)
 
 

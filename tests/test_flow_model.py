@@ -235,64 +235,55 @@ def test_field_switches_refuse_anything_but_a_bool(name, value):
         preset_config("cpu", **{name: value})
 
 
-def test_clip_length_conditions_every_frame_on_its_own_clip_s_valid_frame_count():
+@pytest.mark.parametrize("option", ["clip_position", "clip_length"])
+def test_a_clip_feature_starts_as_the_field_without_it_and_reads_each_clip_alone(option):
     cfg, x, t, cond = _inputs()
-    with_length = preset_config("tiny", group_dim=D, text_dim=16, pooled_dim=16,
-                                velocity_head="linear", clip_length=True)
+    with_option = preset_config("tiny", group_dim=D, text_dim=16, pooled_dim=16,
+                                velocity_head="linear", **{option: True})
     torch.manual_seed(0)
     plain = _randomise(FlowField(cfg)).eval()
-    model = FlowField(with_length).eval()
+    model = FlowField(with_option).eval()
+    # zero-initialised: at the start it is the field without the option, weight for weight
     missing, unexpected = model.load_state_dict(plain.state_dict(), strict=False)
-    assert missing == ["clip_length.project.weight"] and unexpected == []
+    assert missing == [f"{option}.project.weight"] and unexpected == []
     torch.testing.assert_close(model(x, t, **cond), plain(x, t, **cond), rtol=0, atol=0)
 
     with torch.no_grad():
-        model.clip_length.project.weight.normal_(
+        getattr(model, option).project.weight.normal_(
             0, 0.2, generator=torch.Generator().manual_seed(2))
     frame_mask = torch.ones(3, 12, dtype=torch.bool)
     frame_mask[0, 7:] = False
-    frame_mask[2, 3:] = False
     v = model(x, t, frame_mask=frame_mask, **cond)
-    # the length is the clip's valid frames, not the padded batch's
+    # positions and length are the clip's valid frames', not the padded batch's: a padded clip
+    # gives what it gives alone
     alone = model(x[:1, :7], t[:1], **{k: val[:1] for k, val in cond.items()})
     torch.testing.assert_close(alone[0], v[0, :7], atol=1e-5, rtol=1e-5)
     assert torch.count_nonzero(v[0, 7:]) == 0
-    from mogeflow.flow.model import clip_length_features, timestep_features
-    features = clip_length_features(frame_mask, 32)
-    torch.testing.assert_close(features, timestep_features(torch.tensor([7., 12., 3.]) / 1000, 32))
-    # integer lengths read as position indices: the highest frequency turns one radian a frame
-    torch.testing.assert_close(features[:, 0], torch.cos(torch.tensor([7., 12., 3.])))
+    # and the field reads it: same weights otherwise, different velocity
     assert not torch.allclose(v, plain(x, t, frame_mask=frame_mask, **cond), atol=1e-4)
 
 
-def test_clip_position_reads_each_frame_s_fraction_of_its_own_clip():
-    cfg, x, t, cond = _inputs()
-    with_position = preset_config("tiny", group_dim=D, text_dim=16, pooled_dim=16,
-                                  velocity_head="linear", clip_position=True)
-    torch.manual_seed(0)
-    plain = _randomise(FlowField(cfg)).eval()
-    model = FlowField(with_position).eval()
-    # zero-initialised: at the start it is the field without the option, weight for weight
-    missing, unexpected = model.load_state_dict(plain.state_dict(), strict=False)
-    assert missing == ["clip_position.project.weight"] and unexpected == []
-    torch.testing.assert_close(model(x, t, **cond), plain(x, t, **cond), rtol=0, atol=0)
+def test_clip_position_features_are_each_frame_s_fraction_of_its_own_clip():
+    from mogeflow.flow.model import clip_position_features, timestep_features
 
-    with torch.no_grad():
-        model.clip_position.project.weight.normal_(
-            0, 0.2, generator=torch.Generator().manual_seed(2))
     frame_mask = torch.ones(3, 12, dtype=torch.bool)
     frame_mask[0, 7:] = False
-    v = model(x, t, frame_mask=frame_mask, **cond)
-    # the fraction is of the clip's valid frames, not of the padded batch: a padded clip gives
-    # what it gives alone, and its last valid frame reads the same position as a full clip's
-    alone = model(x[:1, :7], t[:1], **{k: val[:1] for k, val in cond.items()})
-    torch.testing.assert_close(alone[0], v[0, :7], atol=1e-5, rtol=1e-5)
-    assert torch.count_nonzero(v[0, 7:]) == 0
-    from mogeflow.flow.model import clip_position_features, timestep_features
     features = clip_position_features(frame_mask, 32)
+    # a padded clip's last valid frame reads the same position as a full clip's
     ends = timestep_features(torch.ones(1), 32)[0]
     torch.testing.assert_close(features[0, 6], ends)
     torch.testing.assert_close(features[1, 11], ends)
     torch.testing.assert_close(features[:, 0], timestep_features(torch.zeros(3), 32))
-    # and the field reads it: same weights otherwise, different velocity
-    assert not torch.allclose(v, plain(x, t, frame_mask=frame_mask, **cond), atol=1e-4)
+
+
+def test_clip_length_features_read_the_valid_frame_count_as_a_position_index():
+    from mogeflow.flow.model import clip_length_features, timestep_features
+
+    frame_mask = torch.ones(3, 12, dtype=torch.bool)
+    frame_mask[0, 7:] = False
+    frame_mask[2, 3:] = False
+    features = clip_length_features(frame_mask, 32)
+    lengths = torch.tensor([7., 12., 3.])
+    torch.testing.assert_close(features, timestep_features(lengths / 1000, 32))
+    # the highest frequency turns one radian a frame
+    torch.testing.assert_close(features[:, 0], torch.cos(lengths))
