@@ -239,3 +239,21 @@ def test_the_clip_length_priors_pair_with_the_headline_s_positions_only_rows():
     positions_only = np.array(test["per_repeat"]["categorical prior"]["FID"])
     assert np.isclose(section["paired_fid"]["categorical (positions only)"][0],
                       (positions_only - base).mean())
+
+
+def test_the_flow_only_levers_pair_with_the_headline_s_cpu_preset_prior():
+    """flow_recipe_3000_flow_levers trains three flow-only levers of the cpu preset (seed 0)
+    and scores them on the headline's draws; its section pairs each against the headline's
+    MoGeFlow (the cpu preset itself)."""
+    from bench.recipe_table import flow_levers_at_3000
+
+    record = json.loads((RESULTS / "flow_recipe_3000_flow_levers.json").read_text())
+    headline = json.loads((RESULTS / "quality_cpu.json").read_text())
+    assert record["seed"] == 0 and set(record["levers"]) == {
+        "cpu_logit_normal", "code_ce3", "code_ce_geometric"}
+    assert record["levers"]["code_ce_geometric"] == {"code_ce_smoothing": 0.03}
+    test = assert_scored_on_the_same_draws(record, headline)
+    (section,) = flow_levers_at_3000()
+    base = np.array(test["per_repeat"]["MoGeFlow nearest"]["FID"])
+    ours = np.array(record["table"]["per_repeat"]["code_ce_geometric s=2"]["FID"])
+    assert np.isclose(section["paired_fid"]["code_ce_geometric s=2"][0], (ours - base).mean())
