@@ -48,7 +48,8 @@ Reads, from bench/results:
                         `_seed1` / `_seed2` both trained from seed 1 / 2 (`--seed N`);
 - flow_recipe_3000_clip_length.json  both priors also reading their clip's length
                         (`--levers clip_length --masked-levers clip_length --tag clip_length`),
-                        gathered beside the headline's rows (`quality_cpu`, same draws);
+                        gathered beside the headline's rows (`quality_cpu`, same draws), and
+                        `_seed1` both trained from seed 1 (`--seed 1`);
 - flow_recipe_3000_flow_levers.json  the flow's own levers on the cpu preset (`--levers
                         cpu_logit_normal code_ce3 code_ce_geometric --no-masked --tag
                         flow_levers`), gathered beside the headline's rows;
@@ -296,7 +297,10 @@ def sections() -> list[dict]:
              "categorical_clip_position s=1.5"),
             *((f"flow_recipe_3000_clip_position_seed{seed}", "both priors with clip_position "
                f"from training seed {seed} (3000 steps, the shipped weight-4 PartVQ, the "
-               "headline's draws)", "categorical_clip_position s=2") for seed in (1, 2))):
+               "headline's draws)", "categorical_clip_position s=2") for seed in (1, 2)),
+            ("flow_recipe_3000_clip_length_seed1", "both priors with clip_length from "
+             "training seed 1 (3000 steps, the shipped weight-4 PartVQ, the headline's draws)",
+             "categorical_clip_length s=2")):
         path = RESULTS / f"{name}.json"
         if not path.is_file():
             continue

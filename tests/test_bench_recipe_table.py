@@ -257,3 +257,11 @@ def test_the_flow_only_levers_pair_with_the_headline_s_cpu_preset_prior():
     base = np.array(test["per_repeat"]["MoGeFlow nearest"]["FID"])
     ours = np.array(record["table"]["per_repeat"]["code_ce_geometric s=2"]["FID"])
     assert np.isclose(section["paired_fid"]["code_ce_geometric s=2"][0], (ours - base).mean())
+
+
+def test_the_seed1_clip_length_priors_score_on_the_headline_draws():
+    record = json.loads((RESULTS / "flow_recipe_3000_clip_length_seed1.json").read_text())
+    headline = json.loads((RESULTS / "quality_cpu.json").read_text())
+    assert record["seed"] == 1 and record["levers"] == {"clip_length": {"field": {
+        "clip_length": True}}}
+    assert_scored_on_the_same_draws(record, headline)
