@@ -246,7 +246,8 @@ def losses(model: torch.nn.Module, batch: Batch, world: int = 1, *,
 
     Frame terms are normalised by the GLOBAL number of valid frames (times the world size,
     since DDP averages gradients), so a sharded step equals the single-process step.
-    `targets` (P, K, K, from `code_targets`) replaces the code cross-entropy's one-hot target.
+    `targets` (P, K, K, from `code_targets`, on the model's device) replaces the code
+    cross-entropy's one-hot target.
     With `batch.self_condition`, a first pass without gradient estimates the endpoint and the
     loss is that of the second pass, which reads the estimate (self-conditioning).
     """
@@ -272,7 +273,7 @@ def losses(model: torch.nn.Module, batch: Batch, world: int = 1, *,
             truth = batch.codes.flatten()
         else:
             groups = torch.arange(batch.codes.shape[-1], device=batch.codes.device)
-            truth = targets.to(code_logits.device)[groups, batch.codes].flatten(0, 2)
+            truth = targets[groups, batch.codes].flatten(0, 2)
         per = F.cross_entropy(code_logits.flatten(0, 2).float(), truth,
                               reduction="none").view(batch.codes.shape).mean(-1)
         ce = (per * batch.frame_mask).sum() * scale
