@@ -256,6 +256,27 @@ def flow_levers_at_3000() -> list[dict]:
         "draws")
 
 
+def geometry_controls() -> list[dict]:
+    """The headline's MoGeFlow trained on the shuffled codebook (`bench/geometry_control.py`,
+    one result per training seed) beside the headline's MoGeFlow and categorical priors of that
+    seed, scored together."""
+    out = []
+    for path in sorted(RESULTS.glob("geometry_control*.json")):
+        record = json.loads(path.read_text())
+        out.append({"name": f"MoGeFlow on a shuffled codebook: does the flow use the geometry? "
+                            f"(3000 steps, training seed {record['seed']}, the shipped weight-4 "
+                            "PartVQ, the headline's draws)",
+                    "source": path.name, "baseline": "MoGeFlow",
+                    "rows": _pairs(record["table"]["summary"]),
+                    "paired_fid": paired_fid(record["table"]["per_repeat"], "MoGeFlow"),
+                    "context": f"tokenizer {record['tokenizer_fingerprint'][:12]} "
+                               f"({record['tokenizer']}), evaluator "
+                               f"{record['evaluator_fingerprint'][:12]}, guidance "
+                               f"{record['guidance']:g}, {record['repeats']} repeats",
+                    "departs": []})
+    return out
+
+
 def temperature_runs() -> list[tuple[str, str, str]]:
     """(result name, section title, baseline) of every `bench/head_temperature.py` result."""
     runs = []
@@ -319,6 +340,7 @@ def sections() -> list[dict]:
     out += clip_position_across_seeds()
     out += clip_length_at_3000()
     out += flow_levers_at_3000()
+    out += geometry_controls()
     for name, title, baseline in (
             ("training_steps", "optimiser steps, both priors (one complete run per count)",
              "MoGeFlow 3000"),

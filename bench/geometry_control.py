@@ -1,0 +1,151 @@
+"""Does the flow prior use the codebook's geometry? The headline MoGeFlow recipe trained on the
+shipped PartVQ with each group's code embeddings shuffled among its codes.
+
+    python bench/geometry_control.py --root runs/bench_quality             # train + score
+    python bench/geometry_control.py --root runs/bench_quality --seed 1 --train-only --threads 1
+
+`ShuffledCodebook` keeps every code's meaning to the decoder and its usage, and the set of
+entries (so the flow space's statistics); only which motion lies next to which in the space the
+flow integrates through is scrambled. The shuffled prior is trained with the headline's config
+(the cpu preset, `flow_recipe`'s lever `clip_position`, 3000 steps, training `--seed`) and
+scored on the headline's draws (test split, 10 repeats, guidance 2, 10 Euler steps, nearest-code
+terminal) beside the headline's MoGeFlow and categorical priors of the same seed, which
+`bench/flow_recipe.py` trains and caches under the same `--root` (trained here when missing). A
+categorical prior reads code indices only, so shuffling cannot change it. Result:
+bench/results/geometry_control[_seed<N>].{json,md}, with each row's FID minus the headline
+MoGeFlow's, repeat by repeat.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from bench.common import RESULTS, shipped_evaluator, write_result  # noqa: E402
+
+LEVER = "clip_position"
+SHIPPED_TOKENIZER = "mogeflow/pretrained/builtin/pipeline/tokenizer"
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--root", default=None,
+                        help="the artifact cache bench/flow_recipe.py uses (default "
+                             "$MOGEFLOW_CACHE/bench/flow_recipe, as flow_recipe's)")
+    parser.add_argument("--tokenizer", default=SHIPPED_TOKENIZER)
+    parser.add_argument("--steps", type=int, default=3000)
+    parser.add_argument("--seed", type=int, default=0, help="training seed of every prior")
+    parser.add_argument("--shuffle-seed", type=int, default=0,
+                        help="seed of the per-group permutation of code embeddings")
+    parser.add_argument("--repeats", type=int, default=10)
+    parser.add_argument("--guidance", type=float, default=2.0)
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--train-only", action="store_true",
+                        help="train (or find) the shuffled prior and stop before scoring")
+    args = parser.parse_args(argv if argv is not None else [])
+
+    import numpy as np
+    import torch
+
+    from bench.flow_recipe import (
+        cached_flow,
+        cached_masked,
+        flow_sampler,
+        lever_config,
+        masked_lever_config,
+        masked_sampler,
+    )
+    from mogeflow.baselines.comparison import interval_cell
+    from mogeflow.data import load_dataset
+    from mogeflow.data.split_cache import cache_root
+    from mogeflow.diagnostics.shuffled_codebook import ShuffledCodebook
+    from mogeflow.eval.protocol import evaluate, tokenizer_reconstruction
+    from mogeflow.fingerprint import short
+    from mogeflow.flow.code_captions import code_caption_sets
+    from mogeflow.tokenizer.frozen import FrozenTokenizer
+
+    torch.set_num_threads(args.threads)
+    root = Path(args.root) if args.root else cache_root() / "bench" / "flow_recipe"
+    tok_dir = Path(args.tokenizer)
+    dataset = load_dataset("builtin", size="small")
+    tokenizer = FrozenTokenizer.load(tok_dir)
+    shuffled = ShuffledCodebook(tokenizer, args.shuffle_seed)
+    # code indices are the real tokenizer's either way: one export serves both
+    sets = code_caption_sets(tokenizer, dataset, root / f"codes-{short(tokenizer.fingerprint)}")
+    config = lever_config(LEVER, args.steps, args.seed)
+    seconds: dict[str, float] = {}
+    began = time.perf_counter()
+    shuffled_prior = cached_flow(f"shuffled{args.shuffle_seed}-{LEVER}", config, shuffled,
+                                 None, sets, root)
+    seconds["train_shuffled"] = time.perf_counter() - began
+    if args.train_only:
+        print(f"trained: {shuffled_prior}")
+        return
+    began = time.perf_counter()
+    headline = cached_flow(LEVER, config, tokenizer, tok_dir, sets, root)
+    categorical = cached_masked(masked_lever_config(LEVER, args.steps, args.seed), tokenizer,
+                                sets, root)
+    seconds["train_headline"] = time.perf_counter() - began
+
+    samplers, parameters = {}, {}
+    for name, make in (("MoGeFlow", lambda: flow_sampler(headline, tokenizer)),
+                       ("MoGeFlow, shuffled codebook", lambda: flow_sampler(shuffled_prior,
+                                                                            shuffled)),
+                       ("categorical", lambda: masked_sampler(categorical, tokenizer))):
+        at, parameters[name] = make()
+        samplers[name] = at(args.guidance)
+    samplers["tokenizer reconstruction"] = tokenizer_reconstruction(tokenizer)
+    began = time.perf_counter()
+    result = evaluate(samplers, dataset, split="test", repeats=args.repeats, mm_prompts=0,
+                      evaluator=shipped_evaluator(dataset))
+    seconds["scoring"] = time.perf_counter() - began
+    print(result.table())
+    table = result.to_dict()
+    base = np.asarray(table["per_repeat"]["MoGeFlow"]["FID"])
+    paired = {}
+    for row, metrics in table["per_repeat"].items():
+        if row not in ("MoGeFlow", "real motion") and "FID" in metrics:
+            d = np.asarray(metrics["FID"]) - base
+            paired[row] = {"mean": float(d.mean()),
+                           "half_width": float(1.96 * d.std(ddof=1) / np.sqrt(len(d))),
+                           "lower_in": int((d < 0).sum())}
+    name = "geometry_control" + (f"_seed{args.seed}" if args.seed else "")
+    write_result(name, {"steps": args.steps, "seed": args.seed,
+                        "shuffle_seed": args.shuffle_seed, "repeats": args.repeats,
+                        "guidance": args.guidance, "tokenizer": str(tok_dir),
+                        "tokenizer_fingerprint": tokenizer.fingerprint,
+                        "shuffled_fingerprint": shuffled.fingerprint,
+                        "evaluator_fingerprint": table["protocol"]["evaluator"]["fingerprint"],
+                        "priors": {"MoGeFlow": str(headline),
+                                   "MoGeFlow, shuffled codebook": str(shuffled_prior),
+                                   "categorical": str(categorical)},
+                        "parameters": parameters, "paired_fid_vs_mogeflow": paired,
+                        "table": table, "seconds": seconds})
+    summary = table["summary"]
+    floor = summary["tokenizer reconstruction"]["FID"]["mean"]
+    metrics = ("R@3", "FID", "Diversity", "jerk_ratio")
+    lines = [f"# Does the flow use the codebook's geometry? ({args.steps} steps, training seed "
+             f"{args.seed}, shuffle seed {args.shuffle_seed}, {args.repeats} repeats, guidance "
+             f"{args.guidance:g}; test split, small corpus; tokenizer "
+             f"{short(tokenizer.fingerprint)}, the shipped evaluator)", "",
+             "| row | " + " | ".join(metrics) + " | FID / reconstruction FID "
+             "| FID - MoGeFlow's, paired | lower in | parameters |",
+             "|---" * (len(metrics) + 5) + "|"]
+    for row, values in summary.items():
+        d = paired.get(row)
+        cells = [interval_cell(values.get(m)) for m in metrics]
+        cells.append(f"{values['FID']['mean'] / floor:.2f}")
+        cells += ([f"{d['mean']:+.3f} ± {d['half_width']:.3f}", f"{d['lower_in']}/{args.repeats}"]
+                  if d else ["-", "-"])
+        cells.append(f"{parameters[row]:,}" if row in parameters else "-")
+        lines.append(f"| {row} | " + " | ".join(cells) + " |")
+    (RESULTS / f"{name}.md").write_text("\n".join(lines) + "\n")
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])

@@ -1,0 +1,135 @@
+"""MoGeFlow against the categorical prior over independent trainings of the headline pair, and
+how many trainings it would take to resolve the margin the paper itself reports.
+
+    python bench/training_spread.py
+
+Reads the committed results of the headline pair (the cpu preset with clip positions, 3000
+steps, the shipped PartVQ, the shipped evaluator, the headline's draws): `quality_cpu` (seed 0),
+`flow_recipe_3000_clip_position` (seed 0, trained on the machine before) and every
+`flow_recipe_3000_clip_position_seed<N>` (`python bench/flow_recipe.py ... --levers
+clip_position --masked-levers clip_position --tag clip_position --seed N`). Within one result
+the two priors share their draws, so MoGeFlow - categorical is paired repeat by repeat; across
+results each training gives one paired mean, and the spread of those means is what a retraining
+moves. The t interval over trainings is the comparison's honest interval.
+
+The paper's own comparison (Table "Key ablations", HumanML3D validation, best FID over
+checkpoints): MoGeFlow-S 0.081 at 173M parameters against Discrete Diffusion 0.083 at 121M,
+2.4% lower. Trainings needed to resolve a gap of that relative size here, at a two-sided 5%
+test with 80% power: n = ((z_0.975 + z_0.8) s / delta)^2 with s the spread of the per-training
+differences and delta 2.4% of the categorical prior's mean FID. Results:
+bench/results/training_spread.{json,md}.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from bench.common import RESULTS, write_result  # noqa: E402
+
+# Table "Key ablations" of the paper: (parameters, best R@3, best FID)
+PAPER = {"MoGeFlow-S": (173e6, 0.860, 0.081), "Discrete Diffusion": (121e6, 0.826, 0.083)}
+SEED_ROWS = ("clip_position s=2", "categorical_clip_position s=2")
+
+
+def trainings() -> list[dict]:
+    """One entry per independent training of the headline pair found in bench/results."""
+    found = [("quality_cpu", 0, "here", ("MoGeFlow nearest", "categorical prior")),
+             ("flow_recipe_3000_clip_position", 0, "the machine before", SEED_ROWS)]
+    for path in sorted(RESULTS.glob("flow_recipe_3000_clip_position_seed*.json")):
+        seed = path.stem.removeprefix("flow_recipe_3000_clip_position_seed")
+        if seed.isdigit():
+            found.append((path.stem, int(seed), "here", SEED_ROWS))
+    out = []
+    for name, seed, machine, (flow, categorical) in found:
+        path = RESULTS / f"{name}.json"
+        if not path.is_file():
+            continue
+        record = json.loads(path.read_text())
+        table = record["splits"]["test"] if "splits" in record else record["table"]
+        out.append({"result": name, "seed": seed, "machine": machine,
+                    "repeat_seeds": table["protocol"]["repeat_seeds"],
+                    "MoGeFlow": table["per_repeat"][flow],
+                    "categorical": table["per_repeat"][categorical]})
+    return out
+
+
+def summarize(runs: list[dict]) -> dict:
+    """Per-training paired differences, their spread over trainings, and the trainings needed
+    to resolve the paper's relative FID margin."""
+    import numpy as np
+    from scipy import stats
+
+    if len({tuple(r["repeat_seeds"]) for r in runs}) != 1:
+        raise SystemExit("the results drew different samples; they do not compare")
+    rows = []
+    for r in runs:
+        m, c = (np.asarray(r[k]["FID"]) for k in ("MoGeFlow", "categorical"))
+        d = m - c
+        rows.append({"result": r["result"], "seed": r["seed"], "machine": r["machine"],
+                     "MoGeFlow_FID": float(m.mean()), "categorical_FID": float(c.mean()),
+                     "MoGeFlow_R@3": float(np.mean(r["MoGeFlow"]["R@3"])),
+                     "categorical_R@3": float(np.mean(r["categorical"]["R@3"])),
+                     "paired": [float(d.mean()), float(1.96 * d.std(ddof=1) / np.sqrt(len(d)))],
+                     "MoGeFlow_lower_in": int((d < 0).sum()), "repeats": len(d)})
+
+    def over(values):
+        v = np.asarray(values)
+        half = float(stats.t.ppf(0.975, len(v) - 1) * v.std(ddof=1) / np.sqrt(len(v)))
+        return {"mean": float(v.mean()), "sd": float(v.std(ddof=1)), "half_width": half}
+
+    diffs = [r["paired"][0] for r in rows]
+    spread = over(diffs)
+    paper_gap = 1 - PAPER["MoGeFlow-S"][2] / PAPER["Discrete Diffusion"][2]
+    categorical = over([r["categorical_FID"] for r in rows])
+    delta = paper_gap * categorical["mean"]
+    z = stats.norm.ppf(0.975) + stats.norm.ppf(0.8)
+    return {"trainings": rows, "MoGeFlow_minus_categorical": spread,
+            "MoGeFlow_FID": over([r["MoGeFlow_FID"] for r in rows]),
+            "categorical_FID": categorical,
+            "R@3_difference": over([r["MoGeFlow_R@3"] - r["categorical_R@3"] for r in rows]),
+            "paper": {k: {"parameters": v[0], "R@3": v[1], "FID": v[2]} for k, v in PAPER.items()},
+            "paper_relative_gap": paper_gap, "paper_gap_here": delta,
+            "trainings_needed": int(np.ceil((z * spread["sd"] / delta) ** 2))}
+
+
+def markdown(s: dict) -> str:
+    a = s["MoGeFlow_minus_categorical"]
+    lines = ["# MoGeFlow against the categorical prior over independent trainings (3000 steps, "
+             "the shipped PartVQ, the shipped evaluator, the headline's draws, guidance 2, "
+             "10 repeats each)", "",
+             "| result | seed | trained on | MoGeFlow FID | categorical FID | MoGeFlow - "
+             "categorical, paired | MoGeFlow lower in | R@3 MoGeFlow / categorical |",
+             "|---|---|---|---|---|---|---|---|"]
+    for r in s["trainings"]:
+        lines.append(f"| {r['result']} | {r['seed']} | {r['machine']} | {r['MoGeFlow_FID']:.3f} "
+                     f"| {r['categorical_FID']:.3f} | {r['paired'][0]:+.3f} ± "
+                     f"{r['paired'][1]:.3f} | {r['MoGeFlow_lower_in']}/{r['repeats']} | "
+                     f"{r['MoGeFlow_R@3']:.3f} / {r['categorical_R@3']:.3f} |")
+    m, c, r3 = s["MoGeFlow_FID"], s["categorical_FID"], s["R@3_difference"]
+    n = len(s["trainings"])
+    lines += ["", f"Over the {n} trainings (t intervals): MoGeFlow - categorical FID "
+              f"{a['mean']:+.3f} ± {a['half_width']:.3f} (sd {a['sd']:.3f}); MoGeFlow FID "
+              f"{m['mean']:.3f} (sd {m['sd']:.3f}), categorical {c['mean']:.3f} (sd "
+              f"{c['sd']:.3f}); R@3 difference {r3['mean']:+.4f} ± {r3['half_width']:.4f}.", "",
+              f"The paper's margin (MoGeFlow-S {s['paper']['MoGeFlow-S']['FID']} at 173M against "
+              f"Discrete Diffusion {s['paper']['Discrete Diffusion']['FID']} at 121M, best FID "
+              f"over checkpoints) is {100 * s['paper_relative_gap']:.1f}% of FID, "
+              f"{s['paper_gap_here']:.4f} at this scale's FID: resolving it at a two-sided 5% "
+              f"test with 80% power takes about {s['trainings_needed']} trainings of each prior "
+              f"(the spread above)."]
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> None:
+    summary = summarize(trainings())
+    write_result("training_spread", summary)
+    (RESULTS / "training_spread.md").write_text(markdown(summary))
+    print(markdown(summary))
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])

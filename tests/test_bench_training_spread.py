@@ -1,0 +1,45 @@
+"""bench/training_spread.py: MoGeFlow - categorical over independent trainings of the headline
+pair, read from the committed results."""
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy import stats
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from bench.training_spread import RESULTS, summarize, trainings  # noqa: E402
+
+
+def test_each_training_is_paired_within_its_result_and_the_interval_is_over_trainings():
+    runs = trainings()
+    assert {r["result"] for r in runs} >= {"quality_cpu", "flow_recipe_3000_clip_position",
+                                           "flow_recipe_3000_clip_position_seed1",
+                                           "flow_recipe_3000_clip_position_seed2"}
+    s = summarize(runs)
+    seed1 = json.loads((RESULTS / "flow_recipe_3000_clip_position_seed1.json").read_text())[
+        "table"]["per_repeat"]
+    d = (np.array(seed1["clip_position s=2"]["FID"])
+         - np.array(seed1["categorical_clip_position s=2"]["FID"]))
+    (row,) = [r for r in s["trainings"] if r["result"].endswith("_seed1")]
+    assert row["paired"][0] == pytest.approx(d.mean()) and row["MoGeFlow_lower_in"] == (d < 0).sum()
+    means = np.array([r["paired"][0] for r in s["trainings"]])
+    spread = s["MoGeFlow_minus_categorical"]
+    assert spread["mean"] == pytest.approx(means.mean())
+    assert spread["half_width"] == pytest.approx(
+        stats.t.ppf(0.975, len(means) - 1) * means.std(ddof=1) / np.sqrt(len(means)))
+    # over trainings the interval is wider than any one training's sampling interval
+    assert spread["half_width"] > max(r["paired"][1] for r in s["trainings"])
+    assert s["paper_relative_gap"] == pytest.approx(1 - 0.081 / 0.083)
+    z = stats.norm.ppf(0.975) + stats.norm.ppf(0.8)
+    assert s["trainings_needed"] == int(np.ceil((z * spread["sd"] / s["paper_gap_here"]) ** 2))
+
+
+def test_results_of_other_draws_are_refused():
+    runs = trainings()
+    runs[-1] = {**runs[-1], "repeat_seeds": [1, 2, 3]}
+    with pytest.raises(SystemExit, match="different samples"):
+        summarize(runs)
