@@ -16,7 +16,8 @@ The paper's own comparison (Table "Key ablations", HumanML3D validation, best FI
 checkpoints): MoGeFlow-S 0.081 at 173M parameters against Discrete Diffusion 0.083 at 121M,
 2.4% lower. Trainings needed to resolve a gap of that relative size here, at a two-sided 5%
 test with 80% power: n = ((z_0.975 + z_0.8) s / delta)^2 with s the spread of the per-training
-differences and delta 2.4% of the categorical prior's mean FID. Results:
+differences and delta 2.4% of the categorical prior's mean FID. R@3 is set beside real
+motion's, here and in the paper's main HumanML3D table (real 0.797, MoGeFlow 0.873). Results:
 bench/results/training_spread.{json,md}.
 """
 
@@ -32,6 +33,8 @@ from bench.common import RESULTS, write_result  # noqa: E402
 
 # Table "Key ablations" of the paper: (parameters, best R@3, best FID)
 PAPER = {"MoGeFlow-S": (173e6, 0.860, 0.081), "Discrete Diffusion": (121e6, 0.826, 0.083)}
+# the paper's main HumanML3D table, test split: R@3 of real motion and of two generators
+PAPER_R3 = {"real motion": 0.797, "MoGeFlow": 0.873, "MoMask": 0.807}
 SEED_ROWS = ("clip_position s=2", "categorical_clip_position s=2")
 
 
@@ -52,6 +55,7 @@ def trainings() -> list[dict]:
         table = record["splits"]["test"] if "splits" in record else record["table"]
         out.append({"result": name, "seed": seed, "machine": machine,
                     "repeat_seeds": table["protocol"]["repeat_seeds"],
+                    "real": table["per_repeat"]["real motion"],
                     "MoGeFlow": table["per_repeat"][flow],
                     "categorical": table["per_repeat"][categorical]})
     return out
@@ -73,6 +77,7 @@ def summarize(runs: list[dict]) -> dict:
                      "MoGeFlow_FID": float(m.mean()), "categorical_FID": float(c.mean()),
                      "MoGeFlow_R@3": float(np.mean(r["MoGeFlow"]["R@3"])),
                      "categorical_R@3": float(np.mean(r["categorical"]["R@3"])),
+                     "real_R@3": float(np.mean(r["real"]["R@3"])),
                      "paired": [float(d.mean()), float(1.96 * d.std(ddof=1) / np.sqrt(len(d)))],
                      "MoGeFlow_lower_in": int((d < 0).sum()), "repeats": len(d)})
 
@@ -91,6 +96,8 @@ def summarize(runs: list[dict]) -> dict:
             "MoGeFlow_FID": over([r["MoGeFlow_FID"] for r in rows]),
             "categorical_FID": categorical,
             "R@3_difference": over([r["MoGeFlow_R@3"] - r["categorical_R@3"] for r in rows]),
+            "R@3_above_real": over([r["MoGeFlow_R@3"] - r["real_R@3"] for r in rows]),
+            "paper_R@3": PAPER_R3,
             "paper": {k: {"parameters": v[0], "R@3": v[1], "FID": v[2]} for k, v in PAPER.items()},
             "paper_relative_gap": paper_gap, "paper_gap_here": delta,
             "trainings_needed": int(np.ceil((z * spread["sd"] / delta) ** 2))}
@@ -109,7 +116,9 @@ def markdown(s: dict) -> str:
                      f"| {r['categorical_FID']:.3f} | {r['paired'][0]:+.3f} ± "
                      f"{r['paired'][1]:.3f} | {r['MoGeFlow_lower_in']}/{r['repeats']} | "
                      f"{r['MoGeFlow_R@3']:.3f} / {r['categorical_R@3']:.3f} |")
-    m, c, r3 = s["MoGeFlow_FID"], s["categorical_FID"], s["R@3_difference"]
+    m, c, r3, up = (s["MoGeFlow_FID"], s["categorical_FID"], s["R@3_difference"],
+                    s["R@3_above_real"])
+    pr3 = s["paper_R@3"]
     n = len(s["trainings"])
     lines += ["", f"Over the {n} trainings (t intervals): MoGeFlow - categorical FID "
               f"{a['mean']:+.3f} ± {a['half_width']:.3f} (sd {a['sd']:.3f}); MoGeFlow FID "
@@ -120,7 +129,12 @@ def markdown(s: dict) -> str:
               f"over checkpoints) is {100 * s['paper_relative_gap']:.1f}% of FID, "
               f"{s['paper_gap_here']:.4f} at this scale's FID: resolving it at a two-sided 5% "
               f"test with 80% power takes about {s['trainings_needed']} trainings of each prior "
-              f"(the spread above)."]
+              f"(the spread above).", "",
+              f"MoGeFlow's R@3 lies {up['mean']:+.3f} ± {up['half_width']:.3f} from real "
+              f"motion's over the trainings; in the paper's HumanML3D table MoGeFlow's R@3 "
+              f"{pr3['MoGeFlow']} lies {pr3['MoGeFlow'] - pr3['real motion']:+.3f} from real "
+              f"motion's {pr3['real motion']} (MoMask's {pr3['MoMask']}: "
+              f"{pr3['MoMask'] - pr3['real motion']:+.3f})."]
     return "\n".join(lines) + "\n"
 
 

@@ -35,6 +35,8 @@ def test_each_training_is_paired_within_its_result_and_the_interval_is_over_trai
     assert spread["half_width"] > max(r["paired"][1] for r in s["trainings"])
     assert s["paper_relative_gap"] == pytest.approx(1 - 0.081 / 0.083)
     z = stats.norm.ppf(0.975) + stats.norm.ppf(0.8)
+    assert s["R@3_above_real"]["mean"] == pytest.approx(np.mean(
+        [r["MoGeFlow_R@3"] - r["real_R@3"] for r in s["trainings"]]))
     assert s["trainings_needed"] == int(np.ceil((z * spread["sd"] / s["paper_gap_here"]) ** 2))
 
 
