@@ -88,6 +88,10 @@ LEVERS = {
     # a fraction i / (n - 1) says where a frame is but not how long the clip is, which the
     # captions' counts (punch repetitions, jumps) and distances depend on
     "clip_length": {"field": {"clip_length": True}},
+    # the paper's regression head (and so its flow-only loss: the code cross-entropy needs the
+    # codebook head's logits) on the cpu preset's field, clip positions included
+    "linear_head": {"loss_weighting": "velocity", "code_ce_weight": 0.0,
+                    "field": {"velocity_head": "linear"}},
 }
 
 

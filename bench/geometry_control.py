@@ -7,12 +7,14 @@ shipped PartVQ with each group's code embeddings shuffled among its codes.
 `ShuffledCodebook` keeps every code's meaning to the decoder and its usage, and the set of
 entries (so the flow space's statistics); only which motion lies next to which in the space the
 flow integrates through is scrambled. The shuffled prior is trained with the headline's config
-(the cpu preset, `flow_recipe`'s lever `clip_position`, 3000 steps, training `--seed`) and
-scored on the headline's draws (test split, 10 repeats, guidance 2, 10 Euler steps, nearest-code
-terminal) beside the headline's MoGeFlow and categorical priors of the same seed, which
-`bench/flow_recipe.py` trains and caches under the same `--root` (trained here when missing). A
+(the cpu preset, `flow_recipe`'s lever `clip_position`, 3000 steps, training `--seed`; another
+`--lever`, e.g. `linear_head`, for both MoGeFlow rows) and scored on the headline's draws (test
+split, 10 repeats, guidance 2, 10 Euler steps, nearest-code terminal) beside the MoGeFlow prior
+of the same config on the real codebook and the headline's categorical prior of the same seed,
+which `bench/flow_recipe.py` trains and caches under the same `--root` (trained here when
+missing). A
 categorical prior reads code indices only, so shuffling cannot change it. Result:
-bench/results/geometry_control[_seed<N>].{json,md}, with each row's FID minus the headline
+bench/results/geometry_control[_<lever>][_seed<N>].{json,md}, with each row's FID minus the headline
 MoGeFlow's, repeat by repeat.
 """
 
@@ -27,7 +29,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from bench.common import RESULTS, shipped_evaluator, write_result  # noqa: E402
 
-LEVER = "clip_position"
+HEADLINE = "clip_position"
 SHIPPED_TOKENIZER = "mogeflow/pretrained/builtin/pipeline/tokenizer"
 
 
@@ -38,6 +40,9 @@ def main(argv: list[str] | None = None) -> None:
                         help="the artifact cache bench/flow_recipe.py uses (default "
                              "$MOGEFLOW_CACHE/bench/flow_recipe, as flow_recipe's)")
     parser.add_argument("--tokenizer", default=SHIPPED_TOKENIZER)
+    parser.add_argument("--lever", default=HEADLINE,
+                        help="the flow_recipe lever both MoGeFlow rows train with (default the "
+                             "headline's, clip_position; e.g. linear_head for the paper's head)")
     parser.add_argument("--steps", type=int, default=3000)
     parser.add_argument("--seed", type=int, default=0, help="training seed of every prior")
     parser.add_argument("--shuffle-seed", type=int, default=0,
@@ -53,6 +58,7 @@ def main(argv: list[str] | None = None) -> None:
     import torch
 
     from bench.flow_recipe import (
+        LEVERS,
         cached_flow,
         cached_masked,
         flow_sampler,
@@ -69,6 +75,9 @@ def main(argv: list[str] | None = None) -> None:
     from mogeflow.flow.code_captions import code_caption_sets
     from mogeflow.tokenizer.frozen import FrozenTokenizer
 
+    if args.lever not in LEVERS:
+        raise SystemExit(f"--lever {args.lever!r} is not a flow_recipe lever; choose from "
+                         f"{sorted(LEVERS)}")
     torch.set_num_threads(args.threads)
     root = Path(args.root) if args.root else cache_root() / "bench" / "flow_recipe"
     tok_dir = Path(args.tokenizer)
@@ -77,18 +86,19 @@ def main(argv: list[str] | None = None) -> None:
     shuffled = ShuffledCodebook(tokenizer, args.shuffle_seed)
     # code indices are the real tokenizer's either way: one export serves both
     sets = code_caption_sets(tokenizer, dataset, root / f"codes-{short(tokenizer.fingerprint)}")
-    config = lever_config(LEVER, args.steps, args.seed)
+    config = lever_config(args.lever, args.steps, args.seed)
     seconds: dict[str, float] = {}
     began = time.perf_counter()
-    shuffled_prior = cached_flow(f"shuffled{args.shuffle_seed}-{LEVER}", config, shuffled,
+    shuffled_prior = cached_flow(f"shuffled{args.shuffle_seed}-{args.lever}", config, shuffled,
                                  None, sets, root)
     seconds["train_shuffled"] = time.perf_counter() - began
     if args.train_only:
         print(f"trained: {shuffled_prior}")
         return
     began = time.perf_counter()
-    headline = cached_flow(LEVER, config, tokenizer, tok_dir, sets, root)
-    categorical = cached_masked(masked_lever_config(LEVER, args.steps, args.seed), tokenizer,
+    headline = cached_flow(args.lever, config, tokenizer, tok_dir, sets, root)
+    # the headline's categorical prior whatever the lever: it reads code indices only
+    categorical = cached_masked(masked_lever_config(HEADLINE, args.steps, args.seed), tokenizer,
                                 sets, root)
     seconds["train_headline"] = time.perf_counter() - began
 
@@ -114,8 +124,9 @@ def main(argv: list[str] | None = None) -> None:
             paired[row] = {"mean": float(d.mean()),
                            "half_width": float(1.96 * d.std(ddof=1) / np.sqrt(len(d))),
                            "lower_in": int((d < 0).sum())}
-    name = "geometry_control" + (f"_seed{args.seed}" if args.seed else "")
-    write_result(name, {"steps": args.steps, "seed": args.seed,
+    name = ("geometry_control" + (f"_{args.lever}" if args.lever != HEADLINE else "")
+            + (f"_seed{args.seed}" if args.seed else ""))
+    write_result(name, {"lever": args.lever, "steps": args.steps, "seed": args.seed,
                         "shuffle_seed": args.shuffle_seed, "repeats": args.repeats,
                         "guidance": args.guidance, "tokenizer": str(tok_dir),
                         "tokenizer_fingerprint": tokenizer.fingerprint,
@@ -129,7 +140,8 @@ def main(argv: list[str] | None = None) -> None:
     summary = table["summary"]
     floor = summary["tokenizer reconstruction"]["FID"]["mean"]
     metrics = ("R@3", "FID", "Diversity", "jerk_ratio")
-    lines = [f"# Does the flow use the codebook's geometry? ({args.steps} steps, training seed "
+    lines = [f"# Does the flow use the codebook's geometry? (lever {args.lever}, {args.steps} "
+             f"steps, training seed "
              f"{args.seed}, shuffle seed {args.shuffle_seed}, {args.repeats} repeats, guidance "
              f"{args.guidance:g}; test split, small corpus; tokenizer "
              f"{short(tokenizer.fingerprint)}, the shipped evaluator)", "",

@@ -263,9 +263,12 @@ def geometry_controls() -> list[dict]:
     out = []
     for path in sorted(RESULTS.glob("geometry_control*.json")):
         record = json.loads(path.read_text())
+        lever = record.get("lever", "clip_position")
+        recipe = ("the headline's recipe" if lever == "clip_position" else
+                  f"lever {lever} on both MoGeFlow rows")
         out.append({"name": f"MoGeFlow on a shuffled codebook: does the flow use the geometry? "
-                            f"(3000 steps, training seed {record['seed']}, the shipped weight-4 "
-                            "PartVQ, the headline's draws)",
+                            f"({recipe}, 3000 steps, training seed {record['seed']}, the "
+                            "shipped weight-4 PartVQ, the headline's draws)",
                     "source": path.name, "baseline": "MoGeFlow",
                     "rows": _pairs(record["table"]["summary"]),
                     "paired_fid": paired_fid(record["table"]["per_repeat"], "MoGeFlow"),
