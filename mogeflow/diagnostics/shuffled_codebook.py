@@ -49,6 +49,8 @@ class ShuffledCodebook:
                                               "shuffled_codebook_seed": self.seed})
 
     def __getattr__(self, name: str):
+        if name == "tokenizer":  # not set yet (e.g. copy before __init__): no recursion
+            raise AttributeError(name)
         return getattr(self.tokenizer, name)
 
     def __repr__(self) -> str:
