@@ -265,3 +265,18 @@ def test_the_seed1_clip_length_priors_score_on_the_headline_draws():
     assert record["seed"] == 1 and record["levers"] == {"clip_length": {"field": {
         "clip_length": True}}}
     assert_scored_on_the_same_draws(record, headline)
+
+
+def test_the_geometry_controls_pair_the_shuffled_prior_with_its_real_codebook_twin():
+    from bench.recipe_table import geometry_controls
+
+    sections = {s["source"]: s for s in geometry_controls()}
+    assert {"geometry_control.json", "geometry_control_seed1.json",
+            "geometry_control_linear_head.json"} <= set(sections)
+    for source, section in sections.items():
+        per_repeat = json.loads((RESULTS / source).read_text())["table"]["per_repeat"]
+        d = (np.array(per_repeat["MoGeFlow, shuffled codebook"]["FID"])
+             - np.array(per_repeat["MoGeFlow"]["FID"]))
+        assert section["paired_fid"]["MoGeFlow, shuffled codebook"][0] == pytest.approx(d.mean())
+    assert "lever linear_head" in sections["geometry_control_linear_head.json"]["name"]
+    assert "the headline's recipe" in sections["geometry_control.json"]["name"]
