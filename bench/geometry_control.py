@@ -14,8 +14,8 @@ of the same config on the real codebook and the headline's categorical prior of 
 which `bench/flow_recipe.py` trains and caches under the same `--root` (trained here when
 missing). A
 categorical prior reads code indices only, so shuffling cannot change it. Result:
-bench/results/geometry_control[_<lever>][_seed<N>].{json,md}, with each row's FID minus the headline
-MoGeFlow's, repeat by repeat.
+bench/results/geometry_control[_<lever>][_seed<N>].{json,md}, with each row's FID minus the
+MoGeFlow row's, repeat by repeat, and geometry_control.png over all of them (`--plot-only`).
 """
 
 from __future__ import annotations
@@ -31,6 +31,43 @@ from bench.common import RESULTS, shipped_evaluator, write_result  # noqa: E402
 
 HEADLINE = "clip_position"
 SHIPPED_TOKENIZER = "mogeflow/pretrained/builtin/pipeline/tokenizer"
+
+
+def figure(records: list[dict]):
+    """FID on the real and the shuffled codebook per result (log scale: the regression head's
+    shuffled FID is 60x the others), with the categorical prior and the reconstruction floor of
+    each result's draws as ticks."""
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    fig, ax = plt.subplots(figsize=(1.9 * len(records) + 2, 3.8))
+    x = np.arange(len(records))
+    for offset, row, colour in ((-0.2, "MoGeFlow", "tab:blue"),
+                                (0.2, "MoGeFlow, shuffled codebook", "tab:orange")):
+        cells = [r["table"]["summary"][row]["FID"] for r in records]
+        ax.bar(x + offset, [c["mean"] for c in cells], 0.38, yerr=[c["half_width"] for c in cells],
+               capsize=3, color=colour, label=f"{row.replace('MoGeFlow', 'flow')}"
+               + ("" if "shuffled" in row else ", real codebook"))
+    for row, colour, label in (("categorical", "black", "categorical prior"),
+                               ("tokenizer reconstruction", "green", "reconstruction (floor)")):
+        ax.hlines([r["table"]["summary"][row]["FID"]["mean"] for r in records], x - 0.42,
+                  x + 0.42, colors=colour, linestyles="--", label=label)
+    ax.set_xticks(x, [f"{r['lever'].replace('clip_position', 'headline')}\nseed {r['seed']}, "
+                      f"{r['repeats']} repeats" for r in records])
+    ax.set(yscale="log", ylabel="FID (test)", title="does the flow use the codebook's geometry?")
+    ax.legend(fontsize=7, loc="upper left")
+    fig.tight_layout()
+    return fig
+
+
+def plot_all() -> None:
+    """bench/results/geometry_control.png from every geometry_control result."""
+    import json
+
+    records = sorted((json.loads(p.read_text()) for p in RESULTS.glob("geometry_control*.json")),
+                     key=lambda r: (r["lever"] != HEADLINE, r["lever"], r["seed"]))
+    if records:
+        figure(records).savefig(RESULTS / "geometry_control.png", dpi=110)
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -52,7 +89,12 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--train-only", action="store_true",
                         help="train (or find) the shuffled prior and stop before scoring")
+    parser.add_argument("--plot-only", action="store_true",
+                        help="redraw geometry_control.png from the committed results and stop")
     args = parser.parse_args(argv if argv is not None else [])
+    if args.plot_only:
+        plot_all()
+        return
 
     import numpy as np
     import torch
@@ -157,6 +199,7 @@ def main(argv: list[str] | None = None) -> None:
         cells.append(f"{parameters[row]:,}" if row in parameters else "-")
         lines.append(f"| {row} | " + " | ".join(cells) + " |")
     (RESULTS / f"{name}.md").write_text("\n".join(lines) + "\n")
+    plot_all()
 
 
 if __name__ == "__main__":
