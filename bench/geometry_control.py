@@ -12,8 +12,7 @@ flow integrates through is scrambled. The shuffled prior is trained with the hea
 split, 10 repeats, guidance 2, 10 Euler steps, nearest-code terminal) beside the MoGeFlow prior
 of the same config on the real codebook and the headline's categorical prior of the same seed,
 which `bench/flow_recipe.py` trains and caches under the same `--root` (trained here when
-missing). A
-categorical prior reads code indices only, so shuffling cannot change it. Result:
+missing). A categorical prior reads code indices only, so shuffling cannot change it. Result:
 bench/results/geometry_control[_<lever>][_seed<N>].{json,md}, with each row's FID minus the
 MoGeFlow row's, repeat by repeat, and geometry_control.png over all of them (`--plot-only`).
 """
@@ -95,12 +94,16 @@ def main(argv: list[str] | None = None) -> None:
     if args.plot_only:
         plot_all()
         return
+    from bench.flow_recipe import LEVERS
+
+    if args.lever not in LEVERS:
+        raise SystemExit(f"--lever {args.lever!r} is not a flow_recipe lever; choose from "
+                         f"{sorted(LEVERS)}")
 
     import numpy as np
     import torch
 
     from bench.flow_recipe import (
-        LEVERS,
         cached_flow,
         cached_masked,
         flow_sampler,
@@ -108,6 +111,7 @@ def main(argv: list[str] | None = None) -> None:
         masked_lever_config,
         masked_sampler,
     )
+    from bench.recipe_table import paired_fid
     from mogeflow.baselines.comparison import interval_cell
     from mogeflow.data import load_dataset
     from mogeflow.data.split_cache import cache_root
@@ -117,9 +121,6 @@ def main(argv: list[str] | None = None) -> None:
     from mogeflow.flow.code_captions import code_caption_sets
     from mogeflow.tokenizer.frozen import FrozenTokenizer
 
-    if args.lever not in LEVERS:
-        raise SystemExit(f"--lever {args.lever!r} is not a flow_recipe lever; choose from "
-                         f"{sorted(LEVERS)}")
     torch.set_num_threads(args.threads)
     root = Path(args.root) if args.root else cache_root() / "bench" / "flow_recipe"
     tok_dir = Path(args.tokenizer)
@@ -158,14 +159,12 @@ def main(argv: list[str] | None = None) -> None:
     seconds["scoring"] = time.perf_counter() - began
     print(result.table())
     table = result.to_dict()
-    base = np.asarray(table["per_repeat"]["MoGeFlow"]["FID"])
-    paired = {}
-    for row, metrics in table["per_repeat"].items():
-        if row not in ("MoGeFlow", "real motion") and "FID" in metrics:
-            d = np.asarray(metrics["FID"]) - base
-            paired[row] = {"mean": float(d.mean()),
-                           "half_width": float(1.96 * d.std(ddof=1) / np.sqrt(len(d))),
-                           "lower_in": int((d < 0).sum())}
+    per_repeat = table["per_repeat"]
+    base = np.asarray(per_repeat["MoGeFlow"]["FID"])
+    paired = {row: {"mean": mean, "half_width": half,
+                    "lower_in": int((np.asarray(per_repeat[row]["FID"]) < base).sum())}
+              for row, (mean, half) in paired_fid(per_repeat, "MoGeFlow").items()
+              if row != "real motion"}
     name = ("geometry_control" + (f"_{args.lever}" if args.lever != HEADLINE else "")
             + (f"_seed{args.seed}" if args.seed else ""))
     write_result(name, {"lever": args.lever, "steps": args.steps, "seed": args.seed,

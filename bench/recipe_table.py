@@ -50,6 +50,8 @@ Reads, from bench/results:
                         (`--levers clip_length --masked-levers clip_length --tag clip_length`),
                         gathered beside the headline's rows (`quality_cpu`, same draws), and
                         `_seed1` both trained from seed 1 (`--seed 1`);
+- geometry_control*.json  MoGeFlow on the shuffled codebook beside the real one
+                        (`bench/geometry_control.py`, per lever and training seed);
 - flow_recipe_3000_flow_levers.json  the flow's own levers on the cpu preset (`--levers
                         cpu_logit_normal code_ce3 code_ce_geometric --no-masked --tag
                         flow_levers`), gathered beside the headline's rows;
@@ -256,27 +258,33 @@ def flow_levers_at_3000() -> list[dict]:
         "draws")
 
 
+def scored_section(path: Path, title: str, baseline: str) -> dict:
+    """The section of one result that scored its rows together at one guidance (training_steps,
+    geometry_control): every row paired against `baseline`."""
+    record = json.loads(path.read_text())
+    return {"name": title, "source": path.name, "baseline": baseline,
+            "rows": _pairs(record["table"]["summary"]),
+            "paired_fid": paired_fid(record["table"]["per_repeat"], baseline),
+            "context": f"tokenizer {record['tokenizer_fingerprint'][:12]} "
+                       f"({record['tokenizer']}), evaluator "
+                       f"{record['evaluator_fingerprint'][:12]}, guidance "
+                       f"{record['guidance']:g}, {record['repeats']} repeats",
+            "departs": []}
+
+
 def geometry_controls() -> list[dict]:
-    """The headline's MoGeFlow trained on the shuffled codebook (`bench/geometry_control.py`,
-    one result per training seed) beside the headline's MoGeFlow and categorical priors of that
-    seed, scored together."""
+    """MoGeFlow trained on the shuffled codebook (`bench/geometry_control.py`, one result per
+    lever and training seed) beside the same recipe on the real codebook and the headline's
+    categorical prior, scored together."""
     out = []
     for path in sorted(RESULTS.glob("geometry_control*.json")):
         record = json.loads(path.read_text())
-        lever = record.get("lever", "clip_position")
-        recipe = ("the headline's recipe" if lever == "clip_position" else
-                  f"lever {lever} on both MoGeFlow rows")
-        out.append({"name": f"MoGeFlow on a shuffled codebook: does the flow use the geometry? "
-                            f"({recipe}, 3000 steps, training seed {record['seed']}, the "
-                            "shipped weight-4 PartVQ, the headline's draws)",
-                    "source": path.name, "baseline": "MoGeFlow",
-                    "rows": _pairs(record["table"]["summary"]),
-                    "paired_fid": paired_fid(record["table"]["per_repeat"], "MoGeFlow"),
-                    "context": f"tokenizer {record['tokenizer_fingerprint'][:12]} "
-                               f"({record['tokenizer']}), evaluator "
-                               f"{record['evaluator_fingerprint'][:12]}, guidance "
-                               f"{record['guidance']:g}, {record['repeats']} repeats",
-                    "departs": []})
+        recipe = ("the headline's recipe" if record["lever"] == "clip_position" else
+                  f"lever {record['lever']} on both MoGeFlow rows")
+        out.append(scored_section(
+            path, f"MoGeFlow on a shuffled codebook: does the flow use the geometry? ({recipe}, "
+                  f"3000 steps, training seed {record['seed']}, the shipped weight-4 PartVQ, the "
+                  "headline's draws)", "MoGeFlow"))
     return out
 
 
@@ -352,15 +360,7 @@ def sections() -> list[dict]:
         path = RESULTS / f"{name}.json"
         if not path.is_file():
             continue
-        record = json.loads(path.read_text())
-        out.append({"name": title, "source": path.name, "baseline": baseline,
-                    "rows": _pairs(record["table"]["summary"]),
-                    "paired_fid": paired_fid(record["table"]["per_repeat"], baseline),
-                    "context": f"tokenizer {record['tokenizer_fingerprint'][:12]} "
-                               f"({record['tokenizer']}), evaluator "
-                               f"{record['evaluator_fingerprint'][:12]}, guidance "
-                               f"{record['guidance']:g}, {record['repeats']} repeats",
-                    "departs": []})
+        out.append(scored_section(path, title, baseline))
     for name, title in (("quality_cpu", "the final recipe at the comparison's "
                          "budget: the cpu preset with clip_position (the 6000-step weight-4 "
                          "PartVQ and its matched ResidualVQ, each prior at its tuned lr and "

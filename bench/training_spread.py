@@ -30,6 +30,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from bench.common import RESULTS, write_result  # noqa: E402
+from bench.recipe_table import paired_fid  # noqa: E402
 
 # Table "Key ablations" of the paper: (parameters, best R@3, best FID)
 PAPER = {"MoGeFlow-S": (173e6, 0.860, 0.081), "Discrete Diffusion": (121e6, 0.826, 0.083)}
@@ -72,14 +73,14 @@ def summarize(runs: list[dict]) -> dict:
     rows = []
     for r in runs:
         m, c = (np.asarray(r[k]["FID"]) for k in ("MoGeFlow", "categorical"))
-        d = m - c
         rows.append({"result": r["result"], "seed": r["seed"], "machine": r["machine"],
                      "MoGeFlow_FID": float(m.mean()), "categorical_FID": float(c.mean()),
                      "MoGeFlow_R@3": float(np.mean(r["MoGeFlow"]["R@3"])),
                      "categorical_R@3": float(np.mean(r["categorical"]["R@3"])),
                      "real_R@3": float(np.mean(r["real"]["R@3"])),
-                     "paired": [float(d.mean()), float(1.96 * d.std(ddof=1) / np.sqrt(len(d)))],
-                     "MoGeFlow_lower_in": int((d < 0).sum()), "repeats": len(d)})
+                     "paired": paired_fid({k: r[k] for k in ("MoGeFlow", "categorical")},
+                                          "categorical")["MoGeFlow"],
+                     "MoGeFlow_lower_in": int((m < c).sum()), "repeats": len(m)})
 
     def over(values):
         v = np.asarray(values)

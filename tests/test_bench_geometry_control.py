@@ -23,3 +23,10 @@ def test_the_figure_shows_each_results_real_and_shuffled_fid():
     wanted = sorted(round(r["table"]["summary"][row]["FID"]["mean"], 6) for r in records
                     for row in ("MoGeFlow", "MoGeFlow, shuffled codebook"))
     assert heights == pytest.approx(wanted)
+
+
+def test_an_unknown_lever_is_refused_before_any_training():
+    from bench.geometry_control import main
+
+    with pytest.raises(SystemExit, match="'no_such' is not a flow_recipe lever; choose from"):
+        main(["--lever", "no_such"])
