@@ -9,8 +9,9 @@ console (a comma-separated list to its first few items and a count, a message to
 lines); RUN/warnings.md keeps every warning in full with the notebooks that emitted it.
 
 A kernel process's own stderr (its start-up and shutdown log, outside any cell) goes to
-RUN/kernel_logs/NAME.log (`logged_kernel_manager`) and is shown the same way, each line once,
-less the lines in `KERNEL_NOISE`.
+RUN/kernel_logs/NAME.log (`logged_kernel_manager`) and is shown the same way, each line once;
+for a notebook that ran to its end the lines in `KERNEL_SHUTDOWN_NOISE` are left out (they come
+from the kernel's shutdown), for a failed one every line is shown.
 """
 
 from __future__ import annotations
@@ -25,11 +26,14 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 WARNINGS_FILE = "warnings.md"
 KERNEL_LOGS = "kernel_logs"
-# Kernel log lines that are not about the notebook, and why (they stay in the kernel log).
-KERNEL_NOISE = {
+# Kernel log lines of a kernel's shutdown, after the notebook's last cell has finished, and why
+# they are not about the notebook (they stay in the kernel log).
+KERNEL_SHUTDOWN_NOISE = {
     "KeyboardInterrupt caught in kernel": "jupyter_client interrupts every kernel (SIGINT) "
-    "before its shutdown request; a kernel still inside a message handler then logs this, "
-    "after the notebook's last cell has finished",
+    "before its shutdown request; a kernel still inside a message handler then logs this",
+    "Assertion failed: pfd.revents & POLLIN": "libzmq aborts when a socket's pipe hangs up "
+    "while the exiting kernel terminates its zmq context (zeromq/libzmq#1307), by chance: once "
+    "in CI, never in 24 runs of the chain-console test alone",
 }
 MAX_ITEMS = 5       # items of a comma-separated list shown on the console
 MAX_LINES = 4       # lines of one warning shown on the console
@@ -142,14 +146,15 @@ def logged_kernel_manager(log_path: str | Path) -> type:
     return LoggedKernelManager
 
 
-def kernel_log_lines(path: str | Path) -> list[ChainWarning]:
-    """The lines of a kernel log, less `KERNEL_NOISE`, as category "kernel"."""
+def kernel_log_lines(path: str | Path, finished: bool = True) -> list[ChainWarning]:
+    """The lines of a kernel log as category "kernel", less `KERNEL_SHUTDOWN_NOISE` when the
+    notebook `finished` (ran to its end): a kernel that died mid-notebook keeps every line."""
     path = Path(path)
     if not path.exists():
         return []
     lines = final_lines(path.read_text(errors="replace"))
     return [ChainWarning("kernel", line.strip(), "kernel") for line in lines
-            if not any(noise in line for noise in KERNEL_NOISE)]
+            if not (finished and any(noise in line for noise in KERNEL_SHUTDOWN_NOISE))]
 
 
 class ChainConsole:
@@ -174,7 +179,8 @@ class ChainConsole:
         line = f"[{index}/{self.total}] {name:<26} {status:<7}"
         line += f" {seconds:7.1f} s" if status in ("ran", "failed") else ""
         self.log(line + (f"  {note}" if note else ""))
-        found = kernel_log_lines(kernel_log) if kernel_log is not None else []
+        found = ([] if kernel_log is None
+                 else kernel_log_lines(kernel_log, finished=status == "ran"))
         if executed is not None and Path(executed).exists():
             found += parse_warnings(stream_text(executed))
         for warning in found:

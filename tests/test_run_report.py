@@ -345,13 +345,24 @@ def test_parse_warnings_keeps_multiline_messages_whole():
         "line 3\n... (5 more lines)")
 
 
-def test_kernel_log_lines_leave_out_the_shutdown_interrupt(tmp_path):
+def test_kernel_log_lines_leave_out_the_shutdown_noise_of_a_finished_notebook(tmp_path):
     log = tmp_path / "k.log"
+    # the second line is what CI's kernel logged once at exit (libzmq's abort)
     log.write_text("[IPKernelApp] ERROR | KeyboardInterrupt caught in kernel.\n"
+                   "Assertion failed: pfd.revents & POLLIN (src/signaler.cpp:238)\n"
                    "vtkEGLRenderWindow: no EGL device found\n")
     assert [(w.category, w.message) for w in kernel_log_lines(log)] == [
         ("kernel", "vtkEGLRenderWindow: no EGL device found")]
+    assert len(kernel_log_lines(log, finished=False)) == 3
     assert kernel_log_lines(tmp_path / "absent.log") == []
+    lines: list[str] = []
+    console = ChainConsole(tmp_path, 2, log=lines.append)
+    console.notebook_done(1, "00_data", "ran", 1.0, kernel_log=log)
+    console.notebook_done(2, "01_tok", "failed", 1.0, kernel_log=log)
+    assert [ln for ln in lines if "pfd.revents" in ln] == [
+        "    kernel: Assertion failed: pfd.revents & POLLIN (src/signaler.cpp:238)"]
+    assert console.warnings[("kernel", "vtkEGLRenderWindow: no EGL device found")].notebooks == [
+        "00_data", "01_tok"]
 
 
 def test_the_chain_console_has_one_line_per_notebook_and_no_kernel_noise(tmp_path, capfd):
