@@ -10,7 +10,8 @@ steps, the shipped PartVQ, the shipped evaluator, the headline's draws): `qualit
 clip_position --masked-levers clip_position --tag clip_position --seed N`). Within one result
 the two priors share their draws, so MoGeFlow - categorical is paired repeat by repeat; across
 results each training gives one paired mean, and the spread of those means is what a retraining
-moves. The t interval over trainings is the comparison's honest interval.
+moves. The t interval over trainings is the comparison's honest interval; it is also given as
+a share of the categorical prior's mean FID, the bound on how far ahead or behind MoGeFlow can be.
 
 The paper's own comparison (Table "Key ablations", HumanML3D validation, best FID over
 checkpoints): MoGeFlow-S 0.081 at 173M parameters against Discrete Diffusion 0.083 at 121M,
@@ -93,7 +94,11 @@ def summarize(runs: list[dict]) -> dict:
     categorical = over([r["categorical_FID"] for r in rows])
     delta = paper_gap * categorical["mean"]
     z = stats.norm.ppf(0.975) + stats.norm.ppf(0.8)
+    low, high = spread["mean"] - spread["half_width"], spread["mean"] + spread["half_width"]
+    relative = {"mean": spread["mean"] / categorical["mean"],
+                "low": low / categorical["mean"], "high": high / categorical["mean"]}
     return {"trainings": rows, "MoGeFlow_minus_categorical": spread,
+            "relative_to_categorical": relative,
             "MoGeFlow_FID": over([r["MoGeFlow_FID"] for r in rows]),
             "categorical_FID": categorical,
             "R@3_difference": over([r["MoGeFlow_R@3"] - r["categorical_R@3"] for r in rows]),
@@ -119,12 +124,18 @@ def markdown(s: dict) -> str:
                      f"{r['MoGeFlow_R@3']:.3f} / {r['categorical_R@3']:.3f} |")
     m, c, r3, up = (s["MoGeFlow_FID"], s["categorical_FID"], s["R@3_difference"],
                     s["R@3_above_real"])
-    pr3 = s["paper_R@3"]
+    pr3, rel = s["paper_R@3"], s["relative_to_categorical"]
+    bound = (f"at 95% these trainings rule out MoGeFlow being more than {-100 * rel['low']:.1f}% "
+             f"ahead or more than {100 * rel['high']:.1f}% behind."
+             if rel["low"] < 0 < rel["high"] else "the interval excludes equality.")
     n = len(s["trainings"])
     lines += ["", f"Over the {n} trainings (t intervals): MoGeFlow - categorical FID "
               f"{a['mean']:+.3f} ± {a['half_width']:.3f} (sd {a['sd']:.3f}); MoGeFlow FID "
               f"{m['mean']:.3f} (sd {m['sd']:.3f}), categorical {c['mean']:.3f} (sd "
               f"{c['sd']:.3f}); R@3 difference {r3['mean']:+.4f} ± {r3['half_width']:.4f}.", "",
+              f"As a share of the categorical prior's FID the difference is "
+              f"{100 * rel['mean']:+.1f}% ({100 * rel['low']:+.1f}% to "
+              f"{100 * rel['high']:+.1f}%): " + bound, "",
               f"The paper's margin (MoGeFlow-S {s['paper']['MoGeFlow-S']['FID']} at 173M against "
               f"Discrete Diffusion {s['paper']['Discrete Diffusion']['FID']} at 121M, best FID "
               f"over checkpoints) is {100 * s['paper_relative_gap']:.1f}% of FID, "

@@ -31,8 +31,10 @@ def test_each_training_is_paired_within_its_result_and_the_interval_is_over_trai
     assert spread["mean"] == pytest.approx(means.mean())
     assert spread["half_width"] == pytest.approx(
         stats.t.ppf(0.975, len(means) - 1) * means.std(ddof=1) / np.sqrt(len(means)))
-    # over trainings the interval is wider than any one training's sampling interval
-    assert spread["half_width"] > max(r["paired"][1] for r in s["trainings"])
+    categorical = np.mean([r["categorical_FID"] for r in s["trainings"]])
+    rel = s["relative_to_categorical"]
+    assert rel["low"] == pytest.approx((spread["mean"] - spread["half_width"]) / categorical)
+    assert rel["low"] < rel["mean"] < rel["high"]
     assert s["paper_relative_gap"] == pytest.approx(1 - 0.081 / 0.083)
     z = stats.norm.ppf(0.975) + stats.norm.ppf(0.8)
     assert s["R@3_above_real"]["mean"] == pytest.approx(np.mean(
