@@ -125,9 +125,14 @@ def markdown(s: dict) -> str:
     m, c, r3, up = (s["MoGeFlow_FID"], s["categorical_FID"], s["R@3_difference"],
                     s["R@3_above_real"])
     pr3, rel = s["paper_R@3"], s["relative_to_categorical"]
-    bound = (f"at 95% these trainings rule out MoGeFlow being more than {-100 * rel['low']:.1f}% "
-             f"ahead or more than {100 * rel['high']:.1f}% behind."
-             if rel["low"] < 0 < rel["high"] else "the interval excludes equality.")
+    if rel["low"] < 0 < rel["high"]:
+        bound = (f"at 95% these trainings rule out MoGeFlow being more than "
+                 f"{-100 * rel['low']:.1f}% ahead or more than {100 * rel['high']:.1f}% behind.")
+    else:
+        side = "behind" if rel["low"] >= 0 else "ahead of"
+        bound = (f"at 95% these trainings put MoGeFlow {side} the categorical prior, by "
+                 f"{100 * min(abs(rel['low']), abs(rel['high'])):.1f}% to "
+                 f"{100 * max(abs(rel['low']), abs(rel['high'])):.1f}% of its FID.")
     n = len(s["trainings"])
     lines += ["", f"Over the {n} trainings (t intervals): MoGeFlow - categorical FID "
               f"{a['mean']:+.3f} ± {a['half_width']:.3f} (sd {a['sd']:.3f}); MoGeFlow FID "
