@@ -75,6 +75,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from bench.common import RESULTS, write_result  # noqa: E402
 from mogeflow.eval.protocol import Interval  # noqa: E402
 
+RETRAINED = "flow_recipe_3000_clip_position_seed"
+
 METRICS = ("R@3", "FID", "jerk_ratio")
 REFERENCE_ROWS = {"real motion"}  # and every "... reconstruction" row: floors, not levers
 
@@ -92,6 +94,13 @@ def _pairs(summary: dict) -> dict:
     """{row: {metric: {mean, half_width}}} -> {row: {metric: [mean, half_width]}}."""
     return {row: {m: [v["mean"], v["half_width"]] for m, v in metrics.items()}
             for row, metrics in summary.items()}
+
+
+def headline_retrainings() -> list[int]:
+    """The training seeds of the committed `flow_recipe_3000_clip_position_seed<N>` results (the
+    headline pair retrained), in order."""
+    stems = (p.stem.removeprefix(RETRAINED) for p in RESULTS.glob(f"{RETRAINED}*.json"))
+    return sorted(int(seed) for seed in stems if seed.isdigit())
 
 
 def paired_fid(per_repeat: dict, baseline: str) -> dict:
@@ -329,7 +338,8 @@ def sections() -> list[dict]:
              "categorical_clip_position s=1.5"),
             *((f"flow_recipe_3000_clip_position_seed{seed}", "both priors with clip_position "
                f"from training seed {seed} (3000 steps, the shipped weight-4 PartVQ, the "
-               "headline's draws)", "categorical_clip_position s=2") for seed in (1, 2)),
+               "headline's draws)", "categorical_clip_position s=2")
+              for seed in headline_retrainings()),
             ("flow_recipe_3000_clip_length_seed1", "both priors with clip_length from "
              "training seed 1 (3000 steps, the shipped weight-4 PartVQ, the headline's draws)",
              "categorical_clip_length s=2")):

@@ -31,7 +31,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from bench.common import RESULTS, write_result  # noqa: E402
-from bench.recipe_table import paired_fid  # noqa: E402
+from bench.recipe_table import RETRAINED, headline_retrainings, paired_fid  # noqa: E402
 
 # Table "Key ablations" of the paper: (parameters, best R@3, best FID)
 PAPER = {"MoGeFlow-S": (173e6, 0.860, 0.081), "Discrete Diffusion": (121e6, 0.826, 0.083)}
@@ -44,10 +44,7 @@ def trainings() -> list[dict]:
     """One entry per independent training of the headline pair found in bench/results."""
     found = [("quality_cpu", 0, "here", ("MoGeFlow nearest", "categorical prior")),
              ("flow_recipe_3000_clip_position", 0, "the machine before", SEED_ROWS)]
-    for path in sorted(RESULTS.glob("flow_recipe_3000_clip_position_seed*.json")):
-        seed = path.stem.removeprefix("flow_recipe_3000_clip_position_seed")
-        if seed.isdigit():
-            found.append((path.stem, int(seed), "here", SEED_ROWS))
+    found += [(f"{RETRAINED}{seed}", seed, "here", SEED_ROWS) for seed in headline_retrainings()]
     out = []
     for name, seed, machine, (flow, categorical) in found:
         path = RESULTS / f"{name}.json"
@@ -125,14 +122,14 @@ def markdown(s: dict) -> str:
     m, c, r3, up = (s["MoGeFlow_FID"], s["categorical_FID"], s["R@3_difference"],
                     s["R@3_above_real"])
     pr3, rel = s["paper_R@3"], s["relative_to_categorical"]
-    if rel["low"] < 0 < rel["high"]:
-        bound = (f"at 95% these trainings rule out MoGeFlow being more than "
-                 f"{-100 * rel['low']:.1f}% ahead or more than {100 * rel['high']:.1f}% behind.")
+    low, high = 100 * rel["low"], 100 * rel["high"]
+    if low < 0 < high:
+        bound = (f"at 95% these trainings rule out MoGeFlow being more than {-low:.1f}% ahead "
+                 f"or more than {high:.1f}% behind.")
     else:
-        side = "behind" if rel["low"] >= 0 else "ahead of"
+        side, near, far = ("behind", low, high) if low >= 0 else ("ahead of", -high, -low)
         bound = (f"at 95% these trainings put MoGeFlow {side} the categorical prior, by "
-                 f"{100 * min(abs(rel['low']), abs(rel['high'])):.1f}% to "
-                 f"{100 * max(abs(rel['low']), abs(rel['high'])):.1f}% of its FID.")
+                 f"{near:.1f}% to {far:.1f}% of its FID.")
     n = len(s["trainings"])
     lines += ["", f"Over the {n} trainings (t intervals): MoGeFlow - categorical FID "
               f"{a['mean']:+.3f} ± {a['half_width']:.3f} (sd {a['sd']:.3f}); MoGeFlow FID "
