@@ -92,18 +92,30 @@ LEVERS = {
     # codebook head's logits) on the cpu preset's field, clip positions included
     "linear_head": {"loss_weighting": "velocity", "code_ce_weight": 0.0,
                     "field": {"velocity_head": "linear"}},
+    # the paper's S field (756 wide, 12 deep, 14 heads) for a GPU (`--device cuda`), with the
+    # cpu preset's recipe and clip positions; the categorical prior takes the same body through
+    # `matching`. The cpu preset's lr 2e-3 is for a 1M-parameter field: 3e-4 after 500 warm-up
+    # steps is an untuned start between it and the paper's 1e-4 after 2000
+    "size_S": {"field_preset": "S", "field": {"velocity_head": "codebook", "clip_position": True},
+               "lr": 3e-4, "warmup_steps": 500},
+    # the same S field with the paper's regression head and flow-only loss (as linear_head)
+    "size_S_linear_head": {"loss_weighting": "velocity", "code_ce_weight": 0.0,
+                           "field_preset": "S", "field": {"clip_position": True}, "lr": 3e-4,
+                           "warmup_steps": 500},
 }
 
 
 def lever_config(name: str, steps: int, seed: int = 0):
-    """The `FlowTrainConfig` of lever `name` at `steps`, trained from `seed` (a "field" entry
-    overrides the cpu preset's architecture)."""
+    """The `FlowTrainConfig` of lever `name` at `steps`, trained from `seed`: the cpu preset's
+    recipe, with the field of preset "field_preset" (default the cpu preset's) and the
+    lever's "field" overrides of it."""
     from mogeflow.flow.model import preset_config
     from mogeflow.flow.train import FlowTrainConfig
 
     overrides = dict(LEVERS[name])
-    if "field" in overrides:
-        overrides["field_config"] = preset_config("cpu", **overrides.pop("field"))
+    preset, field = overrides.pop("field_preset", "cpu"), overrides.pop("field", None)
+    if preset != "cpu" or field is not None:
+        overrides["field_config"] = preset_config(preset, **(field or {}))
     return FlowTrainConfig.for_preset("cpu", steps=steps, seed=seed, **overrides)
 
 
@@ -118,14 +130,18 @@ def masked_lever_config(name: str, steps: int, seed: int = 0):
 
     lever = dict(LEVERS[name])
     body = lever.pop("field", {})
+    if lever.pop("field_preset", None):
+        # a size lever: the body's size follows the flow's field through `matching`, and the
+        # head it names is the flow's output, not part of the body
+        body = {k: v for k, v in body.items() if k != "velocity_head"}
     shared = {f.name for f in fields(MaskedTrainConfig)}
     foreign = sorted(set(lever) - shared) + sorted(f"field.{k}"
                                                    for k in set(body) - set(BODY_FIELDS))
     if foreign:
         raise SystemExit(f"--masked-levers {name}: the lever sets {', '.join(foreign)}, which the "
                          "categorical prior does not have; give an optimiser lever (lr, EMA, "
-                         "batch), a body lever (" + ", ".join(BODY_FIELDS) + ") or "
-                         "endpoint_code_ce")
+                         "batch), a body lever (" + ", ".join(BODY_FIELDS) + ", or the "
+                         "field's preset) or endpoint_code_ce")
     flow = lever_config(name, steps, seed)
     # an lr or dropout lever sets the categorical prior's too; otherwise it keeps its own tuned
     # one (TUNED_LR, TUNED_DROPOUT); `matching` takes the rest of the body from the flow's field
@@ -144,35 +160,39 @@ def _run_folder(root: Path, prefix: str, tokenizer, config) -> Path:
     return root / f"{prefix}-{key}"
 
 
-def cached_flow(name: str, config, tokenizer, tok_dir: Path, sets, root: Path) -> Path:
-    """The prior folder of flow lever `name` trained with `config` on `tokenizer`, trained into
-    `root` on first use (keyed by tokenizer and config, so other benches reuse it)."""
+def cached_flow(name: str, config, tokenizer, tok_dir: Path, sets, root: Path,
+                device: str = "cpu") -> Path:
+    """The prior folder of flow lever `name` trained with `config` on `tokenizer` (on `device`),
+    trained into `root` on first use (keyed by tokenizer and config, so other benches reuse
+    it)."""
     from mogeflow.flow.train import train_flow
 
     run = _run_folder(root, f"flow-{name}", tokenizer, config)
     if (run / "prior" / "config.json").is_file():
         return run / "prior"
     return train_flow(tokenizer, *sets, config, run, cache_dir=root / "text_cache",
-                      tokenizer_dir=tok_dir)
+                      tokenizer_dir=tok_dir, device=device)
 
 
-def cached_masked(config, tokenizer, sets, root: Path) -> Path:
+def cached_masked(config, tokenizer, sets, root: Path, device: str = "cpu") -> Path:
     """The categorical prior folder trained with `config` on `tokenizer`, as `cached_flow`."""
     from mogeflow.baselines.masked import train_masked
 
     run = _run_folder(root, "masked", tokenizer, config)
     if (run / "prior" / "config.json").is_file():
         return run / "prior"
-    return train_masked(tokenizer, *sets, config, run, cache_dir=root / "text_cache")
+    return train_masked(tokenizer, *sets, config, run, cache_dir=root / "text_cache",
+                        device=device)
 
 
-def flow_sampler(folder: Path, tokenizer):
+def flow_sampler(folder: Path, tokenizer, device: str = "cpu"):
     """(guidance s -> `GenerateFn` at 10 Euler steps with the nearest-code terminal, the field's
-    parameter count) of a trained flow prior folder."""
+    parameter count) of a trained flow prior folder, sampled on `device` (the tokenizer moves
+    there with it)."""
     from mogeflow.flow.model import count_parameters
     from mogeflow.pipeline import MoGeFlowPipeline
 
-    pipe = MoGeFlowPipeline.from_pretrained(folder, tokenizer=tokenizer)
+    pipe = MoGeFlowPipeline.from_pretrained(folder, tokenizer=tokenizer, device=device)
 
     def at(s: float):
         return lambda c, n, seed: pipe.generate_fn(c, n, seed, steps=10, guidance=s,
@@ -180,13 +200,13 @@ def flow_sampler(folder: Path, tokenizer):
     return at, count_parameters(pipe.prior.field)
 
 
-def masked_sampler(folder: Path, tokenizer):
+def masked_sampler(folder: Path, tokenizer, device: str = "cpu"):
     """(guidance s -> `GenerateFn` at 10 decoding steps, the transformer's parameter count) of a
-    trained categorical prior folder."""
+    trained categorical prior folder, sampled on `device`."""
     from mogeflow.baselines.masked import MaskedPriorPipeline
     from mogeflow.flow.model import count_parameters
 
-    masked = MaskedPriorPipeline.from_pretrained(folder, tokenizer)
+    masked = MaskedPriorPipeline.from_pretrained(folder, tokenizer, device=device)
 
     def at(s: float):
         return lambda c, n, seed: masked.generate_fn(c, n, seed, steps=10, guidance=s)
@@ -217,6 +237,8 @@ def main(argv: list[str] | None = None) -> None:
                         help="train (or find) the levers' priors and stop before scoring")
     parser.add_argument("--tag", help="added to the result's name")
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--device", default="cpu",
+                        help="train and sample the priors here (e.g. cuda for the size_S levers)")
     parser.add_argument("--seed", type=int, default=0,
                         help="training seed of every prior (the sampling draws stay the same, "
                              "so rows of two seeds pair by repeat); a seed other than 0 is "
@@ -235,6 +257,8 @@ def main(argv: list[str] | None = None) -> None:
     from mogeflow.tokenizer.config import train_preset
     from mogeflow.tokenizer.frozen import FrozenTokenizer
 
+    if args.device.startswith("cuda") and not torch.cuda.is_available():
+        raise SystemExit(f"--device {args.device} asked for, but torch sees no CUDA device")
     torch.set_num_threads(args.threads)
     root = Path(args.root) if args.root else cache_root() / "bench" / "flow_recipe"
     seconds: dict[str, float] = {}
@@ -253,21 +277,21 @@ def main(argv: list[str] | None = None) -> None:
     for name in args.levers:
         config = lever_config(name, args.steps, args.seed)
         began = time.perf_counter()
-        prior = cached_flow(name, config, tokenizer, tok_dir, sets, root)
+        prior = cached_flow(name, config, tokenizer, tok_dir, sets, root, args.device)
         seconds[f"train_{name}"] = time.perf_counter() - began
         configs[name] = LEVERS[name]
         if config.code_ce_weight > 0:
             departs.append(name)
-        sampler, parameters[name] = flow_sampler(prior, tokenizer)
+        sampler, parameters[name] = flow_sampler(prior, tokenizer, args.device)
         for s in args.guidance:
             rows[f"{name} s={s:g}"] = sampler(s)
     for name in ([] if args.no_masked else args.masked_levers):
         config = masked_lever_config(name, args.steps, args.seed)
         began = time.perf_counter()
-        folder = cached_masked(config, tokenizer, sets, root)
+        folder = cached_masked(config, tokenizer, sets, root, args.device)
         row = "categorical" if name == "endpoint_code_ce" else f"categorical_{name}"
         seconds[f"train_{row}"] = time.perf_counter() - began
-        sampler, parameters[row] = masked_sampler(folder, tokenizer)
+        sampler, parameters[row] = masked_sampler(folder, tokenizer, args.device)
         for s in args.guidance:
             rows[f"{row} s={s:g}"] = sampler(s)
     if args.train_only:

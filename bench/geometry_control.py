@@ -8,7 +8,9 @@ shipped PartVQ with each group's code embeddings shuffled among its codes.
 entries (so the flow space's statistics); only which motion lies next to which in the space the
 flow integrates through is scrambled. The shuffled prior is trained with the headline's config
 (the cpu preset, `flow_recipe`'s lever `clip_position`, 3000 steps, training `--seed`; another
-`--lever`, e.g. `linear_head`, for both MoGeFlow rows) and scored on the headline's draws (test
+`--lever`, e.g. `linear_head`, for both MoGeFlow rows; `size_S` or `size_S_linear_head` with
+`--device cuda` for the paper's field size, and then a categorical prior of the same body) and
+scored on the headline's draws (test
 split, 10 repeats, guidance 2, 10 Euler steps, nearest-code terminal) beside the MoGeFlow prior
 of the same config on the real codebook and the headline's categorical prior of the same seed,
 which `bench/flow_recipe.py` trains and caches under the same `--root` (trained here when
@@ -86,6 +88,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--repeats", type=int, default=10)
     parser.add_argument("--guidance", type=float, default=2.0)
     parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--device", default="cpu",
+                        help="train and sample the priors here (e.g. cuda for --lever size_S)")
     parser.add_argument("--train-only", action="store_true",
                         help="train (or find) the shuffled prior and stop before scoring")
     parser.add_argument("--plot-only", action="store_true",
@@ -121,6 +125,8 @@ def main(argv: list[str] | None = None) -> None:
     from mogeflow.flow.code_captions import code_caption_sets
     from mogeflow.tokenizer.frozen import FrozenTokenizer
 
+    if args.device.startswith("cuda") and not torch.cuda.is_available():
+        raise SystemExit(f"--device {args.device} asked for, but torch sees no CUDA device")
     torch.set_num_threads(args.threads)
     root = Path(args.root) if args.root else cache_root() / "bench" / "flow_recipe"
     tok_dir = Path(args.tokenizer)
@@ -133,23 +139,27 @@ def main(argv: list[str] | None = None) -> None:
     seconds: dict[str, float] = {}
     began = time.perf_counter()
     shuffled_prior = cached_flow(f"shuffled{args.shuffle_seed}-{args.lever}", config, shuffled,
-                                 None, sets, root)
+                                 None, sets, root, args.device)
     seconds["train_shuffled"] = time.perf_counter() - began
     if args.train_only:
         print(f"trained: {shuffled_prior}")
         return
     began = time.perf_counter()
-    headline = cached_flow(args.lever, config, tokenizer, tok_dir, sets, root)
-    # the headline's categorical prior whatever the lever: it reads code indices only
-    categorical = cached_masked(masked_lever_config(HEADLINE, args.steps, args.seed), tokenizer,
-                                sets, root)
+    headline = cached_flow(args.lever, config, tokenizer, tok_dir, sets, root, args.device)
+    # the headline's categorical prior (it reads code indices only, so no lever of the flow's
+    # loss or head changes it), or one of the lever's body where the lever sizes the field
+    preset = LEVERS[args.lever].get("field_preset")
+    categorical_lever = f"size_{preset}" if preset else HEADLINE
+    categorical = cached_masked(masked_lever_config(categorical_lever, args.steps, args.seed),
+                                tokenizer, sets, root, args.device)
     seconds["train_headline"] = time.perf_counter() - began
 
     samplers, parameters = {}, {}
-    for name, make in (("MoGeFlow", lambda: flow_sampler(headline, tokenizer)),
-                       ("MoGeFlow, shuffled codebook", lambda: flow_sampler(shuffled_prior,
-                                                                            shuffled)),
-                       ("categorical", lambda: masked_sampler(categorical, tokenizer))):
+    for name, make in (("MoGeFlow", lambda: flow_sampler(headline, tokenizer, args.device)),
+                       ("MoGeFlow, shuffled codebook",
+                        lambda: flow_sampler(shuffled_prior, shuffled, args.device)),
+                       ("categorical", lambda: masked_sampler(categorical, tokenizer,
+                                                              args.device))):
         at, parameters[name] = make()
         samplers[name] = at(args.guidance)
     samplers["tokenizer reconstruction"] = tokenizer_reconstruction(tokenizer)

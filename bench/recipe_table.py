@@ -75,10 +75,14 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from bench.common import RESULTS, write_result  # noqa: E402
 from mogeflow.eval.protocol import Interval  # noqa: E402
 
-RETRAINED = "flow_recipe_3000_clip_position_seed"
-
 METRICS = ("R@3", "FID", "jerk_ratio")
 REFERENCE_ROWS = {"real motion"}  # and every "... reconstruction" row: floors, not levers
+
+
+def retrained(steps: int = 3000) -> str:
+    """The result-name prefix of the headline pair (the cpu preset with clip positions) trained
+    `steps` optimiser steps from a seed other than 0; seed 0 is the prefix without `_seed`."""
+    return f"flow_recipe_{steps}_clip_position_seed"
 
 
 def verdict(row: dict, base: dict, metric: str) -> str:
@@ -96,10 +100,11 @@ def _pairs(summary: dict) -> dict:
             for row, metrics in summary.items()}
 
 
-def headline_retrainings() -> list[int]:
-    """The training seeds of the committed `flow_recipe_3000_clip_position_seed<N>` results (the
-    headline pair retrained), in order."""
-    stems = (p.stem.removeprefix(RETRAINED) for p in RESULTS.glob(f"{RETRAINED}*.json"))
+def headline_retrainings(steps: int = 3000) -> list[int]:
+    """The training seeds of the committed `flow_recipe_<steps>_clip_position_seed<N>` results
+    (the headline pair retrained), in order."""
+    prefix = retrained(steps)
+    stems = (p.stem.removeprefix(prefix) for p in RESULTS.glob(f"{prefix}*.json"))
     return sorted(int(seed) for seed in stems if seed.isdigit())
 
 
@@ -340,6 +345,10 @@ def sections() -> list[dict]:
                f"from training seed {seed} (3000 steps, the shipped weight-4 PartVQ, the "
                "headline's draws)", "categorical_clip_position s=2")
               for seed in headline_retrainings()),
+            *((f"flow_recipe_6000_clip_position{f'_seed{seed}' if seed else ''}",
+               f"both priors with clip_position at 6000 steps from training seed {seed} (the "
+               "shipped weight-4 PartVQ, the headline's draws)", "categorical_clip_position s=2")
+              for seed in [0, *headline_retrainings(6000)]),
             ("flow_recipe_3000_clip_length_seed1", "both priors with clip_length from "
              "training seed 1 (3000 steps, the shipped weight-4 PartVQ, the headline's draws)",
              "categorical_clip_length s=2")):

@@ -1,17 +1,19 @@
 """MoGeFlow against the categorical prior over independent trainings of the headline pair, and
 how many trainings it would take to resolve the margin the paper itself reports.
 
-    python bench/training_spread.py
+    python bench/training_spread.py [--steps 6000]
 
-Reads the committed results of the headline pair (the cpu preset with clip positions, 3000
-steps, the shipped PartVQ, the shipped evaluator, the headline's draws): `quality_cpu` (seed 0),
-`flow_recipe_3000_clip_position` (seed 0, trained on the machine before) and every
-`flow_recipe_3000_clip_position_seed<N>` (`python bench/flow_recipe.py ... --levers
-clip_position --masked-levers clip_position --tag clip_position --seed N`). Within one result
-the two priors share their draws, so MoGeFlow - categorical is paired repeat by repeat; across
-results each training gives one paired mean, and the spread of those means is what a retraining
-moves. The t interval over trainings is the comparison's honest interval; it is also given as
-a share of the categorical prior's mean FID, the bound on how far ahead or behind MoGeFlow can be.
+Reads the committed results of the headline pair (the cpu preset with clip positions, the
+shipped PartVQ, the shipped evaluator, the headline's draws) trained `--steps` optimiser steps
+(3000, the comparison's budget, by default): `flow_recipe_<steps>_clip_position` (seed 0; at
+3000 steps trained on the machine before, beside `quality_cpu`, seed 0 here) and every
+`flow_recipe_<steps>_clip_position_seed<N>` (`python bench/flow_recipe.py --steps <steps> ...
+--levers clip_position --masked-levers clip_position --tag clip_position --seed N`). Within
+one result the two priors share their draws, so MoGeFlow - categorical is paired repeat by
+repeat; across results each training gives one paired mean, and the spread of those means is
+what a retraining moves. The t interval over trainings is the comparison's honest interval; it
+is also given as a share of the categorical prior's mean FID, the bound on how far ahead or
+behind MoGeFlow can be.
 
 The paper's own comparison (Table "Key ablations", HumanML3D validation, best FID over
 checkpoints): MoGeFlow-S 0.081 at 173M parameters against Discrete Diffusion 0.083 at 121M,
@@ -19,11 +21,12 @@ checkpoints): MoGeFlow-S 0.081 at 173M parameters against Discrete Diffusion 0.0
 test with 80% power: n = ((z_0.975 + z_0.8) s / delta)^2 with s the spread of the per-training
 differences and delta 2.4% of the categorical prior's mean FID. R@3 is set beside real
 motion's, here and in the paper's main HumanML3D table (real 0.797, MoGeFlow 0.873). Results:
-bench/results/training_spread.{json,md}.
+bench/results/training_spread.{json,md} (training_spread_<steps> for another step count).
 """
 
 from __future__ import annotations
 
+import argparse
 import json
 import sys
 from pathlib import Path
@@ -31,7 +34,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from bench.common import RESULTS, write_result  # noqa: E402
-from bench.recipe_table import RETRAINED, headline_retrainings, paired_fid  # noqa: E402
+from bench.recipe_table import headline_retrainings, paired_fid, retrained  # noqa: E402
 
 # Table "Key ablations" of the paper: (parameters, best R@3, best FID)
 PAPER = {"MoGeFlow-S": (173e6, 0.860, 0.081), "Discrete Diffusion": (121e6, 0.826, 0.083)}
@@ -40,11 +43,14 @@ PAPER_R3 = {"real motion": 0.797, "MoGeFlow": 0.873, "MoMask": 0.807}
 SEED_ROWS = ("clip_position s=2", "categorical_clip_position s=2")
 
 
-def trainings() -> list[dict]:
-    """One entry per independent training of the headline pair found in bench/results."""
-    found = [("quality_cpu", 0, "here", ("MoGeFlow nearest", "categorical prior")),
-             ("flow_recipe_3000_clip_position", 0, "the machine before", SEED_ROWS)]
-    found += [(f"{RETRAINED}{seed}", seed, "here", SEED_ROWS) for seed in headline_retrainings()]
+def trainings(steps: int = 3000) -> list[dict]:
+    """One entry per independent training of the headline pair at `steps` found in
+    bench/results."""
+    seed0 = (("quality_cpu", 0, "here", ("MoGeFlow nearest", "categorical prior")),
+             (f"flow_recipe_{steps}_clip_position", 0, "the machine before", SEED_ROWS))
+    found = list(seed0) if steps == 3000 else [(seed0[1][0], 0, "here", SEED_ROWS)]
+    found += [(f"{retrained(steps)}{seed}", seed, "here", SEED_ROWS)
+              for seed in headline_retrainings(steps)]
     out = []
     for name, seed, machine, (flow, categorical) in found:
         path = RESULTS / f"{name}.json"
@@ -66,6 +72,10 @@ def summarize(runs: list[dict]) -> dict:
     import numpy as np
     from scipy import stats
 
+    if len(runs) < 2:
+        raise SystemExit(f"{len(runs)} training(s) of the headline pair found in {RESULTS}; the "
+                         "spread over trainings needs at least 2 (train more with "
+                         "bench/flow_recipe.py --seed N)")
     if len({tuple(r["repeat_seeds"]) for r in runs}) != 1:
         raise SystemExit("the results drew different samples; they do not compare")
     rows = []
@@ -106,9 +116,10 @@ def summarize(runs: list[dict]) -> dict:
             "trainings_needed": int(np.ceil((z * spread["sd"] / delta) ** 2))}
 
 
-def markdown(s: dict) -> str:
+def markdown(s: dict, steps: int = 3000) -> str:
     a = s["MoGeFlow_minus_categorical"]
-    lines = ["# MoGeFlow against the categorical prior over independent trainings (3000 steps, "
+    lines = ["# MoGeFlow against the categorical prior over independent trainings "
+             f"({steps} steps, "
              "the shipped PartVQ, the shipped evaluator, the headline's draws, guidance 2, "
              "10 repeats each)", "",
              "| result | seed | trained on | MoGeFlow FID | categorical FID | MoGeFlow - "
@@ -153,10 +164,16 @@ def markdown(s: dict) -> str:
 
 
 def main(argv: list[str] | None = None) -> None:
-    summary = summarize(trainings())
-    write_result("training_spread", summary)
-    (RESULTS / "training_spread.md").write_text(markdown(summary))
-    print(markdown(summary))
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--steps", type=int, default=3000,
+                        help="optimiser steps of the trainings to compare")
+    args = parser.parse_args(argv if argv is not None else [])
+    summary = {"steps": args.steps, **summarize(trainings(args.steps))}
+    name = "training_spread" + ("" if args.steps == 3000 else f"_{args.steps}")
+    write_result(name, summary)
+    (RESULTS / f"{name}.md").write_text(markdown(summary, args.steps))
+    print(markdown(summary, args.steps))
 
 
 if __name__ == "__main__":

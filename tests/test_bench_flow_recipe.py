@@ -85,3 +85,22 @@ def test_a_code_loss_lever_changes_the_flow_alone(name, setting, value):
     assert lever_config(name, 3000) == replace(preset, **{setting: value})
     with pytest.raises(SystemExit, match=setting):
         masked_lever_config(name, 3000)
+
+
+@pytest.mark.parametrize("name, head", [("size_S", "codebook"), ("size_S_linear_head", "linear")])
+def test_a_size_lever_gives_both_priors_the_papers_S_body_and_its_own_lr(name, head):
+    from mogeflow.flow.model import PRESETS
+
+    # the linear-head lever changes the flow's loss too: its categorical partner is size_S's
+    flow, masked = lever_config(name, 3000), masked_lever_config("size_S", 3000)
+    s = PRESETS["S"]
+    for body in (flow.field_config, masked.model):
+        assert (body.hidden, body.depth, body.heads) == (s["hidden"], s["depth"], s["heads"])
+        assert body.clip_position
+    assert flow.field_config.velocity_head == head
+    assert (flow.code_ce_weight > 0) == (head == "codebook")
+    assert flow.lr == masked.lr == 3e-4 and flow.warmup_steps == masked.warmup_steps == 500
+    assert masked.model.dropout == TUNED_DROPOUT["cpu"]
+    if head == "linear":
+        with pytest.raises(SystemExit, match="code_ce_weight"):
+            masked_lever_config(name, 3000)

@@ -47,3 +47,14 @@ def test_results_of_other_draws_are_refused():
     runs[-1] = {**runs[-1], "repeat_seeds": [1, 2, 3]}
     with pytest.raises(SystemExit, match="different samples"):
         summarize(runs)
+
+
+def test_a_single_training_has_no_spread_and_is_refused():
+    with pytest.raises(SystemExit, match="needs at least 2"):
+        summarize(trainings()[:1])
+
+
+def test_another_step_count_reads_only_its_own_trainings():
+    runs = trainings(6000)
+    assert all(r["result"].startswith("flow_recipe_6000_clip_position") for r in runs)
+    assert not {r["result"] for r in runs} & {r["result"] for r in trainings()}
