@@ -272,6 +272,43 @@ def flow_levers_at_3000() -> list[dict]:
         "draws")
 
 
+def twice_the_steps() -> list[dict]:
+    """Both headline priors trained 6000 steps (`flow_recipe_6000_clip_position[_seed<N>]`)
+    beside the same priors of the same seed at the comparison's 3000 (`quality_cpu` for seed 0,
+    `flow_recipe_3000_clip_position_seed<N>` otherwise), on the headline's draws: whether the
+    comparison was cut short of either prior's plateau."""
+    out = []
+    for seed in [0, *headline_retrainings(6000)]:
+        longer = f"flow_recipe_6000_clip_position{f'_seed{seed}' if seed else ''}"
+        title = (f"both headline priors at 6000 steps and at 3000, training seed {seed} (the "
+                 "shipped weight-4 PartVQ, the headline's draws)")
+        if seed == 0:
+            out += beside_quality_rows(longer, "quality_cpu",
+                                       {"MoGeFlow 3000": "MoGeFlow nearest",
+                                        "categorical 3000": "categorical prior"},
+                                       "categorical_clip_position s=2", title)
+            continue
+        paths = [RESULTS / f"{longer}.json", RESULTS / f"{retrained()}{seed}.json"]
+        if not all(p.is_file() for p in paths):
+            continue
+        record, shorter = (json.loads(p.read_text()) for p in paths)
+        rows = _pairs(record["table"]["summary"])
+        per_repeat = dict(record["table"]["per_repeat"])
+        for row, theirs in (("MoGeFlow 3000", "clip_position s=2"),
+                            ("categorical 3000", "categorical_clip_position s=2")):
+            rows[row] = _pairs(shorter["table"]["summary"])[theirs]
+            per_repeat[row] = shorter["table"]["per_repeat"][theirs]
+        same = (record["table"]["protocol"]["repeat_seeds"]
+                == shorter["table"]["protocol"]["repeat_seeds"])
+        out.append({"name": title, "source": ", ".join(p.name for p in paths),
+                    "baseline": "categorical_clip_position s=2", "rows": rows,
+                    "paired_fid": paired_fid(per_repeat, "categorical_clip_position s=2")
+                    if same else {}, "context": _recipe_context(record),
+                    "departs": [r for r in rows if r.split(" ")[0] in
+                                record["departs_from_paper"]]})
+    return out
+
+
 def scored_section(path: Path, title: str, baseline: str) -> dict:
     """The section of one result that scored its rows together at one guidance (training_steps,
     geometry_control): every row paired against `baseline`."""
@@ -345,10 +382,6 @@ def sections() -> list[dict]:
                f"from training seed {seed} (3000 steps, the shipped weight-4 PartVQ, the "
                "headline's draws)", "categorical_clip_position s=2")
               for seed in headline_retrainings()),
-            *((f"flow_recipe_6000_clip_position{f'_seed{seed}' if seed else ''}",
-               f"both priors with clip_position at 6000 steps from training seed {seed} (the "
-               "shipped weight-4 PartVQ, the headline's draws)", "categorical_clip_position s=2")
-              for seed in [0, *headline_retrainings(6000)]),
             ("flow_recipe_3000_clip_length_seed1", "both priors with clip_length from "
              "training seed 1 (3000 steps, the shipped weight-4 PartVQ, the headline's draws)",
              "categorical_clip_length s=2")):
@@ -368,6 +401,7 @@ def sections() -> list[dict]:
     out += dropout_at_6000_on_the_10000_step_partvq()
     out += clip_position_at_3000()
     out += clip_position_across_seeds()
+    out += twice_the_steps()
     out += clip_length_at_3000()
     out += flow_levers_at_3000()
     out += geometry_controls()
