@@ -97,6 +97,10 @@ def summarize(runs: list[dict]) -> dict:
 
     diffs = [r["paired"][0] for r in rows]
     spread = over(diffs)
+    # few trainings estimate the spread itself poorly: its chi-square 95% interval says how much
+    df = len(diffs) - 1
+    spread["sd_interval"] = [float(spread["sd"] * np.sqrt(df / stats.chi2.ppf(q, df)))
+                             for q in (0.975, 0.025)]
     paper_gap = 1 - PAPER["MoGeFlow-S"][2] / PAPER["Discrete Diffusion"][2]
     categorical = over([r["categorical_FID"] for r in rows])
     delta = paper_gap * categorical["mean"]
@@ -154,7 +158,8 @@ def markdown(s: dict, steps: int = 3000) -> str:
               f"over checkpoints) is {100 * s['paper_relative_gap']:.1f}% of FID, "
               f"{s['paper_gap_here']:.4f} at this scale's FID: resolving it at a two-sided 5% "
               f"test with 80% power takes about {s['trainings_needed']} trainings of each prior "
-              f"(the spread above).", "",
+              f"(the spread above, whose sd from {n} trainings lies between "
+              f"{a['sd_interval'][0]:.3f} and {a['sd_interval'][1]:.3f} at 95%).", "",
               f"MoGeFlow's R@3 lies {up['mean']:+.3f} ± {up['half_width']:.3f} from real "
               f"motion's over the trainings; in the paper's HumanML3D table MoGeFlow's R@3 "
               f"{pr3['MoGeFlow']} lies {pr3['MoGeFlow'] - pr3['real motion']:+.3f} from real "

@@ -40,6 +40,10 @@ def test_each_training_is_paired_within_its_result_and_the_interval_is_over_trai
     assert s["R@3_above_real"]["mean"] == pytest.approx(np.mean(
         [r["MoGeFlow_R@3"] - r["real_R@3"] for r in s["trainings"]]))
     assert s["trainings_needed"] == int(np.ceil((z * spread["sd"] / s["paper_gap_here"]) ** 2))
+    low, high = spread["sd_interval"]
+    df = len(means) - 1
+    assert low < spread["sd"] < high
+    assert high == pytest.approx(spread["sd"] * np.sqrt(df / stats.chi2.ppf(0.025, df)))
 
 
 def test_results_of_other_draws_are_refused():
@@ -56,5 +60,9 @@ def test_a_single_training_has_no_spread_and_is_refused():
 
 def test_another_step_count_reads_only_its_own_trainings():
     runs = trainings(6000)
-    assert all(r["result"].startswith("flow_recipe_6000_clip_position") for r in runs)
+    assert [r["result"] for r in runs] == ["flow_recipe_6000_clip_position",
+                                           "flow_recipe_6000_clip_position_seed1"]
     assert not {r["result"] for r in runs} & {r["result"] for r in trainings()}
+    # two trainings that happen to agree leave their spread almost unknown
+    low, high = summarize(runs)["MoGeFlow_minus_categorical"]["sd_interval"]
+    assert high / low > 30
