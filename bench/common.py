@@ -39,6 +39,14 @@ def machine() -> dict:
             "load_average_1min": os.getloadavg()[0]}
 
 
+def check_device(device: str) -> None:
+    """Refuse a CUDA `--device` where torch sees none, before any work starts."""
+    import torch
+
+    if device.startswith("cuda") and not torch.cuda.is_available():
+        raise SystemExit(f"--device {device} asked for, but torch sees no CUDA device")
+
+
 def shipped_evaluator(dataset):
     """The evaluator shipped with the `builtin` artifacts, refused unless `dataset` is the corpus
     it was trained on. Benches on the small corpus score with it, not with one retrained on

@@ -40,7 +40,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 os.environ.setdefault("TRANSFORMERS_OFFLINE", "1")
 
-from bench.common import RESULTS, shipped_evaluator, write_result  # noqa: E402
+from bench.common import RESULTS, check_device, shipped_evaluator, write_result  # noqa: E402
 
 # the paper's recipe, spelled out: the cpu preset departs from it (endpoint weighting + code CE,
 # and the frames' clip positions)
@@ -257,8 +257,7 @@ def main(argv: list[str] | None = None) -> None:
     from mogeflow.tokenizer.config import train_preset
     from mogeflow.tokenizer.frozen import FrozenTokenizer
 
-    if args.device.startswith("cuda") and not torch.cuda.is_available():
-        raise SystemExit(f"--device {args.device} asked for, but torch sees no CUDA device")
+    check_device(args.device)
     torch.set_num_threads(args.threads)
     root = Path(args.root) if args.root else cache_root() / "bench" / "flow_recipe"
     seconds: dict[str, float] = {}

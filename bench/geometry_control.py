@@ -28,7 +28,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from bench.common import RESULTS, shipped_evaluator, write_result  # noqa: E402
+from bench.common import RESULTS, check_device, shipped_evaluator, write_result  # noqa: E402
 
 HEADLINE = "clip_position"
 SHIPPED_TOKENIZER = "mogeflow/pretrained/builtin/pipeline/tokenizer"
@@ -125,8 +125,7 @@ def main(argv: list[str] | None = None) -> None:
     from mogeflow.flow.code_captions import code_caption_sets
     from mogeflow.tokenizer.frozen import FrozenTokenizer
 
-    if args.device.startswith("cuda") and not torch.cuda.is_available():
-        raise SystemExit(f"--device {args.device} asked for, but torch sees no CUDA device")
+    check_device(args.device)
     torch.set_num_threads(args.threads)
     root = Path(args.root) if args.root else cache_root() / "bench" / "flow_recipe"
     tok_dir = Path(args.tokenizer)

@@ -35,7 +35,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 os.environ.setdefault("TRANSFORMERS_OFFLINE", "1")
 
-from bench.common import write_result  # noqa: E402
+from bench.common import check_device, write_result  # noqa: E402
 
 PROMPT = "a person walks forward"
 PROMPT_TOKENS = "a/DET person/NOUN walk/VERB forward/ADV".split()
@@ -176,8 +176,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--name", help="result stem (default paper_route_<device>)")
     parser.add_argument("--work-dir", help="keep the artifacts here (default: a temp folder)")
     args = parser.parse_args(argv if argv is not None else [])
-    if args.device.startswith("cuda") and not torch.cuda.is_available():
-        raise SystemExit(f"--device {args.device} asked for, but torch sees no CUDA device")
+    check_device(args.device)
     options = dict(device=args.device, corpus=args.corpus, tokenizer_steps=args.tokenizer_steps,
                    flow_steps=args.flow_steps, batch_size=args.batch_size,
                    evaluator_steps=args.evaluator_steps, sample_steps=args.sample_steps,

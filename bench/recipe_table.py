@@ -79,10 +79,21 @@ METRICS = ("R@3", "FID", "jerk_ratio")
 REFERENCE_ROWS = {"real motion"}  # and every "... reconstruction" row: floors, not levers
 
 
-def retrained(steps: int = 3000) -> str:
-    """The result-name prefix of the headline pair (the cpu preset with clip positions) trained
-    `steps` optimiser steps from a seed other than 0; seed 0 is the prefix without `_seed`."""
-    return f"flow_recipe_{steps}_clip_position_seed"
+# the headline pair's rows in a flow_recipe result (`--levers clip_position --masked-levers
+# clip_position`)
+SEED_ROWS = ("clip_position s=2", "categorical_clip_position s=2")
+
+
+def headline_result(steps: int, seed: int) -> str:
+    """The name of the flow_recipe result of the headline pair (the cpu preset with clip
+    positions) trained `steps` optimiser steps from `seed`."""
+    return f"flow_recipe_{steps}_clip_position" + (f"_seed{seed}" if seed else "")
+
+
+def test_table(result: dict) -> dict:
+    """The test-split table of a scored result: a quality result's `splits.test`, a flow_recipe
+    result's `table`."""
+    return result["splits"]["test"] if "splits" in result else result["table"]
 
 
 def verdict(row: dict, base: dict, metric: str) -> str:
@@ -103,7 +114,7 @@ def _pairs(summary: dict) -> dict:
 def headline_retrainings(steps: int = 3000) -> list[int]:
     """The training seeds of the committed `flow_recipe_<steps>_clip_position_seed<N>` results
     (the headline pair retrained), in order."""
-    prefix = retrained(steps)
+    prefix = f"{headline_result(steps, 0)}_seed"
     stems = (p.stem.removeprefix(prefix) for p in RESULTS.glob(f"{prefix}*.json"))
     return sorted(int(seed) for seed in stems if seed.isdigit())
 
@@ -180,14 +191,14 @@ def both_priors_with_dropout() -> list[dict]:
 
 def beside_quality_rows(recipe: str, quality: str, ours: dict[str, str], baseline: str,
                         title: str) -> list[dict]:
-    """One section of a flow_recipe result's rows beside rows of a quality result (`ours`:
-    section row -> quality row), on the same tokenizer and evaluator; paired when the protocol
-    seeds match (the same draws)."""
+    """One section of a flow_recipe result's rows beside rows of a quality (or another
+    flow_recipe) result (`ours`: section row -> its row), on the same tokenizer and evaluator;
+    paired when the protocol seeds match (the same draws)."""
     paths = [RESULTS / f"{recipe}.json", RESULTS / f"{quality}.json"]
     if not all(p.is_file() for p in paths):
         return []
     record, result = (json.loads(p.read_text()) for p in paths)
-    test = result["splits"]["test"]
+    test = test_table(result)
     rows = _pairs(record["table"]["summary"])
     per_repeat = dict(record["table"]["per_repeat"])
     for row, theirs in ours.items():
@@ -279,33 +290,13 @@ def twice_the_steps() -> list[dict]:
     comparison was cut short of either prior's plateau."""
     out = []
     for seed in [0, *headline_retrainings(6000)]:
-        longer = f"flow_recipe_6000_clip_position{f'_seed{seed}' if seed else ''}"
-        title = (f"both headline priors at 6000 steps and at 3000, training seed {seed} (the "
-                 "shipped weight-4 PartVQ, the headline's draws)")
-        if seed == 0:
-            out += beside_quality_rows(longer, "quality_cpu",
-                                       {"MoGeFlow 3000": "MoGeFlow nearest",
-                                        "categorical 3000": "categorical prior"},
-                                       "categorical_clip_position s=2", title)
-            continue
-        paths = [RESULTS / f"{longer}.json", RESULTS / f"{retrained()}{seed}.json"]
-        if not all(p.is_file() for p in paths):
-            continue
-        record, shorter = (json.loads(p.read_text()) for p in paths)
-        rows = _pairs(record["table"]["summary"])
-        per_repeat = dict(record["table"]["per_repeat"])
-        for row, theirs in (("MoGeFlow 3000", "clip_position s=2"),
-                            ("categorical 3000", "categorical_clip_position s=2")):
-            rows[row] = _pairs(shorter["table"]["summary"])[theirs]
-            per_repeat[row] = shorter["table"]["per_repeat"][theirs]
-        same = (record["table"]["protocol"]["repeat_seeds"]
-                == shorter["table"]["protocol"]["repeat_seeds"])
-        out.append({"name": title, "source": ", ".join(p.name for p in paths),
-                    "baseline": "categorical_clip_position s=2", "rows": rows,
-                    "paired_fid": paired_fid(per_repeat, "categorical_clip_position s=2")
-                    if same else {}, "context": _recipe_context(record),
-                    "departs": [r for r in rows if r.split(" ")[0] in
-                                record["departs_from_paper"]]})
+        shorter, rows = ((headline_result(3000, seed), SEED_ROWS) if seed else
+                         ("quality_cpu", ("MoGeFlow nearest", "categorical prior")))
+        out += beside_quality_rows(
+            headline_result(6000, seed), shorter,
+            dict(zip(("MoGeFlow 3000", "categorical 3000"), rows, strict=True)), SEED_ROWS[1],
+            f"both headline priors at 6000 steps and at 3000, training seed {seed} (the shipped "
+            "weight-4 PartVQ, the headline's draws)")
     return out
 
 

@@ -34,22 +34,27 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from bench.common import RESULTS, write_result  # noqa: E402
-from bench.recipe_table import headline_retrainings, paired_fid, retrained  # noqa: E402
+from bench.recipe_table import (  # noqa: E402
+    SEED_ROWS,
+    headline_result,
+    headline_retrainings,
+    paired_fid,
+    test_table,
+)
 
 # Table "Key ablations" of the paper: (parameters, best R@3, best FID)
 PAPER = {"MoGeFlow-S": (173e6, 0.860, 0.081), "Discrete Diffusion": (121e6, 0.826, 0.083)}
 # the paper's main HumanML3D table, test split: R@3 of real motion and of two generators
 PAPER_R3 = {"real motion": 0.797, "MoGeFlow": 0.873, "MoMask": 0.807}
-SEED_ROWS = ("clip_position s=2", "categorical_clip_position s=2")
 
 
 def trainings(steps: int = 3000) -> list[dict]:
     """One entry per independent training of the headline pair at `steps` found in
     bench/results."""
     seed0 = (("quality_cpu", 0, "here", ("MoGeFlow nearest", "categorical prior")),
-             (f"flow_recipe_{steps}_clip_position", 0, "the machine before", SEED_ROWS))
+             (headline_result(steps, 0), 0, "the machine before", SEED_ROWS))
     found = list(seed0) if steps == 3000 else [(seed0[1][0], 0, "here", SEED_ROWS)]
-    found += [(f"{retrained(steps)}{seed}", seed, "here", SEED_ROWS)
+    found += [(headline_result(steps, seed), seed, "here", SEED_ROWS)
               for seed in headline_retrainings(steps)]
     out = []
     for name, seed, machine, (flow, categorical) in found:
@@ -57,7 +62,7 @@ def trainings(steps: int = 3000) -> list[dict]:
         if not path.is_file():
             continue
         record = json.loads(path.read_text())
-        table = record["splits"]["test"] if "splits" in record else record["table"]
+        table = test_table(record)
         out.append({"result": name, "seed": seed, "machine": machine,
                     "repeat_seeds": table["protocol"]["repeat_seeds"],
                     "real": table["per_repeat"]["real motion"],

@@ -104,3 +104,14 @@ def test_a_size_lever_gives_both_priors_the_papers_S_body_and_its_own_lr(name, h
     if head == "linear":
         with pytest.raises(SystemExit, match="code_ce_weight"):
             masked_lever_config(name, 3000)
+
+
+def test_a_cuda_device_without_cuda_is_refused_before_any_work(monkeypatch):
+    import torch
+
+    from bench.common import check_device
+
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    with pytest.raises(SystemExit, match="--device cuda asked for, but torch sees no CUDA"):
+        check_device("cuda")
+    check_device("cpu")
